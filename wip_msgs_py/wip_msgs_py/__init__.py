@@ -1,0 +1,1 @@
+"""wip_msgs_py: the shared vocabulary of the WIP stack."""

@@ -1,0 +1,1 @@
+"""wip_planner."""

@@ -1,0 +1,20 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>wip_sim_bridge</name>
+  <version>0.1.0</version>
+  <description>MuJoCo simulation of the WIP humanoids with sensors, scenario objects, lockstep and realtime stepping.</description>
+  <maintainer email="wip-wbc@example.org">WIP whole-body control team</maintainer>
+  <license>BSD-3-Clause</license>
+
+  <exec_depend>wip_msgs_py</exec_depend>
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
+
+  <test_depend>python3-pytest</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>

@@ -1,0 +1,1 @@
+"""wip_sim_bridge."""
