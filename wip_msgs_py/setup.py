@@ -1,10 +1,13 @@
-"""ament_python package wip_msgs_py; also installs the repository's config/ into its share dir."""
+"""ament_python package wip_msgs_py (console_scripts are its `ros2 run` executables)."""
 
 from pathlib import Path
 
 from setuptools import find_packages, setup
 
 PACKAGE = "wip_msgs_py"
+DESCRIPTION = (
+    (Path(__file__).resolve().parent / "package.xml").read_text().split("<description>")[1]
+).split("</description>")[0]
 HERE = Path(__file__).resolve().parent
 CONFIG = HERE.parent / "config"
 
@@ -32,7 +35,7 @@ setup(
     zip_safe=True,
     maintainer="WIP whole-body control team",
     maintainer_email="wip-wbc@example.org",
-    description=open("package.xml").read().split("<description>")[1].split("</description>")[0],
+    description=DESCRIPTION,
     license="BSD-3-Clause",
     entry_points={"console_scripts": []},
 )

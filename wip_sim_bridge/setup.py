@@ -1,8 +1,13 @@
-"""ament_python package wip_sim_bridge; console_scripts are the `ros2 run wip_sim_bridge <exe>` executables."""
+"""ament_python package wip_sim_bridge (console_scripts are its `ros2 run` executables)."""
+
+from pathlib import Path
 
 from setuptools import find_packages, setup
 
 PACKAGE = "wip_sim_bridge"
+DESCRIPTION = (
+    (Path(__file__).resolve().parent / "package.xml").read_text().split("<description>")[1]
+).split("</description>")[0]
 
 setup(
     name=PACKAGE,
@@ -16,7 +21,7 @@ setup(
     zip_safe=True,
     maintainer="WIP whole-body control team",
     maintainer_email="wip-wbc@example.org",
-    description=open("package.xml").read().split("<description>")[1].split("</description>")[0],
+    description=DESCRIPTION,
     license="BSD-3-Clause",
     entry_points={"console_scripts": []},
 )

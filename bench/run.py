@@ -1,0 +1,77 @@
+"""Run every benchmark module and print one JSON object as the last line (also runs/bench.json).
+
+Each ``bench/bench_*.py`` exposes ``run() -> dict[str, float]`` returning medians measured on
+this machine.  A module that fails is reported under ``"errors"`` instead of aborting the rest.
+``WIP_BENCH_ONLY=name1,name2`` restricts the run to some modules (``model_sim``, ``high_level``,
+``wbc``, ``roa``, ...).
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import os
+import platform
+import subprocess
+import sys
+import time
+import traceback
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent
+
+
+def _load(path: Path):
+    spec = importlib.util.spec_from_file_location(path.stem, path)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def _commit() -> str:
+    try:
+        return subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True
+        ).stdout.strip()
+    except OSError:
+        return "unknown"
+
+
+def main() -> int:
+    only = {s for s in os.environ.get("WIP_BENCH_ONLY", "").split(",") if s}
+    results: dict[str, object] = {}
+    errors: dict[str, str] = {}
+    timings: dict[str, float] = {}
+    for path in sorted(HERE.glob("bench_*.py")):
+        name = path.stem.removeprefix("bench_")
+        if only and name not in only:
+            continue
+        start = time.perf_counter()
+        try:
+            values = _load(path).run()
+            results.update(values)
+            print(f"[bench] {name}: {json.dumps(values)}", file=sys.stderr, flush=True)
+        except Exception:  # one failing module must not hide the others' figures
+            errors[name] = traceback.format_exc(limit=3)
+            print(f"[bench] {name} FAILED:\n{errors[name]}", file=sys.stderr, flush=True)
+        timings[name] = round(time.perf_counter() - start, 2)
+    results["_meta"] = {
+        "commit": _commit(),
+        "python": platform.python_version(),
+        "machine": platform.machine(),
+        "cpus": os.cpu_count(),
+        "module_wall_s": timings,
+        "errors": errors,
+    }
+    out = ROOT / "runs" / "bench.json"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    text = json.dumps(results, sort_keys=True)
+    out.write_text(text + "\n")
+    print(text)
+    return 1 if errors else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
