@@ -1,0 +1,87 @@
+"""The process supervisor leaves no orphans: normal exit, SIGINT and SIGKILL of the parent."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+
+from wip_sim_bridge.supervisor import ChildFailedError, ChildSpec, Supervisor
+
+SLEEPER = ChildSpec("sleeper", "timeit", ("-n", "1", "-r", "1", "import time; time.sleep(30)"))
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    # A zombie still answers kill(0); look at its state.
+    with open(f"/proc/{pid}/stat") as f:
+        return f.read().split()[2] != "Z"
+
+
+def _wait_dead(pids: list[int], timeout_s: float = 5.0) -> list[int]:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        alive = [p for p in pids if _alive(p)]
+        if not alive:
+            return []
+        time.sleep(0.05)
+    return alive
+
+
+def test_children_stopped_on_normal_exit():
+    with Supervisor([SLEEPER, ChildSpec("sleeper2", "timeit", SLEEPER.args)]) as sup:
+        pids = [p.pid for p in sup.processes.values()]
+        assert all(_alive(p) for p in pids)
+        sup.check_alive()
+    assert _wait_dead(pids) == []
+
+
+def test_early_exit_is_reported():
+    with Supervisor([ChildSpec("quick", "timeit", ("-n", "1", "-r", "1", "pass"))]) as sup:
+        sup.processes["quick"].wait(timeout=10)
+        try:
+            sup.check_alive()
+        except ChildFailedError as err:
+            assert "quick" in str(err)
+        else:
+            raise AssertionError("an exited child was not reported")
+
+
+PARENT = textwrap.dedent(
+    """
+    import sys, time
+    from wip_sim_bridge.supervisor import ChildSpec, Supervisor
+    spec = ChildSpec("s", "timeit", ("-n", "1", "-r", "1", "import time; time.sleep(30)"))
+    with Supervisor([spec, ChildSpec("t", spec.module, spec.args)]) as sup:
+        print(" ".join(str(p.pid) for p in sup.processes.values()), flush=True)
+        time.sleep(30)
+    """
+)
+
+
+def _start_parent() -> tuple[subprocess.Popen[str], list[int]]:
+    parent = subprocess.Popen([sys.executable, "-c", PARENT], stdout=subprocess.PIPE, text=True)
+    assert parent.stdout is not None
+    pids = [int(p) for p in parent.stdout.readline().split()]
+    assert len(pids) == 2 and all(_alive(p) for p in pids)
+    return parent, pids
+
+
+def test_sigint_to_parent_stops_children():
+    parent, pids = _start_parent()
+    parent.send_signal(signal.SIGINT)
+    parent.wait(timeout=15)
+    assert _wait_dead(pids) == []
+
+
+def test_sigkill_of_parent_kills_children():
+    parent, pids = _start_parent()
+    parent.kill()
+    parent.wait(timeout=5)
+    assert _wait_dead(pids) == []

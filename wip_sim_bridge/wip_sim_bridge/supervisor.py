@@ -1,0 +1,117 @@
+"""Start the stack's nodes as child processes and stop every one of them, whatever happens.
+
+ROS-free: used by ``bringup`` and the demo.  Each child gets ``PR_SET_PDEATHSIG = SIGKILL`` so
+it dies with the supervisor even if the supervisor itself is killed with SIGKILL; on a normal
+exit or SIGINT the supervisor sends SIGINT to every child, waits ``grace_s``, then escalates to
+SIGTERM and SIGKILL.  No orphans in any case.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import TracebackType
+
+_PR_SET_PDEATHSIG = 1
+
+
+def _die_with_parent() -> None:  # runs in the child between fork and exec
+    libc = ctypes.CDLL(None, use_errno=True)
+    libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+
+
+@dataclass(frozen=True)
+class ChildSpec:
+    """One node process: a display name and the Python module to run with its arguments."""
+
+    name: str
+    module: str
+    args: tuple[str, ...] = ()
+    env: Mapping[str, str] = field(default_factory=dict)
+
+    def argv(self) -> list[str]:
+        """Command line, run with the supervisor's own interpreter."""
+        return [sys.executable, "-m", self.module, *self.args]
+
+
+class ChildFailedError(RuntimeError):
+    """A child exited while the stack was supposed to be running."""
+
+
+class Supervisor:
+    """Context manager owning a set of child processes."""
+
+    def __init__(
+        self, children: Sequence[ChildSpec], log_dir: Path | None = None, grace_s: float = 5.0
+    ) -> None:
+        self._specs = list(children)
+        self._log_dir = log_dir
+        self._grace_s = grace_s
+        self.processes: dict[str, subprocess.Popen[bytes]] = {}
+        self._logs: list[object] = []
+
+    def __enter__(self) -> Supervisor:
+        try:
+            for spec in self._specs:
+                self._start(spec)
+        except BaseException:
+            self.stop()
+            raise
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.stop()
+
+    def _start(self, spec: ChildSpec) -> None:
+        env = {**os.environ, **spec.env}
+        out: int | object = subprocess.DEVNULL
+        if self._log_dir is not None:
+            self._log_dir.mkdir(parents=True, exist_ok=True)
+            out = open(self._log_dir / f"{spec.name}.log", "wb")  # noqa: SIM115 (closed in stop)
+            self._logs.append(out)
+        self.processes[spec.name] = subprocess.Popen(
+            spec.argv(),
+            env=env,
+            stdout=out,
+            stderr=subprocess.STDOUT,
+            preexec_fn=_die_with_parent,
+        )
+
+    def check_alive(self) -> None:
+        """Raise :class:`ChildFailedError` naming any child that has exited."""
+        dead = {n: p.returncode for n, p in self.processes.items() if p.poll() is not None}
+        if dead:
+            raise ChildFailedError(f"child process(es) exited early: {dead}")
+
+    def stop(self) -> dict[str, int | None]:
+        """SIGINT every child, escalate after the grace period; return their exit codes."""
+        for proc in self.processes.values():
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGINT)
+        for sig in (signal.SIGTERM, signal.SIGKILL):
+            deadline = time.monotonic() + self._grace_s
+            while time.monotonic() < deadline and any(
+                p.poll() is None for p in self.processes.values()
+            ):
+                time.sleep(0.05)
+            for proc in self.processes.values():
+                if proc.poll() is None:
+                    proc.send_signal(sig)
+        for proc in self.processes.values():
+            proc.wait()
+        for log in self._logs:
+            log.close()  # type: ignore[attr-defined]
+        self._logs.clear()
+        return {n: p.returncode for n, p in self.processes.items()}
