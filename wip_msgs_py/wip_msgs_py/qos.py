@@ -1,0 +1,111 @@
+"""QoS profiles of the contract topics and the topic -> (message type, QoS) table.
+
+Message side: imports rclpy and message packages.  Depths are tuning (see the README); the
+reliability and durability policies are the contract.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import Odometry, Path
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import Imu, JointState
+from std_msgs.msg import String
+from trajectory_msgs.msg import JointTrajectory
+from visualization_msgs.msg import MarkerArray
+
+from wip_msgs_py import names
+
+STATE_DEPTH = 10
+"""History depth of the reliable/volatile state and command streams."""
+GOAL_DEPTH = 5
+"""History depth of goal and hand-target topics (contract: depth 5)."""
+
+
+def state_qos(depth: int = STATE_DEPTH) -> QoSProfile:
+    """Reliable, volatile, keep-last ``depth``: sensor state, com state, commands."""
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=depth,
+        reliability=ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.VOLATILE,
+    )
+
+
+def latched_qos() -> QoSProfile:
+    """Reliable, transient-local, depth 1: ``/robot_description``, ``/wip/plan``, plan path."""
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=1,
+        reliability=ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL,
+    )
+
+
+def goal_qos(depth: int = GOAL_DEPTH) -> QoSProfile:
+    """Reliable, volatile, depth 5: ``/goal_pose`` and the hand targets."""
+    return state_qos(depth)
+
+
+def clock_qos() -> QoSProfile:
+    """The ROS 2 clock QoS (rclcpp ``ClockQoS``, rclpy's time source): best effort, depth 1.
+
+    Publishing best-effort matches both best-effort (rclpy/rclcpp time sources) and, as with
+    rclcpp's clock publishers, leaves no stale clock ticks queued.
+    """
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=1,
+        reliability=ReliabilityPolicy.BEST_EFFORT,
+        durability=DurabilityPolicy.VOLATILE,
+    )
+
+
+def default_qos() -> QoSProfile:
+    """The rclpy default (reliable, volatile, depth 10): ``/diagnostics``, markers."""
+    return state_qos(10)
+
+
+@dataclass(frozen=True)
+class TopicSpec:
+    """A contract topic: its name, message class and QoS profile."""
+
+    name: str
+    msg_type: type
+    qos: QoSProfile
+
+
+def topic_specs() -> dict[str, TopicSpec]:
+    """Fresh ``{topic: TopicSpec}`` for every topic of the contract table."""
+    table: list[tuple[str, type, QoSProfile]] = [
+        (names.JOINT_STATES, JointState, state_qos()),
+        (names.IMU, Imu, state_qos()),
+        (names.ODOM, Odometry, state_qos()),
+        (names.CLOCK, Clock, clock_qos()),
+        (names.ROBOT_DESCRIPTION, String, latched_qos()),
+        (names.GOAL_POSE, PoseStamped, goal_qos()),
+        (names.PLAN, JointTrajectory, latched_qos()),
+        (names.PLAN_PATH, Path, latched_qos()),
+        (names.COM_STATE, JointState, state_qos()),
+        (names.BALANCE_COMMAND, JointTrajectory, state_qos()),
+        (names.LEFT_HAND_TARGET, PoseStamped, goal_qos()),
+        (names.RIGHT_HAND_TARGET, PoseStamped, goal_qos()),
+        (names.EFFORT_COMMAND, JointState, state_qos()),
+        (names.DIAGNOSTICS, DiagnosticArray, default_qos()),
+        (names.MARKERS, MarkerArray, default_qos()),
+    ]
+    return {t: TopicSpec(t, m, q) for t, m, q in table}
+
+
+def qos_for(topic: str) -> QoSProfile:
+    """The contract QoS of ``topic``; KeyError for a topic not in the contract."""
+    return topic_specs()[topic].qos
+
+
+def msg_type_for(topic: str) -> type:
+    """The contract message class of ``topic``; KeyError for a topic not in the contract."""
+    return topic_specs()[topic].msg_type

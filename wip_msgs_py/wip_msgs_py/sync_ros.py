@@ -1,0 +1,106 @@
+"""rclpy glue for :mod:`wip_msgs_py.sync`: fill a StampBuffer from a subscription, spin until.
+
+Message side.  Spinning uses ``executor.spin_once`` in a loop: measured here, a ``spin_once``
+loop is as fast as any executor's ``spin`` and, unlike ``EventsExecutor.spin()``, always honours
+shutdown.  No background thread (a spin thread plus ``Event.wait`` halved lockstep throughput).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+
+import rclpy
+from rclpy.executors import Executor
+from rclpy.node import Node
+from rclpy.qos import QoSProfile
+
+from wip_msgs_py.conversions import time_msg_to_ns
+from wip_msgs_py.sync import StampBuffer
+from wip_msgs_py.validation import InvalidInputError
+
+
+def spin_until(
+    executor: Executor,
+    done: Callable[[], bool],
+    timeout_s: float | None,
+    poll_s: float = 0.05,
+) -> bool:
+    """Spin ``executor`` one callback at a time until ``done()`` or ``timeout_s`` (wall) passes.
+
+    Returns ``done()``.  ``timeout_s=None`` waits until ``done()`` or rclpy shuts down.
+    """
+    deadline = None if timeout_s is None else time.monotonic() + timeout_s
+    while not done():
+        if not rclpy.ok(context=executor.context):
+            break
+        if deadline is None:
+            executor.spin_once(timeout_sec=poll_s)
+            continue
+        left = deadline - time.monotonic()
+        if left <= 0:
+            break
+        executor.spin_once(timeout_sec=min(poll_s, left))
+    return done()
+
+
+def spin_forever(executor: Executor, poll_s: float = 0.1) -> None:
+    """``spin_once`` until the executor's context shuts down (SIGINT / SIGTERM / try_shutdown)."""
+    while rclpy.ok(context=executor.context):
+        executor.spin_once(timeout_sec=poll_s)
+
+
+def header_stamp_ns(msg: object) -> int:
+    """Integer-ns ``header.stamp`` of a stamped message."""
+    return time_msg_to_ns(msg.header.stamp)  # type: ignore[attr-defined]
+
+
+class StampedInput[T]:
+    """A subscription whose converted messages land in a :class:`StampBuffer` keyed by stamp.
+
+    ``convert`` turns a message into the typed value (raising ``InvalidInputError`` on bad input);
+    rejected messages go to ``on_invalid`` (default: counted only) and are never buffered.
+    """
+
+    def __init__(
+        self,
+        node: Node,
+        msg_type: type,
+        topic: str,
+        qos: QoSProfile,
+        convert: Callable[[object], T],
+        stamp_of: Callable[[object], int] = header_stamp_ns,
+        capacity: int = 64,
+        on_invalid: Callable[[object, InvalidInputError], None] | None = None,
+    ) -> None:
+        """Subscribe ``node`` to ``topic``; see the class docstring for the arguments."""
+        self.buffer: StampBuffer[T] = StampBuffer(capacity)
+        self.rejected_count = 0
+        self._convert = convert
+        self._stamp_of = stamp_of
+        self._on_invalid = on_invalid
+        self.subscription = node.create_subscription(msg_type, topic, self._callback, qos)
+
+    def _callback(self, msg: object) -> None:
+        try:
+            value = self._convert(msg)
+        except InvalidInputError as exc:
+            self.rejected_count += 1
+            if self._on_invalid is not None:
+                self._on_invalid(msg, exc)
+            return
+        self.buffer.push(self._stamp_of(msg), value)
+
+    def wait_for(self, executor: Executor, stamp_ns: int, timeout_s: float | None) -> T | None:
+        """Spin until the input stamped exactly ``stamp_ns`` is buffered; return it or None."""
+        spin_until(executor, lambda: stamp_ns in self.buffer, timeout_s)
+        return self.buffer.get(stamp_ns)
+
+    def wait_at_or_before(
+        self, executor: Executor, stamp_ns: int, timeout_s: float | None
+    ) -> tuple[int, T] | None:
+        """Spin until some input stamped <= ``stamp_ns`` is buffered; return the newest such."""
+        spin_until(
+            executor, lambda: self.buffer.latest_at_or_before(stamp_ns) is not None, timeout_s
+        )
+        return self.buffer.latest_at_or_before(stamp_ns)
