@@ -37,5 +37,5 @@ setup(
     maintainer_email="wip-wbc@example.org",
     description=DESCRIPTION,
     license="BSD-3-Clause",
-    entry_points={"console_scripts": []},
+    entry_points={"console_scripts": ["bag = wip_msgs_py.bag.cli:main"]},
 )
