@@ -1,0 +1,161 @@
+"""The workspace builds with colcon into a ROS 2 install layout, and every executable runs.
+
+One ``colcon build`` of all ament_python packages into a temporary directory (never the source
+tree), then per package: the ament index marker, ``share/<pkg>/package.xml`` (format 3 with
+exec_depends), every console_script of its setup.py installed as ``lib/<pkg>/<exe>`` and
+answering ``--help`` with exit code 0 when run from the install; and wip_msgs_py's config/ is
+installed where :func:`wip_msgs_py.paths.config_dir` finds it.
+"""
+
+from __future__ import annotations
+
+import configparser
+import os
+import re
+import shutil
+import subprocess
+import sys
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGES = sorted(
+    p.name for p in ROOT.iterdir() if (p / "package.xml").is_file() and (p / "setup.py").is_file()
+)
+PY_DIR = f"python{sys.version_info.major}.{sys.version_info.minor}"
+_SCRIPT_RE = re.compile(
+    r"""["']\s*([A-Za-z0-9_.-]+)\s*=\s*([A-Za-z0-9_.]+):([A-Za-z0-9_]+)\s*["']"""
+)
+
+
+def _colcon() -> str:
+    exe = Path(sys.executable).parent / "colcon"
+    if exe.exists():
+        return str(exe)
+    found = shutil.which("colcon")
+    if found is None:
+        pytest.skip("colcon not installed")  # the venv has it (colcon-common-extensions)
+    return found
+
+
+@pytest.fixture(scope="module")
+def install(tmp_path_factory) -> Path:
+    base = tmp_path_factory.mktemp("colcon")
+    env = dict(os.environ)
+    env["PATH"] = f"{Path(sys.executable).parent}{os.pathsep}{env.get('PATH', '')}"
+    cmd = [
+        _colcon(),
+        "--log-base",
+        str(base / "log"),
+        "build",
+        "--base-paths",
+        *(str(ROOT / p) for p in PACKAGES),
+        "--build-base",
+        str(base / "build"),
+        "--install-base",
+        str(base / "install"),
+        "--executor",
+        "sequential",
+    ]
+    proc = subprocess.run(cmd, cwd=base, env=env, capture_output=True, text=True, timeout=240)
+    assert proc.returncode == 0, proc.stdout[-4000:] + proc.stderr[-4000:]
+    return base / "install"
+
+
+def _install_env(install: Path) -> dict[str, str]:
+    env = {k: v for k, v in os.environ.items() if k not in ("WIP_CONFIG_DIR", "PYTHONPATH")}
+    prefixes = [install / p for p in PACKAGES]
+    env["PYTHONPATH"] = os.pathsep.join(str(p / "lib" / PY_DIR / "site-packages") for p in prefixes)
+    env["AMENT_PREFIX_PATH"] = os.pathsep.join(str(p) for p in prefixes)
+    env["PATH"] = os.pathsep.join([*(str(p / "bin") for p in prefixes), env.get("PATH", "")])
+    return env
+
+
+def _setup_py_scripts(pkg: str) -> set[str]:
+    """console_script names written as ``"name = module:function"`` in the package's setup.py."""
+    return {m.group(1) for m in _SCRIPT_RE.finditer((ROOT / pkg / "setup.py").read_text())}
+
+
+def _installed_scripts(install: Path, pkg: str) -> set[str]:
+    """console_scripts recorded by setuptools from setup.py in the installed egg-info."""
+    site = install / pkg / "lib" / PY_DIR / "site-packages"
+    infos = list(site.glob(f"{pkg}-*.egg-info")) + list(site.glob(f"{pkg}-*.dist-info"))
+    assert infos, f"no egg-info for {pkg} in {site}"
+    ep = infos[0] / "entry_points.txt"
+    if not ep.exists():
+        return set()
+    cfg = configparser.ConfigParser()
+    cfg.read(ep)
+    return set(cfg["console_scripts"]) if cfg.has_section("console_scripts") else set()
+
+
+def test_workspace_packages_found():
+    assert "wip_msgs_py" in PACKAGES and "wip_sim_bridge" in PACKAGES
+
+
+@pytest.mark.parametrize("pkg", PACKAGES)
+def test_package_xml_format3_with_exec_depends(pkg):
+    root = ET.parse(ROOT / pkg / "package.xml").getroot()
+    assert root.tag == "package" and root.get("format") == "3"
+    assert root.findtext("name") == pkg
+    assert root.findtext("version") and root.findtext("description") and root.findtext("license")
+    assert root.find("maintainer") is not None
+    exec_deps = [e.text for e in root.findall("exec_depend")] + [
+        e.text for e in root.findall("depend")
+    ]
+    assert exec_deps and all(exec_deps), f"{pkg}: no exec_depend"
+    assert root.findtext("export/build_type") == "ament_python"
+
+
+def test_install_layout_and_executables(install):
+    env = _install_env(install)
+    failures: list[str] = []
+    n_exe = 0
+    for pkg in PACKAGES:
+        prefix = install / pkg
+        assert (prefix / "share/ament_index/resource_index/packages" / pkg).is_file(), pkg
+        assert (prefix / "share" / pkg / "package.xml").is_file(), pkg
+        scripts = _installed_scripts(install, pkg)
+        assert _setup_py_scripts(pkg) <= scripts, f"{pkg}: setup.py entry points not installed"
+        for exe in sorted(scripts):
+            path = prefix / "lib" / pkg / exe
+            if not (path.is_file() and os.access(path, os.X_OK)):
+                failures.append(f"{pkg}/{exe}: {path} missing or not executable")
+                continue
+            n_exe += 1
+            proc = subprocess.run(
+                [str(path), "--help"], env=env, capture_output=True, text=True, timeout=60
+            )
+            if proc.returncode != 0 or "usage" not in proc.stdout.lower():
+                failures.append(
+                    f"{pkg}/{exe} --help: rc={proc.returncode}\n{proc.stdout[-1500:]}"
+                    f"{proc.stderr[-1500:]}"
+                )
+    assert not failures, "\n".join(failures)
+    assert n_exe >= 1  # at least wip_sim_bridge's sim_node
+
+
+def test_installed_packages_import_from_install_and_find_config(install):
+    code = (
+        "import wip_msgs_py, wip_sim_bridge, wip_msgs_py.paths as p\n"
+        "print(wip_msgs_py.__file__)\nprint(wip_sim_bridge.__file__)\nprint(p.config_dir())\n"
+    )
+    proc = subprocess.run(
+        [sys.executable, "-c", code],
+        env=_install_env(install),
+        capture_output=True,
+        text=True,
+        timeout=60,
+        cwd=install,
+    )
+    assert proc.returncode == 0, proc.stderr
+    msgs_file, bridge_file, config = proc.stdout.split()
+    assert Path(msgs_file).is_relative_to(install / "wip_msgs_py")
+    assert Path(bridge_file).is_relative_to(install / "wip_sim_bridge")
+    expected = install / "wip_msgs_py" / "share" / "wip_msgs_py" / "config"
+    assert Path(config) == expected
+    for src in (ROOT / "config").rglob("*"):
+        if src.is_file() and "__pycache__" not in src.parts:
+            assert (expected / src.relative_to(ROOT / "config")).is_file(), src

@@ -1,0 +1,361 @@
+"""sim_node over loopback DDS with a stand-in simulator: lockstep, bad input, latching, faults.
+
+The stand-in implements the ``wip_sim_bridge.simulator.Simulator`` API with a trivial double
+integrator, so these tests pin the node's stepping and fault logic, independent of MuJoCo.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import Imu, JointState
+from std_msgs.msg import String
+from wip_msgs_py.diagnostics import DiagLevel, status_level, status_values
+from wip_msgs_py.qos import latched_qos, state_qos
+from wip_msgs_py.sync_ros import spin_until
+from wip_sim_bridge.sim_node import SimNode
+
+from wip_msgs_py import conversions as cv
+from wip_msgs_py import names
+
+pytestmark = pytest.mark.dds
+
+JOINTS = ("JLWheel", "JRWheel", "JWaist")
+PERIOD_NS = 10_000_000  # control_period 0.01 s
+SUBSTEPS = 10  # physics_dt 0.001 s
+
+
+class FakeSimulator:
+    """Double integrator per joint behind the Simulator API."""
+
+    actuated_joint_names = JOINTS
+    effort_limits = np.array([10.0, 10.0, 5.0])
+    urdf_text = '<robot name="fake"><link name="base_link"/></robot>'
+
+    def __init__(self, physics_dt: float = 0.001) -> None:
+        self.physics_dt = physics_dt
+        self._steps = 0
+        self.q = np.zeros(3)
+        self.v = np.zeros(3)
+        self.effort = np.zeros(3)
+        self.applied: list[np.ndarray] = []
+        self.step_calls: list[int] = []
+        self.clamp_count = 0
+        self.pitch = 0.0
+        self.nan_state = False
+        self.pushes: list[tuple] = []
+
+    @property
+    def time_s(self) -> float:
+        return self._steps * self.physics_dt
+
+    def apply_effort(self, effort: np.ndarray) -> int:
+        effort = np.asarray(effort, dtype=float)
+        if effort.shape != (3,) or not np.all(np.isfinite(effort)):
+            raise ValueError("bad effort")
+        clipped = np.clip(effort, -self.effort_limits, self.effort_limits)
+        n = int(np.count_nonzero(clipped != effort))
+        self.clamp_count += n
+        self.effort = clipped
+        self.applied.append(clipped.copy())
+        return n
+
+    def step(self, n_steps: int = 1) -> None:
+        self.step_calls.append(n_steps)
+        for _ in range(n_steps):
+            self.v = self.v + self.effort * self.physics_dt
+            self.q = self.q + self.v * self.physics_dt
+            self._steps += 1
+
+    def read_sensors(self) -> SimpleNamespace:
+        q = self.q.copy()
+        if self.nan_state:
+            q[0] = math.nan
+        return SimpleNamespace(
+            time_s=self.time_s,
+            joint_names=JOINTS,
+            joint_positions=q,
+            joint_velocities=self.v.copy(),
+            joint_efforts=self.effort.copy(),
+            imu_orientation_wxyz=np.array([1.0, 0.0, 0.0, 0.0]),
+            imu_angular_velocity=np.zeros(3),
+            imu_linear_acceleration=np.array([0.0, 0.0, 9.81]),
+            odom_position=np.array([self.q[0], 0.0, 0.27]),
+            odom_orientation_wxyz=np.array([1.0, 0.0, 0.0, 0.0]),
+            odom_linear_velocity=np.zeros(3),
+            odom_angular_velocity=np.zeros(3),
+        )
+
+    def apply_external_force(self, body: str, force_in_world, duration_s: float) -> None:
+        self.pushes.append((self._steps, body, list(force_in_world), duration_s))
+
+    def base_pitch(self) -> float:
+        return self.pitch
+
+    def fallen(self, pitch_limit_rad: float) -> bool:
+        return abs(self.pitch) > pitch_limit_rad
+
+
+class Harness:
+    """A sim node and a test node on one executor, in a private rclpy context."""
+
+    def __init__(self, **params: object) -> None:
+        self.ctx = rclpy.Context()
+        rclpy.init(context=self.ctx)
+        self.fake = FakeSimulator()
+        overrides = [Parameter(k, value=v) for k, v in {"republish_period": 0.1, **params}.items()]
+        self.sim = SimNode(self.fake, context=self.ctx, parameter_overrides=overrides)
+        self.node = rclpy.create_node("sim_test_peer", context=self.ctx)
+        self.states: list[JointState] = []
+        self.imu: list[Imu] = []
+        self.diags: list[DiagnosticArray] = []
+        self.answer = False
+        self.answer_effort = np.array([1.0, -1.0, 0.5])
+        self.node.create_subscription(JointState, names.JOINT_STATES, self._on_state, state_qos())
+        self.node.create_subscription(Imu, names.IMU, self.imu.append, state_qos())
+        self.node.create_subscription(
+            DiagnosticArray, names.DIAGNOSTICS, self.diags.append, state_qos()
+        )
+        self.cmd_pub = self.node.create_publisher(JointState, names.EFFORT_COMMAND, state_qos())
+        self.ex = SingleThreadedExecutor(context=self.ctx)
+        self.ex.add_node(self.sim)
+        self.ex.add_node(self.node)
+        assert self.spin(lambda: self.cmd_pub.get_subscription_count() > 0 and self.states)
+
+    def _on_state(self, msg: JointState) -> None:
+        self.states.append(msg)
+        if self.answer:
+            self.send(cv.time_msg_to_ns(msg.header.stamp), self.answer_effort)
+
+    def send(self, stamp_ns: int, effort, joint_names=JOINTS) -> None:
+        msg = JointState()
+        msg.header = cv.make_header(stamp_ns)
+        msg.name = list(joint_names)
+        msg.effort = [float(e) for e in effort]
+        self.cmd_pub.publish(msg)
+
+    def spin(self, done, timeout_s: float = 10.0) -> bool:
+        return spin_until(self.ex, done, timeout_s, poll_s=0.01)
+
+    def stamps(self) -> list[int]:
+        return [cv.time_msg_to_ns(m.header.stamp) for m in self.states]
+
+    def latest_status(self, name: str):
+        for arr in reversed(self.diags):
+            for st in arr.status:
+                if st.name == name:
+                    return st
+        return None
+
+    def close(self) -> None:
+        self.ex.shutdown()
+        self.sim.destroy_node()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.ctx)
+
+
+@pytest.fixture
+def harness():
+    made: list[Harness] = []
+
+    def make(**params):
+        h = Harness(**params)
+        made.append(h)
+        return h
+
+    yield make
+    for h in made:
+        h.close()
+
+
+def test_lockstep_one_control_period_per_command(harness):
+    h = harness()
+    assert h.stamps()[0] == 0 and h.sim.step_count == 0
+    h.answer = True
+    h.send(0, h.answer_effort)
+    assert h.spin(lambda: h.sim.step_count >= 30)
+    h.answer = False
+    assert h.spin(lambda: max(h.stamps()) >= h.sim.sim_time_ns, 5.0)
+    n = h.sim.step_count
+    time.sleep(0.05)
+    h.spin(lambda: False, 0.3)  # no command answers the last state: nothing moves
+    assert h.sim.step_count == n
+    distinct = sorted(set(h.stamps()))
+    assert distinct == [k * PERIOD_NS for k in range(n + 1)]
+    assert h.fake.step_calls == [SUBSTEPS] * n
+    assert len(h.fake.applied) == n
+    assert h.fake.time_s == pytest.approx(n * 0.01, abs=1e-12)
+    assert h.sim.sim_time_ns == n * PERIOD_NS
+    # every output of one step carries the same sim time
+    imu_stamps = {cv.time_msg_to_ns(m.header.stamp) for m in h.imu}
+    assert imu_stamps == set(distinct)
+    assert all(m.header.frame_id == names.BASE_LINK_FRAME for m in h.imu)
+    # a command for a past stamp is stale: ignored, counted
+    h.send(0, h.answer_effort)
+    assert h.spin(lambda: h.sim.stale_count == 1, 5.0)
+    assert h.sim.step_count == n
+
+
+def test_lockstep_republishes_initial_state_until_first_command(harness):
+    h = harness()
+    assert h.spin(lambda: len(h.states) >= 3, 5.0)
+    assert set(h.stamps()) == {0} and h.sim.step_count == 0
+    h.send(0, [0.0, 0.0, 0.0])
+    assert h.spin(lambda: h.sim.step_count == 1, 5.0)
+    n_states = len(h.states)
+    h.spin(lambda: False, 0.35)  # after the first command: no more re-publishing
+    assert h.stamps().count(PERIOD_NS) == 1  # published once, not re-published
+    assert len(h.states) <= n_states + 1
+    assert h.sim.step_count == 1
+
+
+@pytest.mark.parametrize(
+    "joint_names, effort, error",
+    [
+        (JOINTS, [1.0, math.nan, 0.0], "NonFiniteValueError"),
+        (JOINTS, [1.0, math.inf, 0.0], "NonFiniteValueError"),
+        ((*JOINTS[:2], "JNoSuch"), [1.0, 1.0, 1.0], "UnknownJointError"),
+        (JOINTS[:2], [1.0, 1.0], "MissingJointError"),
+        (JOINTS, [1.0, 1.0], "LengthMismatchError"),
+        ((JOINTS[0], JOINTS[0], JOINTS[1]), [1.0, 1.0, 1.0], "DuplicateJointError"),
+    ],
+)
+def test_bad_command_rejected_counted_not_applied(harness, joint_names, effort, error):
+    h = harness()
+    h.send(0, effort, joint_names)
+    h.send(0, effort, joint_names)
+    assert h.spin(lambda: h.sim.rejected_count == 2, 5.0)
+    assert h.fake.applied == [] and h.sim.step_count == 0
+
+    def reported():
+        st = h.latest_status(names.DIAG_SIM_EFFORT_INPUT)
+        return st is not None and status_values(st)["rejected_count"] == "2"
+
+    assert h.spin(reported, 5.0)  # the re-publish timer carries the count while waiting
+    st = h.latest_status(names.DIAG_SIM_EFFORT_INPUT)
+    assert error in status_values(st)["last_error"]
+    # the node keeps going: a good command for the same stamp steps it
+    h.send(0, [0.0, 0.0, 0.0])
+    assert h.spin(lambda: h.sim.step_count == 1, 5.0)
+    assert len(h.fake.applied) == 1
+
+
+def test_clamp_and_fall_reported(harness):
+    h = harness(diagnostics_period=0.01, fall_pitch_limit=0.5)
+    h.send(0, [100.0, 0.0, 0.0])
+    assert h.spin(lambda: h.sim.step_count == 1, 5.0)
+    np.testing.assert_array_equal(h.fake.applied[0], [10.0, 0.0, 0.0])
+
+    def clamp_warned():
+        st = h.latest_status(names.DIAG_SIM_EFFORT_CLAMP)
+        return st is not None and status_level(st) == DiagLevel.WARN
+
+    assert h.spin(clamp_warned, 5.0)
+    assert status_values(h.latest_status(names.DIAG_SIM_EFFORT_CLAMP))["clamp_count"] == "1"
+    fall = h.latest_status(names.DIAG_SIM_FALL)
+    assert fall is not None and status_level(fall) == DiagLevel.OK
+    h.fake.pitch = 0.7
+    h.send(PERIOD_NS, [0.0, 0.0, 0.0])
+
+    def fell():
+        st = h.latest_status(names.DIAG_SIM_FALL)
+        return st is not None and status_level(st) == DiagLevel.ERROR
+
+    assert h.spin(fell, 5.0)
+    assert status_values(h.latest_status(names.DIAG_SIM_FALL))["base_pitch_rad"] == "0.7"
+    h.send(2 * PERIOD_NS, [0.0, 0.0, 0.0])  # still running after the fall
+    assert h.spin(lambda: h.sim.step_count == 3, 5.0)
+
+
+def test_non_finite_sim_state_is_never_published(harness):
+    h = harness()
+    h.fake.nan_state = True
+    n = len(h.states)
+    h.send(0, [0.0, 0.0, 0.0])
+    assert h.spin(lambda: h.sim.step_count == 1, 5.0)
+
+    def stepping_error():
+        st = h.latest_status(names.DIAG_SIM_STEPPING)
+        return st is not None and status_level(st) == DiagLevel.ERROR
+
+    assert h.spin(stepping_error, 5.0)
+    assert all(math.isfinite(p) for m in h.states[n:] for p in m.position)
+    assert PERIOD_NS not in h.stamps()
+
+
+def test_robot_description_latched(harness):
+    h = harness()
+    got: list[String] = []
+    late = rclpy.create_node("late_joiner", context=h.ctx)
+    late.create_subscription(String, names.ROBOT_DESCRIPTION, got.append, latched_qos())
+    h.ex.add_node(late)
+    try:
+        assert h.spin(lambda: bool(got), 5.0)
+        assert got[0].data == FakeSimulator.urdf_text and len(got) == 1
+    finally:
+        h.ex.remove_node(late)
+        late.destroy_node()
+
+
+def test_realtime_mode_paced_and_watchdog(harness):
+    h = harness(mode="realtime", command_timeout=0.03, command_hold=0.05)
+    assert h.spin(lambda: len(h.states) >= 2, 5.0)
+    assert h.sim.step_count == 0  # waits at t = 0 for the first command (re-publishing)
+    t0 = time.monotonic()
+    h.send(0, [1.0, 2.0, 3.0])
+    assert h.spin(lambda: h.sim.step_count >= 5, 5.0)
+    assert time.monotonic() - t0 >= 0.035  # paced by the wall clock (10 ms), not free-running
+    assert np.all(h.fake.applied[0] == [1.0, 2.0, 3.0])
+    # no further commands: held while younger than command_timeout + command_hold, then zero
+    assert h.spin(lambda: h.sim.watchdog_zero_trips > 0, 5.0)
+    assert h.sim.watchdog_trips == 1
+    applied = np.array(h.fake.applied)
+    held = int(np.sum(np.all(applied == [1.0, 2.0, 3.0], axis=1)))
+    assert held == 4 + 5  # ages 0 .. 0.03 s fresh (4 periods), 0.04 .. 0.08 s held (5)
+    assert np.all(applied[held:] == 0.0)
+    stamps = h.stamps()  # one state per control period, none skipped or repeated
+    assert np.all(np.diff(sorted(set(stamps))) == PERIOD_NS)
+
+
+def test_scheduled_push_applied_at_its_control_step(harness):
+    h = harness(
+        push_start_times=[0.025, 0.0],
+        push_forces=[10.0, 0.0, 0.0, 0.0, -5.0, 0.0],
+        push_durations=[0.1, 0.02],
+    )
+    h.answer = True
+    h.send(0, h.answer_effort)
+    assert h.spin(lambda: h.sim.step_count >= 5)
+    h.answer = False
+    # physics step index when applied: 0 (t = 0) and 30 (first control step at or after 25 ms)
+    assert h.fake.pushes == [
+        (0, "base_link", [0.0, -5.0, 0.0], 0.02),
+        (30, "base_link", [10.0, 0.0, 0.0], 0.1),
+    ]
+
+
+def test_bad_parameters_rejected():
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    try:
+        for params in (
+            {"mode": "fast"},
+            {"control_period": 0.0125},
+            {"push_start_times": [1.0], "push_forces": [1.0, 2.0], "push_durations": [0.1]},
+        ):
+            with pytest.raises(ValueError):
+                SimNode(
+                    FakeSimulator(),
+                    context=ctx,
+                    parameter_overrides=[Parameter(k, value=v) for k, v in params.items()],
+                )
+    finally:
+        rclpy.try_shutdown(context=ctx)

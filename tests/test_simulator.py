@@ -1,0 +1,223 @@
+"""Simulator core: determinism, effort clamping, sensors against ground truth, scenario objects."""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import pytest
+from wip_msgs_py.state import FullState
+from wip_sim_bridge.scene import WHEEL_JOINTS, build_model
+from wip_sim_bridge.simulator import SimOptions, Simulator
+from wip_wbc.model import FullBodyModel
+
+ROBOTS = ("krang", "krang_planar")
+
+
+@pytest.fixture(scope="module", params=ROBOTS)
+def sim(request):
+    return Simulator(SimOptions(robot=request.param))
+
+
+def _run(sim: Simulator, n_periods: int = 40) -> bytes:
+    sim.reset()
+    rng = np.random.default_rng(11)
+    sim.apply_external_force("base_link", np.array([30.0, 5.0, 0.0]), 0.05)
+    for _ in range(n_periods):
+        sim.apply_effort(rng.uniform(-0.2, 0.2, sim.effort_limits.shape) * sim.effort_limits)
+        sim.step(5)
+    r = sim.read_sensors()
+    return b"".join(
+        a.tobytes()
+        for a in (sim.data.qpos, sim.data.qvel, r.imu_linear_acceleration, r.imu_angular_velocity)
+    )
+
+
+def test_bit_for_bit_deterministic(sim):
+    first = _run(sim)
+    again = _run(sim)  # after reset, same object
+    other = _run(Simulator(sim.options))  # fresh object
+    assert first == again == other
+
+
+def test_names_limits_match_model(sim):
+    model = FullBodyModel.load(sim.options.robot)
+    assert sim.actuated_joint_names == model.actuated_joint_names
+    assert (
+        sim.actuated_joint_names[: len(WHEEL_JOINTS[sim.options.robot])]
+        == (WHEEL_JOINTS[sim.options.robot])
+    )
+    np.testing.assert_array_equal(sim.effort_limits, model.effort_limits)
+    assert sim.read_sensors().joint_names == sim.actuated_joint_names
+    assert "<robot" in sim.urdf_text
+
+
+def test_effort_clamping_is_counted(sim):
+    sim.reset()
+    limits = sim.effort_limits
+    effort = np.zeros_like(limits)
+    effort[0] = 2.0 * limits[0]
+    effort[-1] = -3.0 * limits[-1]
+    effort[1] = limits[1]  # exactly at the limit: not clamped
+    assert sim.apply_effort(effort) == 2
+    assert sim.apply_effort(effort) == 2
+    assert sim.clamp_count == 4
+    applied = sim.read_sensors().joint_efforts
+    assert applied[0] == limits[0] and applied[-1] == -limits[-1] and applied[1] == limits[1]
+    np.testing.assert_array_equal(sim.data.ctrl, applied)
+    assert sim.apply_effort(np.zeros_like(limits)) == 0 and sim.clamp_count == 4
+    with pytest.raises(ValueError):
+        sim.apply_effort(np.zeros(limits.shape[0] + 1))
+    bad = np.zeros_like(limits)
+    bad[2] = np.nan
+    with pytest.raises(ValueError):
+        sim.apply_effort(bad)
+    assert sim.clamp_count == 4
+    sim.reset()
+    assert sim.clamp_count == 0 and sim.time_s == 0.0
+    assert not sim.read_sensors().joint_efforts.any()
+
+
+def test_default_pose_is_balanced(sim):
+    sim.reset()
+    model = FullBodyModel.load(sim.options.robot)
+    theta = model.compute(model.create_data(), sim.full_state()).theta
+    assert abs(theta) < 1e-9
+    assert sim.full_state().x == 0.0 and not sim.fallen(1.0)
+
+
+def test_imu_and_odometry_agree_with_ground_truth(sim):
+    sim.reset()
+    sim.apply_effort(0.1 * sim.effort_limits)
+    sim.step(20)
+    before = sim.read_sensors()
+    rot = sim.data.xmat[sim.model.body("base_link").id].reshape(3, 3).copy()
+    v_before = rot @ before.odom_linear_velocity
+    sim.step(1)
+    after = sim.read_sensors()
+    v_after = sim.data.xmat[sim.model.body("base_link").id].reshape(3, 3) @ (
+        after.odom_linear_velocity
+    )
+    assert after.time_s == pytest.approx(before.time_s + sim.options.physics_dt)
+    np.testing.assert_allclose(after.imu_orientation_wxyz, after.odom_orientation_wxyz, atol=1e-12)
+    np.testing.assert_allclose(after.imu_angular_velocity, after.odom_angular_velocity, atol=1e-12)
+    # specific force: base-origin acceleration minus gravity, in the base frame (1-step FD)
+    accel_world = (v_after - v_before) / sim.options.physics_dt
+    expected = rot.T @ (accel_world - sim.model.opt.gravity)
+    np.testing.assert_allclose(before.imu_linear_acceleration, expected, atol=0.05 * 9.81)
+    # odometry: base_link origin at axle height (minus the static wheel sink)
+    assert after.odom_position[2] == pytest.approx(sim.wheel_radius, abs=1e-4)
+    state = sim.full_state()
+    assert state.q[0] == pytest.approx(sim.base_pitch())
+    np.testing.assert_allclose(
+        state.q[1:], after.joint_positions[len(WHEEL_JOINTS[sim.options.robot]) :]
+    )
+
+
+def test_full_state_round_trip(sim):
+    model = FullBodyModel.load(sim.options.robot)
+    rng = np.random.default_rng(5)
+    q = np.concatenate(([0.1], 0.2 * rng.standard_normal(model.n - 1)))
+    nu = rng.uniform(-0.5, 0.5, model.nv)
+    planar = model.planar
+    state = FullState(
+        x=1.5,
+        psi=0.0 if planar else 0.8,
+        x0=1.5,
+        y0=0.0 if planar else -0.4,
+        q=q,
+        nu=nu,
+        planar=planar,
+    )
+    sim.set_full_state(state)
+    back = sim.full_state()
+    assert back.x == pytest.approx(state.x, abs=1e-12)
+    assert back.psi == pytest.approx(state.psi, abs=1e-12)
+    np.testing.assert_allclose([back.x0, back.y0], [state.x0, state.y0], atol=1e-12)
+    np.testing.assert_allclose(back.q, state.q, atol=1e-12)
+    np.testing.assert_allclose(back.nu, state.nu, atol=1e-12)
+
+
+def test_push_lasts_its_duration(sim):
+    sim.reset()
+    base = sim.model.body("base_link").id
+    sim.apply_external_force("base_link", np.array([100.0, 0.0, 0.0]), 0.01)
+    sim.step(3)
+    assert sim.data.xfrc_applied[base, 0] == 100.0
+    sim.step(7)  # 10 steps = 0.01 s: the push is over
+    assert not sim.data.xfrc_applied.any()
+    sim.reset()
+    sim.apply_external_force("base_link", np.array([100.0, 0.0, 0.0]), 0.01)
+    sim.step(25)  # one call spanning the push's end
+    assert not sim.data.xfrc_applied.any() and sim.time_s == pytest.approx(0.025)
+    with pytest.raises(ValueError):
+        sim.apply_external_force("base_link", np.array([np.inf, 0, 0]), 0.1)
+
+
+def test_fallen_detects_large_pitch(sim):
+    model = FullBodyModel.load(sim.options.robot)
+    sim.reset()
+    state = sim.full_state()
+    q = state.q.copy()
+    q[0] = 1.2
+    sim.set_full_state(
+        FullState(x=0, psi=0, x0=0, y0=0, q=q, nu=np.zeros(model.nv), planar=model.planar)
+    )
+    assert sim.base_pitch() == pytest.approx(1.2)
+    assert sim.fallen(1.0) and not sim.fallen(1.3)
+
+
+def test_tray_level_and_cup_rests_on_it():
+    sim = Simulator(SimOptions(robot="krang", cup=True))
+    m, d = sim.model, sim.data
+    tray_z_axis = d.xmat[m.body("tray").id].reshape(3, 3)[:, 2]
+    np.testing.assert_allclose(tray_z_axis, [0.0, 0.0, 1.0], atol=1e-9)
+    tray_geom, cup_geom = m.geom("tray").id, m.geom("cup").id
+    pairs = {tuple(sorted(c.geom)) for c in d.contact[: d.ncon]}
+    assert tuple(sorted((tray_geom, cup_geom))) in pairs
+    cup_height = d.xpos[m.body("cup").id][2] - d.site_xpos[m.site("tray_top").id][2]
+    assert cup_height == pytest.approx(m.geom_size[cup_geom, 1], abs=2e-3)
+
+
+def test_scene_contents():
+    model = build_model("krang", physics_dt=0.002)
+    assert model.opt.timestep == 0.002
+    assert model.joint("root").type == mujoco.mjtJoint.mjJNT_FREE
+    assert model.nu == 18 and model.actuator("JWaist").ctrlrange[1] == 600.0
+    for name in ("imu_quat", "imu_gyro", "imu_accel"):
+        assert model.sensor(name).dim[0] in (3, 4)
+    assert not model.dof_damping.any() and not model.dof_frictionloss.any()
+    planar = build_model("krang_planar")
+    assert [planar.joint(i).name for i in range(3)] == ["root_x", "root_z", "root_pitch"]
+    with pytest.raises(ValueError):
+        build_model("nao")
+
+
+def test_wheels_roll_without_slip(sim):
+    """Driven and turning for 0.1 s: wheel odometry matches the base motion (no slip)."""
+    sim.reset()
+    n_wheels = len(WHEEL_JOINTS[sim.options.robot])
+    effort = np.zeros_like(sim.effort_limits)
+    effort[:n_wheels] = -0.3 * sim.effort_limits[:n_wheels]
+    effort[n_wheels - 1] *= 0.5  # 3-D: turn as well
+    sim.apply_effort(effort)
+    R, track = sim.wheel_radius, FullBodyModel.load(sim.options.robot).axle_track
+    worst = 0.0
+    for _ in range(100):
+        sim.step()
+        state, wheels = sim.full_state(), sim.read_sensors().joint_velocities[:n_wheels]
+        worst = max(worst, abs(R * (wheels.mean() + state.q_dot[0]) - state.x_dot))
+        if n_wheels == 2:
+            worst = max(worst, abs(R * (wheels[1] - wheels[0]) / track - state.psi_dot) * track / 2)
+    assert state.x_dot < -0.1  # it really moves
+    assert worst < 1e-4  # [m/s]
+
+
+def test_sensors_fresh_after_reset_and_steps(sim):
+    sim.reset()
+    at_rest = sim.read_sensors()
+    np.testing.assert_allclose(at_rest.imu_orientation_wxyz, at_rest.odom_orientation_wxyz)
+    assert np.linalg.norm(at_rest.imu_linear_acceleration) > 1.0  # gravity is sensed
+    sim.step(3)
+    np.testing.assert_allclose(
+        sim.read_sensors().imu_orientation_wxyz, sim.read_sensors().odom_orientation_wxyz
+    )

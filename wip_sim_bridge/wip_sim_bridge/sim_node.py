@@ -1,0 +1,642 @@
+"""ROS 2 node around the MuJoCo simulator: sensors out, effort commands in, sim time as the clock.
+
+Publishes ``/clock``, ``/joint_states``, ``/imu/data`` (``base_link``), ``/odom`` (``odom`` ->
+``base_link``), latched ``/robot_description`` and ``/diagnostics``; subscribes
+``/wbc/effort_command`` (JointState: names + effort, stamped with the state it answers).
+
+Stepping modes (parameter ``mode``):
+
+- ``lockstep``: the state at sim time ``t`` is published, then nothing moves until the effort
+  command stamped ``t`` arrives; it is applied and the physics steps one control period
+  (``control_period / physics_dt`` substeps), then the state at ``t + control_period`` is
+  published.  Until the first command arrives the initial state is re-published every
+  ``republish_period`` wall seconds, so nodes may start in any order.
+- ``realtime``: like lockstep, the initial state is re-published until the first command
+  arrives; from then on a wall-clock timer steps one control period every ``control_period``
+  seconds and applies the newest valid command.  Watchdog: when the newest command is older than
+  ``command_timeout`` (sim seconds between its stamp and the current state), the last command is
+  held (WARN) for at most ``command_hold`` more sim seconds; after that zero effort is applied and
+  the watchdog reports ERROR, until a fresh command arrives (OK again).
+
+Both modes report the achieved real-time factor (sim seconds per wall second, over the last
+``rtf_window`` wall seconds and since the first command) on ``/diagnostics``; in realtime mode
+the stepping status turns WARN when it falls below ``min_real_time_factor``.
+
+Bad commands (NaN/Inf, unknown or missing joints, mismatched lengths) are rejected with one log
+line per burst, counted on ``/diagnostics`` and never applied.  Efforts beyond the description's
+limits are clamped by the simulator and reported.  Every output carries the sim time in integer
+nanoseconds (``step_count * control_period``), so lockstep runs are reproducible bit for bit.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from collections import deque
+from collections.abc import Mapping
+from typing import TYPE_CHECKING
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticStatus
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.clock import Clock
+from rclpy.clock_type import ClockType
+from rclpy.exceptions import ParameterUninitializedException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile
+from rclpy.utilities import remove_ros_args
+from std_msgs.msg import String
+from wip_msgs_py.diagnostics import BurstLimiter, DiagLevel, make_array, make_status
+from wip_msgs_py.qos import topic_specs
+from wip_msgs_py.simtime import NS_PER_S, ns_to_seconds, seconds_to_ns
+from wip_msgs_py.sync import StampBuffer
+from wip_msgs_py.sync_ros import spin_forever
+from wip_msgs_py.validation import FloatArray, InvalidInputError, NamedArrays, validate_command
+from wip_msgs_py.values import ImuReading, OdometryState
+
+from wip_msgs_py import conversions as cv
+from wip_msgs_py import names
+
+if TYPE_CHECKING:
+    from wip_sim_bridge.simulator import Simulator
+
+MODES = ("lockstep", "realtime")
+WATCHDOG_OK, WATCHDOG_HOLD, WATCHDOG_ZERO = "ok", "hold", "zero"
+
+# name -> (default, description); the same defaults as config/sim.yaml.
+PARAMETERS: dict[str, tuple[object, str]] = {
+    "robot": ("krang", "robot: krang or krang_planar (config/robots/<robot>.urdf)"),
+    "mode": ("lockstep", "stepping mode: lockstep or realtime"),
+    "physics_dt": (0.001, "MuJoCo time step [s]"),
+    "control_period": (0.01, "sim time advanced per effort command [s]; multiple of physics_dt"),
+    "fall_pitch_limit": (1.0, "|base pitch| beyond which the robot counts as fallen [rad]"),
+    "command_timeout": (
+        0.05,
+        "realtime: command age (sim s, state time - command stamp) beyond which the last command "
+        "is only held; lockstep: wall seconds waiting for a command before the stepping status "
+        "turns WARN",
+    ),
+    "command_hold": (
+        0.1,
+        "realtime: sim seconds a stale command is held (WARN) before zero effort and ERROR",
+    ),
+    "rtf_window": (1.0, "wall seconds over which the reported real-time factor is measured"),
+    "min_real_time_factor": (
+        0.9,
+        "realtime: achieved real-time factor below which the stepping status turns WARN",
+    ),
+    "republish_period": (0.5, "lockstep: wall period re-publishing the initial state [s]"),
+    "diagnostics_period": (0.1, "sim-time period of /diagnostics [s]"),
+    "log_quiet_period": (1.0, "wall seconds without events that end a burst of log lines [s]"),
+    "tray": (False, "add the tray to the left hand"),
+    "cup": (False, "add a cup on the tray"),
+    "initial_base_pitch": (math.nan, "initial base pitch [rad]; NaN = the simulator's default"),
+    "push_body": ("base_link", "body that the scheduled pushes act on (at its COM)"),
+    "push_start_times": (
+        Parameter.Type.DOUBLE_ARRAY,
+        "sim times of scheduled pushes [s]; each starts at the first control step at or after it",
+    ),
+    "push_forces": (
+        Parameter.Type.DOUBLE_ARRAY,
+        "push forces in odom (world), 3 values (x, y, z) per push [N]",
+    ),
+    "push_durations": (Parameter.Type.DOUBLE_ARRAY, "push durations, one per push [s]"),
+    "initial_joint_names": (
+        Parameter.Type.STRING_ARRAY,
+        "body joints given initial positions (unset: the simulator's default pose)",
+    ),
+    "initial_joint_positions": (
+        Parameter.Type.DOUBLE_ARRAY,
+        "initial positions of initial_joint_names, same order [rad or m]",
+    ),
+}
+
+
+def _substeps(control_period_s: float, physics_dt_s: float) -> int:
+    """Number of physics steps per control period; ValueError unless an integer multiple."""
+    if not (physics_dt_s > 0 and control_period_s > 0):
+        raise ValueError("physics_dt and control_period must be > 0")
+    n = round(control_period_s / physics_dt_s)
+    if n < 1 or abs(n * physics_dt_s - control_period_s) > 1e-9:
+        raise ValueError(
+            f"control_period {control_period_s} is not a multiple of physics_dt {physics_dt_s}"
+        )
+    return n
+
+
+def _parse_pushes(
+    start_times_s: list[float], forces_n: list[float], durations_s: list[float]
+) -> list[tuple[int, FloatArray, float]]:
+    """Scheduled pushes as ``(start [ns], force in odom [N], duration [s])``, by start time."""
+    n = len(start_times_s)
+    if len(forces_n) != 3 * n or len(durations_s) != n:
+        raise ValueError(
+            "push_start_times, push_forces (3 per push) and push_durations disagree: "
+            f"{n}, {len(forces_n)}, {len(durations_s)}"
+        )
+    forces = np.asarray(forces_n, dtype=float).reshape(n, 3)
+    pushes = []
+    for t_s, f, d_s in zip(start_times_s, forces, durations_s, strict=True):
+        if not (np.all(np.isfinite(f)) and math.isfinite(t_s) and d_s >= 0 and t_s >= 0):
+            raise ValueError(f"bad push: start {t_s} s, force {f.tolist()} N, duration {d_s} s")
+        pushes.append((seconds_to_ns(t_s), f, float(d_s)))
+    return sorted(pushes, key=lambda push: push[0])
+
+
+class SimNode(Node):
+    """The simulation node; see the module docstring."""
+
+    def __init__(
+        self,
+        simulator: Simulator | None = None,
+        topic_qos: Mapping[str, QoSProfile] | None = None,
+        node_name: str = names.SIM_NODE,
+        **node_kwargs: object,
+    ) -> None:
+        """Declare parameters, build (or adopt) the simulator, create endpoints, publish t=0.
+
+        Args:
+            simulator: an already built simulator (tests); by default one is built from the
+                parameters.
+            topic_qos: ``{topic: QoSProfile}`` overriding :func:`wip_msgs_py.qos.topic_specs`.
+            node_name: ROS node name.
+            node_kwargs: passed to :class:`rclpy.node.Node` (``context``, ``parameter_overrides``).
+        """
+        super().__init__(node_name, **node_kwargs)
+        for pname, (default, description) in PARAMETERS.items():
+            self.declare_parameter(pname, default, ParameterDescriptor(description=description))
+        p = {pname: self._parameter_value(pname) for pname in PARAMETERS}
+        if p["mode"] not in MODES:
+            raise ValueError(f"mode must be one of {MODES}, got {p['mode']!r}")
+        self._mode: str = p["mode"]
+        self._substeps = _substeps(p["control_period"], p["physics_dt"])
+        self._period_ns = seconds_to_ns(p["control_period"])
+        self._pitch_limit_rad = float(p["fall_pitch_limit"])
+        self._command_timeout_s = float(p["command_timeout"])
+        self._command_hold_s = float(p["command_hold"])
+        if not (self._command_timeout_s > 0 and self._command_hold_s >= 0):
+            raise ValueError("command_timeout must be > 0 and command_hold >= 0")
+        self._rtf_window_ns = max(1, seconds_to_ns(float(p["rtf_window"])))
+        self._min_rtf = float(p["min_real_time_factor"])
+        self._diag_period_ns = max(1, seconds_to_ns(p["diagnostics_period"]))
+
+        if simulator is None:
+            from wip_sim_bridge.simulator import SimOptions, Simulator  # MuJoCo: import late
+
+            joint_names = list(p["initial_joint_names"] or [])
+            joint_pos = list(p["initial_joint_positions"] or [])
+            if len(joint_pos) != len(joint_names):
+                raise ValueError("initial_joint_names and initial_joint_positions differ in length")
+            pitch = float(p["initial_base_pitch"])
+            simulator = Simulator(
+                SimOptions(
+                    robot=p["robot"],
+                    physics_dt=float(p["physics_dt"]),
+                    tray=bool(p["tray"]),
+                    cup=bool(p["cup"]),
+                    initial_body_joints=dict(zip(joint_names, joint_pos, strict=True)) or None,
+                    initial_base_pitch=None if math.isnan(pitch) else pitch,
+                )
+            )
+        self._sim = simulator
+        self._push_body = str(p["push_body"])
+        self._pushes = _parse_pushes(
+            p["push_start_times"] or [], p["push_forces"] or [], p["push_durations"] or []
+        )
+        self._actuated: tuple[str, ...] = tuple(simulator.actuated_joint_names)
+
+        qos = {t: s.qos for t, s in topic_specs().items()}
+        qos.update(topic_qos or {})
+        self._pub_clock = self.create_publisher(_msg(names.CLOCK), names.CLOCK, qos[names.CLOCK])
+        self._pub_joints = self.create_publisher(
+            _msg(names.JOINT_STATES), names.JOINT_STATES, qos[names.JOINT_STATES]
+        )
+        self._pub_imu = self.create_publisher(_msg(names.IMU), names.IMU, qos[names.IMU])
+        self._pub_odom = self.create_publisher(_msg(names.ODOM), names.ODOM, qos[names.ODOM])
+        self._pub_diag = self.create_publisher(
+            _msg(names.DIAGNOSTICS), names.DIAGNOSTICS, qos[names.DIAGNOSTICS]
+        )
+        self._pub_description = self.create_publisher(
+            String, names.ROBOT_DESCRIPTION, qos[names.ROBOT_DESCRIPTION]
+        )
+        self.create_subscription(
+            _msg(names.EFFORT_COMMAND),
+            names.EFFORT_COMMAND,
+            self._on_effort_command,
+            qos[names.EFFORT_COMMAND],
+        )
+
+        # stepping state
+        self._step_count = 0
+        self._t_ns = 0
+        self._first_command_received = False
+        self._future = StampBuffer[FloatArray](capacity=16)
+        self._latest_cmd: tuple[int, FloatArray] | None = None  # realtime: (stamp, effort)
+        self._watchdog_state = WATCHDOG_OK  # realtime: OK, HOLD (WARN) or ZERO (ERROR)
+        self._rtf_samples: deque[tuple[int, int]] = deque()  # (wall ns, sim ns) in the window
+        self._rtf_first: tuple[int, int] | None = None  # (wall ns, sim ns) at the first command
+        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._last_advance_wall_ns = self._steady.now().nanoseconds
+        self._next_diag_ns = 0
+        # counters and fault state
+        self.rejected_count = 0
+        self.stale_count = 0
+        self.clamped_commands = 0
+        self.watchdog_trips = 0  # transitions into HOLD
+        self.watchdog_zero_trips = 0  # transitions into ZERO
+        self.watchdog_zero_steps = 0  # control periods stepped with zero effort by the watchdog
+        self._rejected_since_diag = 0
+        self._last_error = ""
+        self._last_clamped_now = 0
+        self._fallen = False
+        self._failed = ""
+        self._reject_log = BurstLimiter(p["log_quiet_period"], self._wall_s)
+        self._clamp_log = BurstLimiter(p["log_quiet_period"], self._wall_s)
+
+        self._pub_description.publish(String(data=simulator.urdf_text))
+        self._publish_state()
+        self._publish_diagnostics()
+        self._timer = self.create_timer(
+            p["republish_period"], self._on_lockstep_timer, clock=self._steady
+        )
+        if self._mode == "realtime":
+            self._step_timer = self.create_timer(
+                p["control_period"], self._on_realtime_timer, clock=self._steady
+            )
+        self.get_logger().info(
+            f"{p['robot']} in {self._mode} mode: control period {p['control_period']} s = "
+            f"{self._substeps} x {p['physics_dt']} s; {len(self._actuated)} actuated joints"
+        )
+
+    def _parameter_value(self, pname: str) -> object:
+        """The parameter's value; None for a typed array parameter left unset."""
+        try:
+            return self.get_parameter(pname).value
+        except ParameterUninitializedException:
+            return None
+
+    # --- properties for tests and tools ------------------------------------------------------
+
+    @property
+    def sim_time_ns(self) -> int:
+        """Sim time of the last published state [ns]."""
+        return self._t_ns
+
+    @property
+    def step_count(self) -> int:
+        """Control periods stepped so far."""
+        return self._step_count
+
+    @property
+    def simulator(self) -> Simulator:
+        """The wrapped simulator."""
+        return self._sim
+
+    def _wall_s(self) -> float:
+        return self._steady.now().nanoseconds / NS_PER_S
+
+    # --- input ---------------------------------------------------------------------------------
+
+    def _on_effort_command(self, msg: object) -> None:
+        try:
+            named = cv.joint_state_to_named(msg)  # type: ignore[arg-type]
+            effort = validate_command(named, self._actuated, "effort")
+        except InvalidInputError as exc:
+            self._reject(exc)
+            return
+        stamp_ns = named.stamp_ns
+        if not self._first_command_received:
+            self._first_command_received = True
+            self._rtf_first = (self._steady.now().nanoseconds, self._t_ns)
+            self._rtf_samples.append(self._rtf_first)
+        if self._mode == "realtime":
+            if self._latest_cmd is None or stamp_ns >= self._latest_cmd[0]:
+                self._latest_cmd = (stamp_ns, effort)
+            else:
+                self.stale_count += 1
+            return
+        if stamp_ns == self._t_ns:
+            self._advance(effort)
+            while (nxt := self._future.pop(self._t_ns)) is not None:
+                self._advance(nxt)
+        elif stamp_ns < self._t_ns:
+            self.stale_count += 1  # a duplicate or late answer to a state already stepped past
+        else:
+            self._future.push(stamp_ns, effort)
+
+    def _reject(self, exc: InvalidInputError) -> None:
+        self.rejected_count += 1
+        self._rejected_since_diag += 1
+        self._last_error = f"{type(exc).__name__}: {exc}"
+        suppressed = self._reject_log.event()
+        if suppressed is not None:
+            more = f" ({suppressed} more rejected since the last log line)" if suppressed else ""
+            self.get_logger().warn(
+                f"rejected effort command ({self.rejected_count} in all){more}: {self._last_error}"
+            )
+            self._publish_diagnostics()
+
+    # --- stepping ------------------------------------------------------------------------------
+
+    def _advance(self, effort: FloatArray) -> None:
+        if self._failed:
+            return
+        clamped = int(self._sim.apply_effort(np.asarray(effort, dtype=float)))
+        while self._pushes and self._pushes[0][0] <= self._t_ns:
+            _, force, duration_s = self._pushes.pop(0)
+            self._sim.apply_external_force(self._push_body, force, duration_s)
+            self.get_logger().info(
+                f"push on {self._push_body}: {force.tolist()} N for {duration_s} s "
+                f"at t={ns_to_seconds(self._t_ns):.3f} s"
+            )
+        self._last_clamped_now = clamped
+        if clamped:
+            self.clamped_commands += 1
+            suppressed = self._clamp_log.event()
+            if suppressed is not None:
+                self.get_logger().warn(
+                    f"effort clamped on {clamped} joint(s) at t={ns_to_seconds(self._t_ns):.3f} s "
+                    f"({self._sim.clamp_count} clamps in all)"
+                )
+        self._sim.step(self._substeps)
+        self._step_count += 1
+        self._t_ns = self._step_count * self._period_ns
+        self._last_advance_wall_ns = self._steady.now().nanoseconds
+        self._rtf_samples.append((self._last_advance_wall_ns, self._t_ns))
+        while (
+            len(self._rtf_samples) > 2
+            and self._last_advance_wall_ns - self._rtf_samples[1][0] >= self._rtf_window_ns
+        ):
+            self._rtf_samples.popleft()
+        fallen = bool(self._sim.fallen(self._pitch_limit_rad))
+        if fallen and not self._fallen:
+            self._fallen = True
+            self.get_logger().error(
+                f"robot fell: |base pitch| {abs(self._sim.base_pitch()):.3f} rad > "
+                f"{self._pitch_limit_rad} rad at t={ns_to_seconds(self._t_ns):.3f} s"
+            )
+            self._publish_state()
+            self._publish_diagnostics()
+            return
+        self._publish_state()
+        if self._t_ns >= self._next_diag_ns:
+            self._publish_diagnostics()
+
+    def real_time_factor(self) -> tuple[float, float]:
+        """Achieved sim seconds per wall second: over the last ``rtf_window`` wall seconds and
+        since the first command, both up to the last step (NaN until a step was made)."""
+        s = self._rtf_samples
+        if self._rtf_first is None or len(s) < 2:
+            return math.nan, math.nan
+        wall0, sim0 = self._rtf_first
+        window = (s[-1][1] - s[0][1]) / max(1, s[-1][0] - s[0][0])
+        total = (s[-1][1] - sim0) / max(1, s[-1][0] - wall0)
+        return window, total
+
+    def _on_lockstep_timer(self) -> None:
+        if not self._first_command_received:
+            self._publish_state()  # same stamp: late starters get the initial state
+            self._publish_diagnostics()
+        elif self._waiting_too_long():
+            self._publish_diagnostics()
+
+    def _waiting_too_long(self) -> bool:
+        waited_s = (self._steady.now().nanoseconds - self._last_advance_wall_ns) / NS_PER_S
+        return self._mode == "lockstep" and waited_s > self._command_timeout_s
+
+    def _on_realtime_timer(self) -> None:
+        if not self._first_command_received:
+            return  # wait at t = 0 (the re-publish timer keeps the initial state visible)
+        assert self._latest_cmd is not None
+        stamp_ns, last_effort = self._latest_cmd
+        age_ns = self._t_ns - stamp_ns
+        timeout_ns = seconds_to_ns(self._command_timeout_s)
+        hold_ns = seconds_to_ns(self._command_hold_s)
+        if age_ns <= timeout_ns:
+            state = WATCHDOG_OK
+        elif age_ns <= timeout_ns + hold_ns:
+            state = WATCHDOG_HOLD
+        else:
+            state = WATCHDOG_ZERO
+        if state != self._watchdog_state:
+            self._watchdog_transition(state, age_ns)
+        if state == WATCHDOG_ZERO:
+            self.watchdog_zero_steps += 1
+            effort = np.zeros(len(self._actuated))
+        else:
+            effort = last_effort
+        self._advance(effort)
+
+    def _watchdog_transition(self, state: str, age_ns: int) -> None:
+        """Log (one line per transition) and report a change of the realtime watchdog state."""
+        t_s = ns_to_seconds(self._t_ns)
+        age_s = ns_to_seconds(age_ns)
+        log = self.get_logger()
+        if state == WATCHDOG_HOLD:
+            self.watchdog_trips += 1
+            log.warn(
+                f"effort command {age_s:.3f} s old at t={t_s:.3f} s (> command_timeout "
+                f"{self._command_timeout_s} s): holding it for at most {self._command_hold_s} s"
+            )
+        elif state == WATCHDOG_ZERO:
+            self.watchdog_zero_trips += 1
+            log.error(
+                f"effort command {age_s:.3f} s old at t={t_s:.3f} s (> command_timeout + "
+                f"command_hold = {self._command_timeout_s + self._command_hold_s} s): "
+                "applying zero effort"
+            )
+        else:
+            log.info(f"fresh effort command at t={t_s:.3f} s: watchdog cleared")
+        self._watchdog_state = state
+        self._publish_diagnostics()
+
+    # --- output --------------------------------------------------------------------------------
+
+    def _publish_state(self) -> None:
+        if self._failed:
+            return
+        t_ns = self._t_ns
+        r = self._sim.read_sensors()
+        try:
+            joints = NamedArrays(
+                tuple(r.joint_names),
+                r.joint_positions,
+                r.joint_velocities,
+                r.joint_efforts,
+                stamp_ns=t_ns,
+            )
+            imu = ImuReading(
+                t_ns,
+                names.BASE_LINK_FRAME,
+                r.imu_orientation_wxyz,
+                r.imu_angular_velocity,
+                r.imu_linear_acceleration,
+            )
+            odom = OdometryState(
+                t_ns,
+                names.ODOM_FRAME,
+                names.BASE_LINK_FRAME,
+                r.odom_position,
+                r.odom_orientation_wxyz,
+                r.odom_linear_velocity,
+                r.odom_angular_velocity,
+            )
+        except InvalidInputError as exc:  # the physics diverged: never publish non-finite
+            self._failed = f"simulator state invalid at t={ns_to_seconds(t_ns):.3f} s: {exc}"
+            self.get_logger().error(self._failed + "; stepping stopped")
+            self._publish_diagnostics()
+            return
+        # /joint_states last: a consumer triggered by it has usually seen the same-stamp IMU
+        # already (DDS does not promise cross-topic order: join by stamp, see sync.StampJoiner).
+        self._pub_clock.publish(cv.clock_msg(t_ns))
+        self._pub_imu.publish(cv.imu_to_msg(imu))
+        self._pub_odom.publish(cv.odometry_to_msg(odom))
+        self._pub_joints.publish(cv.named_to_joint_state(joints))
+
+    def diagnostics_statuses(self) -> list[DiagnosticStatus]:
+        """The current DiagnosticStatus list (also published on ``/diagnostics``)."""
+        hw = names.HARDWARE_ID_SIM
+        t_s = ns_to_seconds(self._t_ns)
+        waiting = self._mode == "lockstep" and self._waiting_too_long()
+        rtf_window, rtf_total = self.real_time_factor()
+        slow = self._mode == "realtime" and rtf_window < self._min_rtf  # False while NaN
+        stepping_level = (
+            DiagLevel.ERROR
+            if self._failed
+            else (DiagLevel.WARN if waiting or slow else DiagLevel.OK)
+        )
+        stepping_msg = self._failed or (
+            f"waiting for the effort command stamped {t_s:.6f} s"
+            if waiting
+            else (f"real-time factor {rtf_window:.3f} < {self._min_rtf}" if slow else "stepping")
+        )
+        if not self._first_command_received:
+            stepping_msg = "waiting for the first effort command"
+        pitch = float(self._sim.base_pitch())
+        statuses = [
+            make_status(
+                names.DIAG_SIM_STEPPING,
+                stepping_level,
+                stepping_msg,
+                {
+                    "mode": self._mode,
+                    "sim_time_s": t_s,
+                    "sim_time_ns": self._t_ns,
+                    "steps": self._step_count,
+                    "substeps": self._substeps,
+                    "stale_commands": self.stale_count,
+                    "real_time_factor": rtf_window,
+                    "real_time_factor_total": rtf_total,
+                },
+                hw,
+            ),
+            make_status(
+                names.DIAG_SIM_FALL,
+                DiagLevel.ERROR if self._fallen else DiagLevel.OK,
+                "fallen" if self._fallen else "upright",
+                {"base_pitch_rad": pitch, "pitch_limit_rad": self._pitch_limit_rad},
+                hw,
+            ),
+            make_status(
+                names.DIAG_SIM_EFFORT_CLAMP,
+                DiagLevel.WARN if self._last_clamped_now else DiagLevel.OK,
+                f"{self._last_clamped_now} joint(s) clamped" if self._last_clamped_now else "ok",
+                {
+                    "clamp_count": self._sim.clamp_count,
+                    "clamped_commands": self.clamped_commands,
+                    "clamped_now": self._last_clamped_now,
+                },
+                hw,
+            ),
+            make_status(
+                names.DIAG_SIM_EFFORT_INPUT,
+                DiagLevel.WARN if self._rejected_since_diag else DiagLevel.OK,
+                "rejected commands" if self._rejected_since_diag else "ok",
+                {
+                    "rejected_count": self.rejected_count,
+                    "rejected_since_last_report": self._rejected_since_diag,
+                    "last_error": self._last_error,
+                },
+                hw,
+            ),
+        ]
+        if self._mode == "realtime":
+            level, text = {
+                WATCHDOG_OK: (DiagLevel.OK, "ok"),
+                WATCHDOG_HOLD: (DiagLevel.WARN, "stale command: holding the last command"),
+                WATCHDOG_ZERO: (DiagLevel.ERROR, "stale command: zero effort"),
+            }[self._watchdog_state]
+            age_s = (
+                ns_to_seconds(self._t_ns - self._latest_cmd[0])
+                if self._latest_cmd is not None
+                else math.nan
+            )
+            statuses.append(
+                make_status(
+                    names.DIAG_SIM_WATCHDOG,
+                    level,
+                    text,
+                    {
+                        "state": self._watchdog_state,
+                        "command_age_s": age_s,
+                        "command_timeout_s": self._command_timeout_s,
+                        "command_hold_s": self._command_hold_s,
+                        "hold_trips": self.watchdog_trips,
+                        "zero_trips": self.watchdog_zero_trips,
+                        "zero_effort_steps": self.watchdog_zero_steps,
+                    },
+                    hw,
+                )
+            )
+        return statuses
+
+    def _publish_diagnostics(self) -> None:
+        self._pub_diag.publish(make_array(self._t_ns, self.diagnostics_statuses()))
+        self._rejected_since_diag = 0
+        self._next_diag_ns = (self._t_ns // self._diag_period_ns + 1) * self._diag_period_ns
+
+
+def _msg(topic: str) -> type:
+    return topic_specs()[topic].msg_type
+
+
+def _default_text(default: object) -> str:
+    return "unset" if isinstance(default, Parameter.Type) else repr(default)
+
+
+def _parse_cli(argv: list[str]) -> argparse.Namespace:
+    lines = [f"  {k} (default {_default_text(d)}): {text}" for k, (d, text) in PARAMETERS.items()]
+    parser = argparse.ArgumentParser(
+        prog="sim_node",
+        description=__doc__.split("\n\n")[0],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="ROS parameters (--ros-args -p name:=value, or --params-file config/sim.yaml):\n"
+        + "\n".join(lines),
+    )
+    return parser.parse_args(argv[1:])
+
+
+def main(args: list[str] | None = None) -> None:
+    """Run the sim node until SIGINT / SIGTERM."""
+    _parse_cli(remove_ros_args(args=sys.argv if args is None else args))
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = SimNode()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        spin_forever(executor)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == "__main__":
+    main()

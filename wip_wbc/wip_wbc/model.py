@@ -1,0 +1,314 @@
+"""Full-body model of a WIP humanoid on Pinocchio, in the paper's coordinates (eqs. 1-5, 7-8).
+
+Built at load time from ``config/robots/<robot>.urdf`` (the same description MuJoCo loads).
+
+Tree: a composite root joint ``[PX, PY, RZ, RY]`` on ``base_link`` (planar ``[PX, RY]``) gives
+``(x0, y0, psi, q1)``: the axle midpoint in the floor plane, the heading about z and the base
+pitch about the axle; wheels are revolute children of the base (relative angles), body joints
+follow.  :mod:`wip_wbc.projection` maps it onto ``nu``.
+
+Conventions (all REP-103, SI units):
+
+* frame 0 (section II-B): origin at the axle midpoint, x along the heading, z up, not pitched;
+* ``q1``: base pitch from vertical, positive leaning forward (rotation about frame-0 +y);
+  ``theta`` (eq. 5): angle from vertical of the axle-midpoint -> whole-body COM line, positive
+  with the COM ahead of the axle (same sense as q1);
+* ``x``: forward travel; ``psi``: counter-clockwise yaw; left wheel at +L/2 (frame-0 y);
+* wheel angles: positive = rolling forward; a wheel torque acts on the wheel relative to the
+  base (its reaction pitches the base backwards, eq. 2);
+* ``tau = [tau_L, tau_R, tau_2 ... tau_n]`` (planar ``[tau_wheel, tau_2 ...]``),
+  ``tau1 = -(tau_L + tau_R)``, ``tau0 = (L / 2R)(tau_R - tau_L)`` (the psi row of eq. 3; see
+  :mod:`wip_wbc.projection` for the sign), ``Gamma = [tau1 ... tau_n]``;
+* task Jacobians (eq. 7) are in frame-0 axes, w.r.t. ``q_dot = [q1_dot ... qn_dot]`` only, rows
+  ``[linear; angular]`` of the frame origin; ``jdot_qdot`` (eq. 8) is the classical
+  acceleration (second time derivative of the frame-0 position, and angular acceleration) of
+  the frame relative to frame 0 at ``q_ddot = 0``, so ``z_ddot = J q_ddot + jdot_qdot`` holds for
+  the position in frame 0 (no omega x v term to add);
+* wheel angles do not enter the dynamics (the wheels are axisymmetric in the description);
+* ``Gamma_fric = 0`` (no joint friction is modelled).
+"""
+
+from __future__ import annotations
+
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+from wip_msgs_py.paths import config_path
+from wip_msgs_py.state import FloatArray, FullState
+
+from wip_wbc.projection import Projection, WipLayout
+
+END_EFFECTORS = {"krang": ("left_hand", "right_hand"), "krang_planar": ("hand",)}
+
+
+@dataclass
+class FrameTerms:
+    """Operational-space terms of one frame (eqs. 7-8), all in frame 0.
+
+    Attributes:
+        pose_in_frame0: 4x4 homogeneous transform of the frame in frame 0.
+        jacobian: 6 x n, ``[linear; angular]`` velocity of the frame origin w.r.t. ``q_dot``.
+        jdot_qdot: 6, ``J_dot q_dot``: classical linear acceleration of the origin and angular
+            acceleration, relative to frame 0, at ``q_ddot = 0``.
+    """
+
+    pose_in_frame0: FloatArray
+    jacobian: FloatArray
+    jdot_qdot: FloatArray
+
+
+@dataclass
+class ModelTerms:
+    """Everything the whole-body controller needs at one state.
+
+    Attributes:
+        M, H, B: eq. (1)-(2) in ``nu`` coordinates (``nv x nv``, ``nv``, ``nv x n_actuators``).
+        Mq, kappa_h: eq. (4), ``Mq q_ddot + kappa_h = Gamma`` (``kappa_h`` includes tau0).
+        wheel_acc_map, wheel_acc_offset: ``[x_ddot, psi_ddot] = map @ q_ddot + offset`` (planar
+            ``[x_ddot]``), from eq. (3)'s x/psi rows.
+        com_in_frame0: whole-body COM (wheels included) [m].
+        theta: eq. (5) COM angle [rad]; theta_jacobian: ``d theta / d q`` (n,);
+        theta_jdot_qdot: ``theta_ddot - theta_jacobian @ q_ddot`` [rad/s^2].
+        frames: end-effector name -> :class:`FrameTerms`.
+        wheel_radius, axle_track: R, L [m] (used by :meth:`tau_from_gamma`).
+        planar: True for the planar robot.
+    """
+
+    M: FloatArray
+    H: FloatArray
+    B: FloatArray
+    Mq: FloatArray
+    kappa_h: FloatArray
+    wheel_acc_map: FloatArray
+    wheel_acc_offset: FloatArray
+    com_in_frame0: FloatArray
+    theta: float
+    theta_jacobian: FloatArray
+    theta_jdot_qdot: float
+    frames: dict[str, FrameTerms]
+    wheel_radius: float
+    axle_track: float
+    planar: bool
+
+    def tau_from_gamma(self, gamma: FloatArray, tau0: float) -> FloatArray:
+        """Actuator torques ``[tau_L, tau_R, tau_2 ... tau_n]`` [N m] from Gamma and tau0 (eq. 3).
+
+        ``tau_L + tau_R = -tau1`` and ``tau_R - tau_L = 2 R tau0 / L``; planar:
+        ``tau_wheel = -tau1`` (tau0 unused).
+        """
+        gamma = np.asarray(gamma, dtype=float)
+        if self.planar:
+            return np.concatenate(([-gamma[0]], gamma[1:]))
+        diff = 2.0 * self.wheel_radius * tau0 / self.axle_track
+        return np.concatenate(([0.5 * (-gamma[0] - diff), 0.5 * (-gamma[0] + diff)], gamma[1:]))
+
+
+@dataclass(frozen=True)
+class LumpedBody:
+    """The two-body simplified model of section II-B at one configuration.
+
+    Attributes:
+        body_mass: everything but the wheels [kg].
+        com_in_frame0: body COM (wheels excluded) [m].
+        inertia_about_com_in_frame0: body inertia about its COM, frame-0 axes [kg m^2].
+        wheel_mass: mass of one wheel [kg]; n_wheels: 2 (3-D) or 1 (planar, lumped).
+        wheel_spin_inertia: one wheel's inertia about the axle [kg m^2].
+        wheel_radius, axle_track: R, L [m].
+    """
+
+    body_mass: float
+    com_in_frame0: FloatArray
+    inertia_about_com_in_frame0: FloatArray
+    wheel_mass: float
+    n_wheels: int
+    wheel_spin_inertia: float
+    wheel_radius: float
+    axle_track: float
+
+
+class FullBodyData:
+    """Work buffers for :meth:`FullBodyModel.compute` (one per thread)."""
+
+    def __init__(self, model: FullBodyModel) -> None:
+        """Allocate buffers sized for ``model``."""
+        self.pin_data = model.pin_model.createData()
+        self.q_full = pin.neutral(model.pin_model)  # root zeroed: the world is frame 0
+        self.v_full = np.zeros(model.pin_model.nv)
+        self.v_rel = np.zeros(model.pin_model.nv)
+        self.a_zero = np.zeros(model.pin_model.nv)
+        self.s_dot_nu = np.zeros(model.pin_model.nv)
+
+
+class FullBodyModel:
+    """Pinocchio model of a WIP robot and its projection onto the paper's coordinates."""
+
+    def __init__(self, robot: str, urdf_path: str) -> None:
+        """Build from a URDF; use :meth:`load` for the project's robots."""
+        if robot not in END_EFFECTORS:
+            raise ValueError(f"unknown robot {robot!r}; expected one of {tuple(END_EFFECTORS)}")
+        self.robot = robot
+        self.planar = robot == "krang_planar"
+        root = ET.parse(urdf_path).getroot()
+        movable = [j for j in root.findall("joint") if j.get("type") in ("revolute", "continuous")]
+        wheels = [j for j in movable if j.get("type") == "continuous"]
+        self.body_joint_names: tuple[str, ...] = tuple(
+            j.get("name") for j in movable if j.get("type") == "revolute"
+        )
+        self.actuated_joint_names: tuple[str, ...] = (
+            *(j.get("name") for j in wheels),
+            *self.body_joint_names,
+        )
+        wheel_y = [float(j.find("origin").get("xyz").split()[1]) for j in wheels]
+        wheel_link = wheels[0].find("child").get("link")
+        cylinder = root.find(f"link[@name='{wheel_link}']/collision/geometry/cylinder")
+        self.wheel_radius = float(cylinder.get("radius"))
+        self.axle_track = float(max(wheel_y) - min(wheel_y)) if len(wheels) > 1 else 0.0
+        self.end_effectors: tuple[str, ...] = END_EFFECTORS[robot]
+
+        if self.planar:
+            root_joint = pin.JointModelComposite(pin.JointModelPX())
+        else:
+            root_joint = pin.JointModelComposite(pin.JointModelPX())
+            root_joint.addJoint(pin.JointModelPY())
+            root_joint.addJoint(pin.JointModelRZ())
+        root_joint.addJoint(pin.JointModelRY())
+        self.pin_model = pin.buildModelFromUrdf(urdf_path, root_joint)
+        pm = self.pin_model
+        pm.gravity = pin.Motion(np.array([0.0, 0.0, -9.81, 0.0, 0.0, 0.0]))
+        n_root = 2 if self.planar else 4
+
+        def v_index(name: str) -> int:
+            return int(pm.idx_vs[pm.getJointId(name)])
+
+        self._wheel_v = tuple(v_index(j.get("name")) for j in wheels)
+        self._body_v = tuple(v_index(n) for n in self.body_joint_names)
+        self._body_q = np.array([pm.idx_qs[pm.getJointId(n)] for n in self.body_joint_names])
+        self.layout = WipLayout(
+            nv_full=pm.nv,
+            x0_index=0,
+            y0_index=None if self.planar else 1,
+            psi_index=None if self.planar else 2,
+            pitch_index=n_root - 1,
+            wheel_indices=self._wheel_v,
+            wheel_lateral_offsets=tuple(wheel_y),
+            body_indices=self._body_v,
+            wheel_radius=self.wheel_radius,
+        )
+        self.n = self.layout.n
+        self.nv = self.layout.nv
+        self._projection = Projection(self.layout)
+        self._q_cols = np.array([n_root - 1, *self._body_v])  # q_dot columns of v
+        self.effort_limits: FloatArray = np.array(
+            [pm.effortLimit[i] for i in (*self._wheel_v, *self._body_v)]
+        )
+        self._frame_ids = {name: pm.getFrameId(name) for name in self.end_effectors}
+        self._lower = np.tril_indices(pm.nv, -1)
+        self._wheel_joints = {pm.getJointId(j.get("name")) for j in wheels}
+
+    @classmethod
+    def load(cls, robot: str) -> FullBodyModel:
+        """Load ``config/robots/<robot>.urdf`` ("krang" or "krang_planar")."""
+        if robot not in END_EFFECTORS:
+            raise ValueError(f"unknown robot {robot!r}; expected one of {tuple(END_EFFECTORS)}")
+        return cls(robot, str(config_path("robots", f"{robot}.urdf")))
+
+    def create_data(self) -> FullBodyData:
+        """Buffers for :meth:`compute`."""
+        return FullBodyData(self)
+
+    def _check(self, state: FullState) -> None:
+        if state.planar != self.planar or state.q.shape[0] != self.n:
+            raise ValueError(
+                f"{self.robot}: expected a {'planar ' if self.planar else ''}state with "
+                f"{self.n} joint coordinates, got planar={state.planar}, len(q)={state.q.shape[0]}"
+            )
+
+    def _fill(self, data: FullBodyData, state: FullState) -> None:
+        """Set ``q_full`` (root zeroed except q1), ``v_full = S nu`` and ``v_rel``."""
+        self._check(state)
+        lay = self.layout
+        data.q_full[lay.pitch_index] = state.q[0]
+        data.q_full[self._body_q] = state.q[1:]
+        data.v_full[:] = self._projection.S @ state.nu
+        data.v_rel[:] = 0.0
+        data.v_rel[self._q_cols] = state.q_dot
+
+    def compute(self, data: FullBodyData, state: FullState, tau0: float = 0.0) -> ModelTerms:
+        """All model terms at ``state`` (eqs. 1-5, 7-8); ``tau0`` enters ``kappa_h`` (eq. 4).
+
+        The dynamics are evaluated with ``x0 = y0 = psi = 0``: the projected terms do not depend
+        on them (translation/heading symmetry), and then the Pinocchio world *is* frame 0.
+        """
+        self._fill(data, state)
+        pm, pd = self.pin_model, data.pin_data
+        q, proj = data.q_full, self._projection
+        # eq. (1): M_full, h_full at v = S nu (S at psi = 0), projected
+        M_full = pin.crba(pm, pd, q)  # upper triangle only
+        M_full[self._lower] = M_full.T[self._lower]
+        h_full = pin.nonLinearEffects(pm, pd, q, data.v_full)
+        block = proj.project(M_full, h_full, proj.s_dot_nu(state.nu, data.s_dot_nu))
+        elim = proj.eliminate_wheels(block, tau0)
+        # kinematics relative to frame 0: root fixed, q_ddot = 0
+        pin.forwardKinematics(pm, pd, q, data.v_rel, data.a_zero)
+        pin.computeJointJacobians(pm, pd)
+        pin.updateFramePlacements(pm, pd)
+        cols = self._q_cols
+        frames = {}
+        for name, fid in self._frame_ids.items():
+            J = pin.getFrameJacobian(pm, pd, fid, pin.LOCAL_WORLD_ALIGNED)
+            acc = pin.getFrameClassicalAcceleration(pm, pd, fid, pin.LOCAL_WORLD_ALIGNED)
+            frames[name] = FrameTerms(
+                pose_in_frame0=pd.oMf[fid].homogeneous, jacobian=J[:, cols], jdot_qdot=acc.vector
+            )
+        # eq. (5): theta = atan2(c_x, c_z) of the whole-body COM in frame 0
+        pin.centerOfMass(pm, pd, pin.KinematicLevel.ACCELERATION, True)
+        J_com = pin.jacobianCenterOfMass(pm, pd, False)[:, cols]
+        com = pd.com[0]
+        (cx, _, cz), (vx, _, vz) = com.tolist(), pd.vcom[0].tolist()
+        ax, _, az = pd.acom[0].tolist()
+        rho2 = cx * cx + cz * cz
+        theta_jac = (cz / rho2) * J_com[0] - (cx / rho2) * J_com[2]
+        theta_dot = (cz * vx - cx * vz) / rho2
+        theta_jdot_qdot = (cz * ax - cx * az - 2.0 * theta_dot * (cx * vx + cz * vz)) / rho2
+        return ModelTerms(
+            M=block[:, :-1],
+            H=block[:, -1],
+            B=proj.B,
+            Mq=elim.Mq,
+            kappa_h=elim.kappa_h,
+            wheel_acc_map=elim.wheel_acc_map,
+            wheel_acc_offset=elim.wheel_acc_offset,
+            com_in_frame0=com.copy(),
+            theta=float(np.arctan2(cx, cz)),
+            theta_jacobian=theta_jac,
+            theta_jdot_qdot=theta_jdot_qdot,
+            frames=frames,
+            wheel_radius=self.wheel_radius,
+            axle_track=self.axle_track,
+            planar=self.planar,
+        )
+
+    def lumped_body(self, state: FullState) -> LumpedBody:
+        """Section II-B two-body model: body (all but the wheels) and wheels, at ``state``."""
+        data = self.create_data()
+        self._fill(data, state)
+        pm, pd = self.pin_model, data.pin_data
+        pin.forwardKinematics(pm, pd, data.q_full)
+        body = pin.Inertia.Zero()
+        for joint in range(1, pm.njoints):
+            if joint not in self._wheel_joints:
+                body += pd.oMi[joint].act(pm.inertias[joint])
+        wheel = pm.inertias[next(iter(self._wheel_joints))]
+        axle = np.array([0.0, 1.0, 0.0])
+        return LumpedBody(
+            body_mass=float(body.mass),
+            com_in_frame0=body.lever.copy(),
+            inertia_about_com_in_frame0=body.inertia.copy(),
+            wheel_mass=float(wheel.mass),
+            n_wheels=len(self._wheel_joints),
+            wheel_spin_inertia=float(axle @ wheel.inertia @ axle),
+            wheel_radius=self.wheel_radius,
+            axle_track=self.axle_track,
+        )
