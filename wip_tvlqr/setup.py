@@ -23,5 +23,10 @@ setup(
     maintainer_email="wip-wbc@example.org",
     description=DESCRIPTION,
     license="BSD-3-Clause",
-    entry_points={"console_scripts": []},
+    entry_points={
+        "console_scripts": [
+            "tvlqr_node = wip_tvlqr.tvlqr_node:main",
+            "mpc_node = wip_tvlqr.mpc_node:main",
+        ]
+    },
 )

@@ -1,0 +1,221 @@
+"""planner_node, tvlqr_node, mpc_node over DDS (loopback, in-process, one executor)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import Path
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+from trajectory_msgs.msg import JointTrajectory
+from wip_msgs_py.diagnostics import DiagLevel, status_level, status_values
+from wip_msgs_py.qos import qos_for
+from wip_msgs_py.sync_ros import spin_until
+from wip_msgs_py.values import ComState
+from wip_planner.params import WipParameters
+from wip_planner.planner import DdpPlanner, PlannerSettings
+from wip_planner.planner_node import PlannerNode, plan_to_wip_plan
+from wip_tvlqr.mpc import MpcController, MpcSettings
+from wip_tvlqr.mpc_node import MpcNode
+from wip_tvlqr.tvlqr import TvlqrSettings, tvlqr_along_plan
+from wip_tvlqr.tvlqr_node import TvlqrNode
+
+from wip_msgs_py import conversions as cv
+from wip_msgs_py import names
+
+pytestmark = pytest.mark.dds
+
+
+class Harness:
+    """A probe node publishing inputs and recording outputs, plus the node under test."""
+
+    def __init__(self, node_factory) -> None:
+        self.ctx = rclpy.Context()
+        rclpy.init(context=self.ctx)
+        self.node = node_factory(context=self.ctx)
+        self.probe = rclpy.create_node("probe", context=self.ctx)
+        self.ex = SingleThreadedExecutor(context=self.ctx)
+        self.ex.add_node(self.node)
+        self.ex.add_node(self.probe)
+        self.plans: list[JointTrajectory] = []
+        self.paths: list[Path] = []
+        self.commands: list[JointTrajectory] = []
+        self.diags: list[DiagnosticArray] = []
+        p = self.probe
+        p.create_subscription(JointTrajectory, names.PLAN, self.plans.append, qos_for(names.PLAN))
+        p.create_subscription(Path, names.PLAN_PATH, self.paths.append, qos_for(names.PLAN_PATH))
+        p.create_subscription(
+            JointTrajectory,
+            names.BALANCE_COMMAND,
+            self.commands.append,
+            qos_for(names.BALANCE_COMMAND),
+        )
+        p.create_subscription(
+            DiagnosticArray, names.DIAGNOSTICS, self.diags.append, qos_for(names.DIAGNOSTICS)
+        )
+        self.pub_goal = p.create_publisher(PoseStamped, names.GOAL_POSE, qos_for(names.GOAL_POSE))
+        self.pub_com = p.create_publisher(JointState, names.COM_STATE, qos_for(names.COM_STATE))
+        self.pub_plan = p.create_publisher(JointTrajectory, names.PLAN, qos_for(names.PLAN))
+        spin_until(self.ex, lambda: False, 0.3)  # discovery
+
+    def spin(self, done, timeout_s: float = 10.0) -> bool:
+        return spin_until(self.ex, done, timeout_s)
+
+    def close(self) -> None:
+        self.ex.shutdown()
+        self.node.destroy_node()
+        self.probe.destroy_node()
+        rclpy.try_shutdown(context=self.ctx)
+
+    def statuses(self, name: str):
+        return [s for d in self.diags for s in d.status if s.name == name]
+
+
+def _goal(x: float, y: float, yaw: float = 0.0, frame: str = "odom") -> PoseStamped:
+    msg = PoseStamped()
+    msg.header.frame_id = frame
+    msg.header.stamp.sec = 1_700_000_000  # wall-clock stamp, as RViz sends
+    msg.pose.position.x = x
+    msg.pose.position.y = y
+    msg.pose.orientation.w = math.cos(yaw / 2)
+    msg.pose.orientation.z = math.sin(yaw / 2)
+    return msg
+
+
+def _com(stamp_ns: int, X: np.ndarray, planar: bool = False) -> JointState:
+    return cv.com_state_to_msg(ComState(stamp_ns=stamp_ns, state=X, planar=planar))
+
+
+@pytest.fixture
+def planner_harness():
+    h = Harness(PlannerNode)
+    yield h
+    h.close()
+
+
+def test_planner_node_plans_on_goal_and_rejects_bad_goals(planner_harness) -> None:
+    h = planner_harness
+    X = np.zeros(8)
+    h.pub_com.publish(_com(2_000_000_000, X))
+    h.spin(lambda: h.node._com is not None, 5.0)
+    h.pub_goal.publish(_goal(2.0, 0.0))
+    assert h.spin(lambda: len(h.plans) == 1 and len(h.paths) == 1, 20.0)
+    plan = cv.plan_from_msg(h.plans[0])
+    assert plan.stamp_ns == 2_000_000_000 and len(plan) == 201
+    assert list(h.plans[0].joint_names) == list(names.PLAN_JOINTS)
+    assert abs(plan.states[-1, 6] - 2.0) < 0.01 and abs(plan.states[-1, 7]) < 0.01
+    assert len(h.paths[0].poses) == 201 and h.paths[0].header.frame_id == "odom"
+    assert h.spin(lambda: len(h.statuses(names.DIAG_PLANNER)) >= 1, 5.0)
+    ok = h.statuses(names.DIAG_PLANNER)[-1]
+    assert status_level(ok) == DiagLevel.OK
+    values = status_values(ok)
+    assert float(values["solve_time_ms"]) > 0.0 and int(values["iterations"]) >= 1
+
+    for bad in (_goal(float("nan"), 0.0), _goal(1.0, 0.0, frame="map"), _goal(30.0, 0.0)):
+        before = len(h.statuses(names.DIAG_PLANNER_INPUT))
+        h.pub_goal.publish(bad)
+        assert h.spin(lambda b=before: len(h.statuses(names.DIAG_PLANNER_INPUT)) > b, 10.0)
+        assert status_level(h.statuses(names.DIAG_PLANNER_INPUT)[-1]) == DiagLevel.ERROR
+    h.spin(lambda: False, 0.3)
+    assert len(h.plans) == 1  # the old plan stays
+
+
+def _core_plan():
+    planner = DdpPlanner(WipParameters(), PlannerSettings(final_time_s=4.0), planar=False)
+    return planner.model, planner.plan(np.zeros(8), planner.goal_state(1.0))
+
+
+def test_tvlqr_node_answers_period_boundaries_deterministically() -> None:
+    model, plan = _core_plan()
+    gains = tvlqr_along_plan(model, plan, TvlqrSettings())
+    plan_stamp = 5_000_000_000
+    h = Harness(TvlqrNode)
+    try:
+        # before any plan: station keeping ("hold") at the first state
+        h.pub_com.publish(_com(plan_stamp - 200_000_000, np.zeros(8)))
+        assert h.spin(lambda: len(h.commands) == 1, 5.0)
+        h.pub_plan.publish(cv.plan_to_msg(plan_to_wip_plan(plan, plan_stamp, "odom")))
+        assert h.spin(lambda: h.node.tracker.has_plan, 5.0)
+        rng = np.random.default_rng(0)
+        sent = {}
+        for k in range(31):  # 0 .. 0.3 s every 0.01 s
+            stamp = plan_stamp + k * 10_000_000
+            X, _ = gains.nominal(k * 0.01)
+            X = X + rng.normal(scale=0.01, size=8)
+            sent[stamp] = X
+            h.pub_com.publish(_com(stamp, X))
+            h.spin(lambda: False, 0.005)
+        assert h.spin(lambda: len(h.commands) == 5, 10.0)
+        h.spin(lambda: False, 0.3)
+        assert len(h.commands) == 5
+        for msg in h.commands[1:]:
+            cmd = cv.balance_command_from_msg(msg)
+            assert cmd.stamp_ns in (plan_stamp + k * 100_000_000 for k in range(4))
+            t = (cmd.stamp_ns - plan_stamp) * 1e-9
+            X = cv.com_state_from_msg(_com(cmd.stamp_ns, sent[cmd.stamp_ns])).state
+            u = gains.control(t, X)
+            assert cmd.theta_ddot_rad_s2 == pytest.approx(u[0], rel=1e-12, abs=1e-12)
+            assert cmd.tau0_nm == pytest.approx(u[1], rel=1e-12, abs=1e-12)
+            assert cmd.theta_rad == pytest.approx(X[2], abs=1e-15)
+        # a non-finite com state is rejected, no command
+        bad = _com(plan_stamp + 400_000_000, np.zeros(8))
+        bad.position[2] = float("nan")
+        h.pub_com.publish(bad)
+        assert h.spin(lambda: len(h.statuses(names.DIAG_TVLQR_INPUT)) >= 1, 5.0)
+        assert len(h.commands) == 5
+    finally:
+        h.close()
+
+
+def test_mpc_node_answers_every_10ms_with_the_mpc_core() -> None:
+    model, plan = _core_plan()
+    plan_stamp = 1_000_000_000
+    h = Harness(lambda **kw: MpcNode(**kw))
+    try:
+        h.pub_plan.publish(cv.plan_to_msg(plan_to_wip_plan(plan, plan_stamp, "odom")))
+        assert h.spin(lambda: h.node.tracker.has_plan, 5.0)
+        mpc = MpcController(model, plan, MpcSettings())
+        expected = []
+        for k in range(5):
+            X, _ = plan.sample(k * 0.01)
+            expected.append(mpc.control(k * 0.01, X))
+            h.pub_com.publish(_com(plan_stamp + k * 10_000_000, X))
+            h.spin(lambda: False, 0.01)
+        assert h.spin(lambda: len(h.commands) == 5, 10.0)
+        for msg, u in zip(h.commands, expected, strict=True):
+            cmd = cv.balance_command_from_msg(msg)
+            assert cmd.theta_ddot_rad_s2 == pytest.approx(u[0], rel=1e-9, abs=1e-9)
+    finally:
+        h.close()
+
+
+def test_nodes_accept_parameter_overrides() -> None:
+    h = Harness(
+        lambda **kw: TvlqrNode(
+            parameter_overrides=[Parameter("control_period_s", value=0.05)], **kw
+        )
+    )
+    try:
+        assert h.node.period_ns == 50_000_000
+    finally:
+        h.close()
+
+
+@pytest.mark.parametrize(
+    "module", ["wip_planner.planner_node", "wip_tvlqr.tvlqr_node", "wip_tvlqr.mpc_node"]
+)
+def test_help_exits_zero_without_starting_dds(module: str) -> None:
+    import subprocess
+    import sys
+
+    out = subprocess.run(
+        [sys.executable, "-m", module, "--help"], capture_output=True, text=True, timeout=60
+    )
+    assert out.returncode == 0, out.stderr
+    assert "usage:" in out.stdout and "--params-file" in out.stdout

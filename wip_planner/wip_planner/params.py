@@ -1,0 +1,196 @@
+"""Physical parameters of the two-body simplified WIP model (paper section II-B).
+
+The simplified model is a two-body tree: the two wheels (on one axle) and one rigid body that
+lumps the whole upper body (base link, spine, torso, arms).  Frames follow REP-103: x forward
+(heading), y left (along the axle, left wheel at +y), z up.  ``theta`` is the angle from vertical
+of the line axle-midpoint -> body COM, positive when the COM leans forward (+x), i.e. a rotation
+about +y.
+
+``WipParameters.from_lumped_body`` re-parameterises the model from the numbers the full-body
+model provides for a configuration (``FullBodyModel.lumped_body(state)``): body mass, COM
+position and COM inertia in frame 0 (origin at the axle midpoint, x along the heading, z up).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, fields
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+GRAVITY_MPS2 = 9.81
+
+
+@dataclass(frozen=True)
+class WipParameters:
+    """Two-body WIP parameters, SI units.
+
+    Attributes:
+        wheel_radius_m: wheel radius R.
+        axle_track_m: distance L between the two wheel contact points.
+        wheel_mass_kg: mass of ONE wheel.
+        wheel_inertia_axial_kgm2: inertia of one wheel about its spin axis.
+        wheel_inertia_diametral_kgm2: inertia of one wheel about a diameter (yaw contribution).
+        body_mass_kg: mass m of the lumped body (everything but the wheels).
+        com_distance_m: distance d from the axle midpoint to the body COM.
+        body_inertia_roll_kgm2: body inertia about its COM, axis b1 (perpendicular to the COM
+            line, in the sagittal plane; the x axis when theta = 0).
+        body_inertia_pitch_kgm2: body inertia about its COM, axis b2 = y (pitch).
+        body_inertia_yaw_kgm2: body inertia about its COM, axis b3 (along the COM line).
+        body_inertia_xz_kgm2: product of inertia I_b1b3 (``I[0, 2]`` of the inertia tensor).
+        gravity_mps2: gravitational acceleration g.
+    """
+
+    wheel_radius_m: float = 0.275
+    axle_track_m: float = 0.715
+    wheel_mass_kg: float = 4.66
+    wheel_inertia_axial_kgm2: float = 0.176
+    wheel_inertia_diametral_kgm2: float = 0.0906
+    body_mass_kg: float = 152.7
+    com_distance_m: float = 0.6
+    body_inertia_roll_kgm2: float = 12.0
+    body_inertia_pitch_kgm2: float = 12.0
+    body_inertia_yaw_kgm2: float = 6.0
+    body_inertia_xz_kgm2: float = 0.0
+    gravity_mps2: float = GRAVITY_MPS2
+
+    def __post_init__(self) -> None:
+        positive = (
+            "wheel_radius_m",
+            "axle_track_m",
+            "wheel_mass_kg",
+            "wheel_inertia_axial_kgm2",
+            "body_mass_kg",
+            "com_distance_m",
+            "body_inertia_pitch_kgm2",
+            "gravity_mps2",
+        )
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if not math.isfinite(value):
+                raise ValueError(f"WipParameters.{f.name} must be finite, got {value}")
+            if f.name in positive and value <= 0.0:
+                raise ValueError(f"WipParameters.{f.name} must be > 0, got {value}")
+
+    @property
+    def total_mass_kg(self) -> float:
+        """Body plus both wheels."""
+        return self.body_mass_kg + 2.0 * self.wheel_mass_kg
+
+    def as_dict(self) -> dict[str, float]:
+        """Plain dict (for YAML and ROS parameters)."""
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, values: dict[str, Any]) -> WipParameters:
+        """Build from a dict; unknown keys raise ``KeyError`` (catches YAML typos)."""
+        known = {f.name for f in fields(cls)}
+        unknown = set(values) - known
+        if unknown:
+            raise KeyError(f"unknown WipParameters keys: {sorted(unknown)}")
+        return cls(**{k: float(v) for k, v in values.items()})
+
+    @classmethod
+    def from_lumped_body(
+        cls,
+        body_mass_kg: float,
+        com_position_frame0_m: ArrayLike,
+        inertia_com_frame0_kgm2: ArrayLike,
+        wheel_mass_kg: float,
+        wheel_inertia_axial_kgm2: float,
+        wheel_inertia_diametral_kgm2: float,
+        wheel_radius_m: float,
+        axle_track_m: float,
+        gravity_mps2: float = GRAVITY_MPS2,
+    ) -> tuple[WipParameters, float]:
+        """Parameters from a lumped body given in frame 0 (section II-B, last paragraph).
+
+        Frame 0: origin at the axle midpoint, x along the heading, y along the axle, z up (not
+        pitched).  ``com_position_frame0_m`` = (cx, cy, cz) is the mass-weighted mean of the body
+        links' COMs; the lateral offset cy is dropped (the model is symmetric).  Then
+        d = sqrt(cx^2 + cz^2) and theta = atan2(cx, cz) (eq. 5 inverted).  The inertia is rotated
+        into the COM-line frame b = R_y(theta)^T I0 R_y(theta); its roll-pitch and pitch-yaw
+        products (which the planar-symmetric model cannot carry) are dropped, I_b1b3 is kept.
+
+        Args:
+            body_mass_kg: total mass of everything but the wheels.
+            com_position_frame0_m: body COM in frame 0, shape (3,).
+            inertia_com_frame0_kgm2: body inertia about its COM in frame 0 axes, shape (3, 3).
+            wheel_mass_kg: mass of one wheel.
+            wheel_inertia_axial_kgm2: one wheel's inertia about its axle.
+            wheel_inertia_diametral_kgm2: one wheel's inertia about a diameter.
+            wheel_radius_m: R.
+            axle_track_m: L.
+            gravity_mps2: g.
+
+        Returns:
+            ``(params, theta_rad)``: the parameters and the COM angle of this configuration.
+        """
+        com = np.asarray(com_position_frame0_m, dtype=float).reshape(3)
+        inertia = np.asarray(inertia_com_frame0_kgm2, dtype=float).reshape(3, 3)
+        theta = math.atan2(com[0], com[2])
+        d = math.hypot(com[0], com[2])
+        c, s = math.cos(theta), math.sin(theta)
+        rot_y = np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+        inertia_b = rot_y.T @ inertia @ rot_y
+        params = cls(
+            wheel_radius_m=wheel_radius_m,
+            axle_track_m=axle_track_m,
+            wheel_mass_kg=wheel_mass_kg,
+            wheel_inertia_axial_kgm2=wheel_inertia_axial_kgm2,
+            wheel_inertia_diametral_kgm2=wheel_inertia_diametral_kgm2,
+            body_mass_kg=body_mass_kg,
+            com_distance_m=d,
+            body_inertia_roll_kgm2=float(inertia_b[0, 0]),
+            body_inertia_pitch_kgm2=float(inertia_b[1, 1]),
+            body_inertia_yaw_kgm2=float(inertia_b[2, 2]),
+            body_inertia_xz_kgm2=float(inertia_b[0, 2]),
+            gravity_mps2=gravity_mps2,
+        )
+        return params, theta
+
+    @classmethod
+    def from_lumped(
+        cls, lumped: Any, wheel_inertia_diametral_kgm2: float | None = None
+    ) -> tuple[WipParameters, float]:
+        """``from_lumped_body`` on a ``wip_wbc.model.LumpedBody``-like object (duck-typed).
+
+        Reads ``body_mass``, ``com_in_frame0``, ``inertia_about_com_in_frame0``, ``wheel_mass``,
+        ``n_wheels``, ``wheel_spin_inertia``, ``wheel_radius``, ``axle_track``.  A planar model's
+        single lumped wheel (``n_wheels == 1``) is split into two equal wheels.  The diametral
+        wheel inertia defaults to half the spin inertia (thin disc).
+
+        Returns:
+            ``(params, theta_rad)`` as ``from_lumped_body``.
+        """
+        share = 0.5 if int(lumped.n_wheels) == 1 else 1.0
+        spin = float(lumped.wheel_spin_inertia) * share
+        diam = 0.5 * spin if wheel_inertia_diametral_kgm2 is None else wheel_inertia_diametral_kgm2
+        return cls.from_lumped_body(
+            body_mass_kg=float(lumped.body_mass),
+            com_position_frame0_m=lumped.com_in_frame0,
+            inertia_com_frame0_kgm2=lumped.inertia_about_com_in_frame0,
+            wheel_mass_kg=float(lumped.wheel_mass) * share,
+            wheel_inertia_axial_kgm2=spin,
+            wheel_inertia_diametral_kgm2=diam,
+            wheel_radius_m=float(lumped.wheel_radius),
+            axle_track_m=float(lumped.axle_track),
+        )
+
+
+def load_yaml_section(path: str | Path, node_name: str) -> dict[str, Any]:
+    """Return ``<node_name>.ros__parameters`` of a ROS 2 parameter YAML file as a nested dict.
+
+    Dotted parameter names (``wip.wheel_radius_m``) stay nested as YAML writes them.
+    """
+    import yaml
+
+    with open(path, encoding="utf-8") as handle:
+        data = yaml.safe_load(handle) or {}
+    for key in (node_name, f"/{node_name}", "/**"):
+        if key in data:
+            return dict(data[key].get("ros__parameters", {}))
+    raise KeyError(f"{path}: no '{node_name}: ros__parameters' section")

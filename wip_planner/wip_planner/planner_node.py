@@ -1,0 +1,244 @@
+"""ROS 2 node around the DDP planner (section III-A, eq. 6).
+
+Subscribes ``/goal_pose`` (PoseStamped in ``odom``; any stamp accepted, RViz stamps with wall
+time) and ``/wip/com_state`` (the initial state: the newest one received).  On every valid goal
+it plans from the newest com state and publishes latched ``/wip/plan`` (JointTrajectory over the
+virtual joints ``x, psi, theta, x0, y0``, or ``x, theta`` planar; stamp = the com state's stamp,
+the plan's t = 0) and latched ``/wip/plan_path`` (nav_msgs/Path of the axle midpoint), and reports
+solve time, iterations and cost on ``/diagnostics``.  A non-finite goal, a goal in another frame,
+a goal beyond ``ddp.max_goal_distance_m`` or a plan that fails (``PlanningError`` /
+``NotConverged``) is rejected with one log line and a diagnostics entry; the old plan stays.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from dataclasses import fields
+from typing import Any
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import Pose, PoseStamped
+from nav_msgs.msg import Path
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.utilities import remove_ros_args
+from sensor_msgs.msg import JointState
+from trajectory_msgs.msg import JointTrajectory
+from wip_msgs_py.diagnostics import DiagLevel, make_array, make_status
+from wip_msgs_py.qos import qos_for
+from wip_msgs_py.sync_ros import spin_forever
+from wip_msgs_py.validation import InvalidInputError
+from wip_msgs_py.values import ComState, WipPlan
+
+from wip_msgs_py import conversions as cv
+from wip_msgs_py import names
+from wip_planner.ddp import PlanningError
+from wip_planner.params import WipParameters
+from wip_planner.planner import DdpPlanner, Plan, PlannerSettings
+
+
+def declare_dataclass(node: Node, prefix: str, default: Any) -> dict[str, Any]:
+    """Declare ``<prefix>.<field>`` ROS parameters for a dataclass instance's fields (defaults =
+    its values; tuples become double arrays) and return ``{field: value}`` as set."""
+    out: dict[str, Any] = {}
+    for f in fields(default):
+        value = getattr(default, f.name)
+        if isinstance(value, tuple):
+            value = [float(v) for v in value]
+        param = node.declare_parameter(
+            f"{prefix}.{f.name}", value, ParameterDescriptor(description=f"{prefix} {f.name}")
+        )
+        got = param.value
+        out[f.name] = tuple(float(v) for v in got) if isinstance(value, list) else got
+    return out
+
+
+def com_state_to_model(com: ComState, planar: bool) -> np.ndarray:
+    """The simplified-model state X (planar or 3-D) from a com state of either kind."""
+    if planar:
+        return np.array([com.x, com.theta, com.x_dot, com.theta_dot])
+    return np.array(
+        [com.x, com.psi, com.theta, com.x_dot, com.psi_dot, com.theta_dot, com.x0, com.y0]
+    )
+
+
+def plan_to_wip_plan(plan: Plan, stamp_ns: int, frame_id: str) -> WipPlan:
+    """Core :class:`Plan` -> :class:`WipPlan` (controls padded with a zero last row)."""
+    controls = np.vstack([plan.U, np.zeros((1, plan.U.shape[1]))])
+    return WipPlan(
+        stamp_ns=stamp_ns,
+        frame_id=frame_id,
+        times_s=plan.times_s,
+        states=plan.X,
+        controls=controls,
+        planar=plan.planar,
+    )
+
+
+def plan_path_msg(plan: Plan, stamp_ns: int, frame_id: str) -> Path:
+    """nav_msgs/Path of the axle midpoint (x0, y0, heading psi) at every knot."""
+    msg = Path()
+    msg.header = cv.make_header(stamp_ns, frame_id)
+    for t_s, X in zip(plan.times_s, plan.X, strict=True):
+        x0, y0, psi = (X[0], 0.0, 0.0) if plan.planar else (X[6], X[7], X[1])
+        pose = PoseStamped()
+        pose.header = cv.make_header(stamp_ns + round(float(t_s) * 1e9), frame_id)
+        pose.pose = Pose()
+        pose.pose.position.x = float(x0)
+        pose.pose.position.y = float(y0)
+        pose.pose.orientation = cv.wxyz_to_quaternion_msg(
+            [math.cos(psi / 2), 0.0, 0.0, math.sin(psi / 2)]
+        )
+        msg.poses.append(pose)
+    return msg
+
+
+class PlannerNode(Node):
+    """Plans on every goal; see the module docstring."""
+
+    def __init__(self, **node_kwargs: Any) -> None:
+        """``node_kwargs`` go to ``rclpy.node.Node`` (e.g. ``context``, ``parameter_overrides``)."""
+        super().__init__(names.PLANNER_NODE, **node_kwargs)
+        self.planar = bool(self.declare_parameter("planar", False).value)
+        self.frame_id = str(self.declare_parameter("frame_id", names.ODOM_FRAME).value)
+        params = WipParameters(**declare_dataclass(self, "wip", WipParameters()))
+        settings = PlannerSettings(**declare_dataclass(self, "ddp", PlannerSettings()))
+        self.planner = DdpPlanner(params, settings, planar=self.planar)
+        self._com: ComState | None = None
+        self._plan_count = 0
+        self._rejected = 0
+        self._pub_plan = self.create_publisher(JointTrajectory, names.PLAN, qos_for(names.PLAN))
+        self._pub_path = self.create_publisher(Path, names.PLAN_PATH, qos_for(names.PLAN_PATH))
+        self._pub_diag = self.create_publisher(
+            DiagnosticArray, names.DIAGNOSTICS, qos_for(names.DIAGNOSTICS)
+        )
+        self.create_subscription(
+            PoseStamped, names.GOAL_POSE, self._on_goal, qos_for(names.GOAL_POSE)
+        )
+        self.create_subscription(
+            JointState, names.COM_STATE, self._on_com_state, qos_for(names.COM_STATE)
+        )
+        self.get_logger().info(
+            f"planner ready ({'planar' if self.planar else '3-D'} model, "
+            f"{settings.n_knots} knots of {settings.dt_s} s)"
+        )
+
+    def _on_com_state(self, msg: JointState) -> None:
+        try:
+            self._com = cv.com_state_from_msg(msg)
+        except InvalidInputError as exc:
+            self._report_input(f"com state rejected: {exc}")
+
+    def _report_input(self, text: str) -> None:
+        self._rejected += 1
+        self.get_logger().error(text)
+        self._publish_diag(
+            make_status(
+                names.DIAG_PLANNER_INPUT,
+                DiagLevel.ERROR,
+                text,
+                {"rejected_count": self._rejected},
+            )
+        )
+
+    def _publish_diag(self, status: Any) -> None:
+        stamp = self._com.stamp_ns if self._com is not None else self.get_clock().now().nanoseconds
+        self._pub_diag.publish(make_array(stamp, [status]))
+
+    def _on_goal(self, msg: PoseStamped) -> None:
+        try:
+            goal = cv.pose_from_msg(msg, expected_frame=self.frame_id)
+        except InvalidInputError as exc:
+            self._report_input(f"goal rejected (old plan kept): {exc}")
+            return
+        if self._com is not None:
+            X_init = com_state_to_model(self._com, self.planar)
+            stamp_ns = self._com.stamp_ns
+        else:
+            X_init = np.zeros(self.planner.model.nx)
+            stamp_ns = self.get_clock().now().nanoseconds
+        w, _, _, z = goal.orientation_wxyz
+        yaw = 2.0 * math.atan2(z, w)
+        px, py = float(goal.position_m[0]), float(goal.position_m[1])
+        if self.planar:
+            X_goal = self.planner.goal_state(px)
+        else:
+            # heading distance x has no weight; aim it at the straight-line distance
+            x_goal = X_init[0] + math.hypot(px - X_init[6], py - X_init[7])
+            X_goal = self.planner.goal_state(x_goal, py, yaw)
+            X_goal[6] = px
+        try:
+            plan = self.planner.plan(X_init, X_goal)
+        except PlanningError as exc:
+            text = f"goal ({px:.3f}, {py:.3f}, yaw {yaw:.3f}) rejected, old plan kept: {exc}"
+            self._report_input(text)
+            self._publish_diag(
+                make_status(
+                    names.DIAG_PLANNER,
+                    DiagLevel.ERROR,
+                    f"{type(exc).__name__}: {exc}",
+                    {"iterations": len(exc.log), "plans": self._plan_count},
+                )
+            )
+            return
+        self._plan_count += 1
+        self._pub_plan.publish(cv.plan_to_msg(plan_to_wip_plan(plan, stamp_ns, self.frame_id)))
+        self._pub_path.publish(plan_path_msg(plan, stamp_ns, self.frame_id))
+        self._publish_diag(
+            make_status(
+                names.DIAG_PLANNER,
+                DiagLevel.OK,
+                "plan published",
+                {
+                    "solve_time_ms": plan.solve_time_s * 1e3,
+                    "iterations": plan.iterations,
+                    "cost": plan.cost,
+                    "goal_x": px,
+                    "goal_y": py,
+                    "goal_yaw": yaw,
+                    "plans": self._plan_count,
+                },
+            )
+        )
+        self.get_logger().info(
+            f"plan {self._plan_count}: goal ({px:.3f}, {py:.3f}, yaw {yaw:.3f}) in "
+            f"{plan.solve_time_s * 1e3:.1f} ms, {plan.iterations} iterations, cost {plan.cost:.4g}"
+        )
+
+
+def _parse_cli(argv: list[str]) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(
+        prog="planner_node",
+        description=__doc__.split("\n\n")[0],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="ROS parameters: planar, frame_id, wip.* (WipParameters), ddp.* "
+        "(PlannerSettings); load them with --ros-args --params-file config/planner.yaml",
+    )
+    return parser.parse_args(argv[1:])
+
+
+def main(args: list[str] | None = None) -> None:
+    """Run the planner node until SIGINT / SIGTERM."""
+    _parse_cli(remove_ros_args(args=sys.argv if args is None else args))
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = PlannerNode()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        spin_forever(executor)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == "__main__":
+    main()
