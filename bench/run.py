@@ -4,6 +4,10 @@ Each ``bench/bench_*.py`` exposes ``run() -> dict[str, float]`` returning median
 this machine.  A module that fails is reported under ``"errors"`` instead of aborting the rest.
 ``WIP_BENCH_ONLY=name1,name2`` restricts the run to some modules (``model_sim``, ``high_level``,
 ``wbc``, ``roa``, ...).
+
+Single-threaded BLAS (``OPENBLAS_NUM_THREADS=1`` unless set): the benchmarked calls are small
+matrices, and on this 2-core machine BLAS threads only compete with each other (the batched
+Riccati step measured 3.5 ms single-threaded vs 12-35 ms threaded under load).
 """
 
 from __future__ import annotations
@@ -17,6 +21,8 @@ import sys
 import time
 import traceback
 from pathlib import Path
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # before any bench module imports numpy
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
