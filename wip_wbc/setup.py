@@ -23,5 +23,5 @@ setup(
     maintainer_email="wip-wbc@example.org",
     description=DESCRIPTION,
     license="BSD-3-Clause",
-    entry_points={"console_scripts": []},
+    entry_points={"console_scripts": ["wbc_node = wip_wbc.wbc_node:main"]},
 )

@@ -1,0 +1,41 @@
+# Parameters of wip_wbc's wbc_node (the same defaults are declared in wbc_node.py and in
+# wip_wbc.config.WbcConfig).  Use: wbc_node --ros-args --params-file config/wbc.yaml
+# Equation numbers refer to the paper (shared/seed).  SI units.
+wbc_node:
+  ros__parameters:
+    robot: krang                # config/robots/<robot>.urdf: krang | krang_planar
+    controller: res_clf_qp      # res_clf_qp | weighted_qp | pseudo_inverse
+    control_period_s: 0.002     # in-process lockstep period; the node answers every state it gets
+    stale_timeout_s: 0.05       # state older than this (sim time) -> output stops, ERROR [s]
+    # eq. (16) gains [kp, kd] per task kind (or per task name, e.g. left_hand_position)
+    gains:
+      balance: [100.0, 20.0]
+      position: [100.0, 20.0]
+      orientation: [100.0, 20.0]
+      posture: [25.0, 10.0]     # null-space posture task (redundancy resolution)
+    # eq. (24) Q = diag(q_e I, q_e_dot I) per task kind (or task name)
+    clf_q:
+      balance: [1.0, 1.0]
+      position: [1.0, 1.0]
+      orientation: [1.0, 1.0]
+    epsilon: 0.05               # RES-CLF scaling: rate lambda_min(Q)/lambda_max(P)/eps = 7.32 1/s
+    # section V relaxation: balance is never relaxed; these get slack, highest priority first
+    relaxation_priority: [right_hand_position, left_hand_position, hand_position,
+                          right_hand_orientation, left_hand_orientation, hand_orientation]
+    relaxation_penalty: 10000.0       # slack penalty of the first task
+    relaxation_penalty_ratio: 0.1     # next task's penalty = previous * ratio; posture last
+    torque_limit_scale: 1.0     # x the description's effort limits (both QPs and the safe output)
+    pinv_damping: 0.0           # added to J J^T (0: exact pseudo-inverse)
+    qp_eps_abs: 1.0e-9          # proxsuite eps_abs (<= 1e-7, see the warm-start trap)
+    # weighted QP of [8]: cost weights per task name (or kind), plus speed and regularization
+    weights:
+      balance: 1000.0
+      right_hand_position: 100.0
+      left_hand_position: 100.0
+      right_hand_orientation: 10.0
+      left_hand_orientation: 10.0
+      position: 100.0
+      orientation: 10.0
+      posture: 1.0
+      speed: 0.1
+      regularization: 0.001

@@ -1,0 +1,208 @@
+"""Controllers on the synthetic eq.-(4) model: eq. (17), RES-CLF-QP (eqs. 20, 28), relaxation
+(section V), safe output, weighted QP of [8]."""
+
+import numpy as np
+import pytest
+from wip_msgs_py.state import FullState
+from wip_wbc.config import WbcConfig
+from wip_wbc.controllers import (
+    BalanceCommand,
+    Observation,
+    PseudoInverseController,
+    ResClfQpController,
+    WbcStatus,
+    WeightedQpController,
+    make_controller,
+)
+from wip_wbc.synthetic import SyntheticModel, integrate
+
+
+@pytest.fixture(scope="module")
+def model():
+    return SyntheticModel()
+
+
+def _disturbed_observation(model, seed=0, scale=0.15, balance_on_reference=False):
+    """State away from the latched targets, so every task has an error; with
+    ``balance_on_reference`` the balance references equal the current theta and theta_dot."""
+    rng = np.random.default_rng(seed)
+    q = model.q_stance + rng.uniform(-scale, scale, model.n)
+    v = rng.normal(size=model.n) * 0.5
+    state = model.state(q, v)
+    if not balance_on_reference:
+        return Observation(state, BalanceCommand(theta=0.1, theta_dot=0.0))
+    terms = model.compute(model.create_data(), state)
+    theta_dot = float(terms.theta_jacobian @ v)
+    return Observation(state, BalanceCommand(theta=terms.theta, theta_dot=theta_dot))
+
+
+def _latched(model, kind, **cfg):
+    """Controller whose targets and posture are latched at the stance."""
+    c = make_controller(model, WbcConfig(controller=kind, **cfg))
+    c.step(Observation(model.state(model.q_stance, np.zeros(model.n))), 0.001)
+    return c
+
+
+def test_pseudo_inverse_realises_desired_task_accelerations(model):
+    c = _latched(model, "pseudo_inverse")
+    obs = _disturbed_observation(model)
+    tick = c.prepare(obs)
+    out = c.step(obs, 0.001)
+    st = tick.stack
+    # eq. (18): z_ddot = z_ddot^des for every task
+    np.testing.assert_allclose(
+        st.J_aug @ out.q_ddot + st.jdot_qdot_aug, st.desired_acc_aug, atol=1e-8
+    )
+    # eq. (4): Gamma = Mq q_ddot + kappa_h; the null-space posture term is invisible to the tasks
+    np.testing.assert_allclose(
+        out.gamma, tick.terms.Mq @ out.q_ddot + tick.terms.kappa_h, atol=1e-8
+    )
+    assert np.abs(st.J_aug @ tick.N).max() < 1e-9
+    assert np.abs(tick.N @ c.posture_acceleration(obs.state.q, obs.state.q_dot)).max() > 1e-3
+    assert out.status is WbcStatus.OK and np.abs(out.mu).max() < 1e-8
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_res_clf_qp_is_pointwise_min_norm_when_limits_are_slack(model, seed):
+    c = _latched(model, "res_clf_qp", epsilon=0.05, torque_limit_scale=1e4)
+    obs = _disturbed_observation(model, seed)
+    tick = c.prepare(obs)
+    out = c.step(obs, 0.001)
+    assert out.status is WbcStatus.OK
+    # decoupled CLF rows + identity cost: mu_i is each task's closed-form min-norm input
+    expected = np.concatenate(
+        [clf.min_norm_mu(ev) for clf, ev in zip(c.clfs, tick.clf, strict=True)]
+    )
+    np.testing.assert_allclose(out.mu, expected, atol=1e-6)
+    assert np.any(np.abs(expected) > 1e-3), "test state must activate at least one CLF"
+    for name, margin in out.clf_margin.items():
+        assert margin <= 1e-6 * max(1.0, out.clf_V[name]), name
+    # eq. (19): z_ddot = z_ddot^des + mu
+    st = tick.stack
+    np.testing.assert_allclose(
+        st.J_aug @ out.q_ddot + st.jdot_qdot_aug, st.desired_acc_aug + out.mu, atol=1e-7
+    )
+
+
+def test_qp_is_inspectable_and_limits_hold(model):
+    c = _latched(model, "res_clf_qp", epsilon=0.05, torque_limit_scale=2.0)
+    obs = _disturbed_observation(model, 1)
+    tick = c.prepare(obs)
+    problem = c.build_problem(tick)
+    n_tasks, n_act = len(c.stack), len(model.actuated_joint_names)
+    assert problem.C.shape == (n_tasks + n_act, c.stack.dim)
+    assert problem.row_labels[0] == "clf:balance" and problem.row_labels[-1].startswith("tau:")
+    np.testing.assert_array_equal(problem.H, np.eye(c.stack.dim))
+    out = c.step(obs, 0.001)
+    assert out.status is WbcStatus.OK
+    assert np.all(np.abs(out.tau) <= c.limits.limits * (1 + 1e-6))
+
+
+def _find_scale(model, want, seed=1):
+    """Smallest-to-largest torque-limit scale at which a fresh controller reports ``want``."""
+    for scale in np.geomspace(0.02, 1.0, 40):
+        c = _latched(model, "res_clf_qp", epsilon=0.05, torque_limit_scale=float(scale))
+        events = c.relaxation_events
+        out = c.step(_disturbed_observation(model, seed, 0.3, True), 0.001)
+        if out.status is want:
+            return c, out, c.relaxation_events - events
+    raise AssertionError(f"no limit scale gives {want}")
+
+
+def test_relaxation_keeps_balance_hard_and_limits(model):
+    c, out, events = _find_scale(model, WbcStatus.RELAXED)
+    assert events == 1
+    assert out.clf_margin["balance"] <= 1e-6 * max(1.0, out.clf_V["balance"])
+    assert np.all(np.abs(out.tau) <= c.limits.limits * (1 + 1e-6))
+    assert set(out.slack) == set(c.relaxed_tasks) and max(out.slack.values()) > 0.0
+    # each relaxed task's margin is covered by its slack
+    for name, delta in out.slack.items():
+        assert out.clf_margin[name] <= delta + 1e-6 * max(1.0, out.clf_V[name])
+    # priority order: penalties strictly decrease along relaxation_priority
+    pens = [c.relaxation_penalties[n] for n in c.relaxed_tasks]
+    assert pens == sorted(pens, reverse=True) and len(set(pens)) == len(pens)
+
+
+def test_unrelaxable_failure_gives_error_with_saturated_eq17_torque(model):
+    c = _latched(model, "res_clf_qp", epsilon=0.05, torque_limit_scale=1e-3)
+    obs = _disturbed_observation(model, 1, 0.3)
+    tick = c.prepare(obs)
+    out = c.step(obs, 0.001)
+    assert out.status is WbcStatus.ERROR and "balance CLF infeasible" in out.message
+    expected = np.clip(
+        c.limits.actuator_torques(tick.gamma0, 0.0), -c.limits.limits, c.limits.limits
+    )
+    np.testing.assert_allclose(out.tau, expected)
+    assert np.all(np.isfinite(out.tau))
+
+
+@pytest.mark.parametrize("kind", ["pseudo_inverse", "res_clf_qp", "weighted_qp"])
+def test_non_finite_observation_gives_zero_torque_error(model, kind):
+    c = _latched(model, kind)
+    q = model.q_stance.copy()
+    q[3] = np.nan
+    bad = Observation(FullState(0.0, 0.0, 0.0, 0.0, q, np.zeros(model.n + 2)))
+    out = c.step(bad, 0.001)
+    assert out.status is WbcStatus.ERROR and np.all(out.tau == 0.0)
+    out = c.step(
+        Observation(
+            model.state(model.q_stance, np.zeros(model.n)), BalanceCommand(theta_ddot=np.inf)
+        ),
+        0.001,
+    )
+    assert out.status is WbcStatus.ERROR and np.all(out.tau == 0.0)
+
+
+def test_weighted_qp_respects_binding_limits(model):
+    c = _latched(model, "weighted_qp", torque_limit_scale=0.3)
+    out = c.step(_disturbed_observation(model, 2, 0.3), 0.001)
+    assert out.status is WbcStatus.OK
+    assert len(out.active_limits) > 0
+    assert np.all(np.abs(out.tau) <= c.limits.limits * (1 + 1e-6))
+
+
+def _step_response(model, kind, epsilon, gains, seconds=0.6, dt=0.001):
+    cfg = WbcConfig(controller=kind, epsilon=epsilon)
+    cfg.gains["position"] = list(gains)
+    cfg.gains["orientation"] = list(gains)
+    c = make_controller(model, cfg)
+    data = model.create_data()
+    theta0 = model.compute(data, model.state(model.q_stance, np.zeros(model.n))).theta
+    q, v = model.q_stance.copy(), np.zeros(model.n)
+    c.step(Observation(model.state(q, v), BalanceCommand(theta=theta0)), dt)
+    target = c.hand_target("left_hand")
+    target[0, 3] += 0.03
+    V = []
+    for _ in range(int(seconds / dt)):
+        out = c.step(
+            Observation(model.state(q, v), BalanceCommand(theta=theta0), {"left_hand": target}), dt
+        )
+        V.append(out.clf_V["left_hand_position"])
+        q, v = integrate(model, data, q, v, out.gamma, dt)
+    t = np.arange(len(V)) * dt
+    V = np.array(V)
+    keep = V / V[0] > 1e-10
+    excess = float(np.max(np.log(V[keep] / V[0]) + c.clfs[1].rate * t[keep]))
+    return c, excess
+
+
+def test_res_clf_qp_decays_at_promised_rate_where_pd_alone_does_not(model):
+    """Perfect-model closed loop, 3 cm step of the left hand: V(t) <= V(0) exp(-c t) for the
+    RES-CLF-QP (even with no PD gains); the weighted QP and eq. (17) with the same gains break
+    the bound when c is set faster than the PD."""
+    _, excess = _step_response(model, "res_clf_qp", 0.05, (0.0, 0.0))
+    assert excess <= 1e-3, f"RES-CLF-QP exceeded the promised decay by exp({excess:.4f})"
+    _, excess_pd = _step_response(model, "res_clf_qp", 0.05, (100.0, 20.0))
+    assert excess_pd <= 1e-3
+    _, excess_w = _step_response(model, "weighted_qp", 0.05, (100.0, 20.0))
+    assert excess_w > 0.5, f"weighted QP unexpectedly met the CLF rate (excess {excess_w:.3f})"
+
+
+def test_controller_classes_share_interface(model):
+    state = model.state(model.q_stance, np.zeros(model.n))
+    theta = model.compute(model.create_data(), state).theta
+    for cls in (PseudoInverseController, ResClfQpController, WeightedQpController):
+        c = cls(model, WbcConfig(controller=cls.name))
+        out = c.step(Observation(state, BalanceCommand(theta=theta)), 0.001)
+        assert out.tau.shape == (len(model.actuated_joint_names),)
+        assert out.status is WbcStatus.OK

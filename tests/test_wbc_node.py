@@ -1,0 +1,167 @@
+"""wbc_node: --help without DDS, and over DDS (loopback): one effort command per joined state,
+stamped with it; com_state; rejected targets; stale states stop the output."""
+
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseStamped
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from wip_msgs_py.diagnostics import status_level, status_values
+from wip_msgs_py.qos import topic_specs
+from wip_msgs_py.sync_ros import spin_until
+from wip_msgs_py.values import BalanceCommand, ImuReading
+from wip_sim_bridge.simulator import SimOptions, Simulator
+from wip_wbc.wbc_node import WbcNode
+
+from wip_msgs_py import conversions as cv
+from wip_msgs_py import names
+
+
+def test_help_exits_zero_without_dds():
+    r = subprocess.run(
+        [sys.executable, "-m", "wip_wbc.wbc_node", "--help"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert r.returncode == 0 and "stale_timeout_s" in r.stdout
+
+
+class Harness:
+    def __init__(self, **params):
+        self.ctx = rclpy.Context()
+        rclpy.init(context=self.ctx)
+        overrides = [
+            Parameter(k, value=v)
+            for k, v in {"robot": "krang_planar", "use_sim_time": True, **params}.items()
+        ]
+        self.wbc = WbcNode(context=self.ctx, parameter_overrides=overrides)
+        self.node = rclpy.create_node("wbc_test_peer", context=self.ctx)
+        specs = topic_specs()
+
+        def pub(topic):
+            return self.node.create_publisher(specs[topic].msg_type, topic, specs[topic].qos)
+
+        self.pubs = {
+            t: pub(t)
+            for t in (names.JOINT_STATES, names.IMU, names.BALANCE_COMMAND, names.LEFT_HAND_TARGET)
+        }
+        self.clock_pub = self.node.create_publisher(Clock, names.CLOCK, specs[names.CLOCK].qos)
+        self.efforts, self.coms, self.diags = [], [], []
+        for topic, store in (
+            (names.EFFORT_COMMAND, self.efforts),
+            (names.COM_STATE, self.coms),
+            (names.DIAGNOSTICS, self.diags),
+        ):
+            self.node.create_subscription(
+                specs[topic].msg_type, topic, store.append, specs[topic].qos
+            )
+        self.ex = SingleThreadedExecutor(context=self.ctx)
+        self.ex.add_node(self.wbc)
+        self.ex.add_node(self.node)
+        self.sim = Simulator(SimOptions(robot="krang_planar"))
+        assert self.spin(lambda: all(p.get_subscription_count() > 0 for p in self.pubs.values()))
+
+    def spin(self, done, timeout_s=10.0):
+        return spin_until(self.ex, done, timeout_s, poll_s=0.01)
+
+    def clock(self, t_ns):
+        self.clock_pub.publish(Clock(clock=cv.ns_to_time_msg(t_ns)))
+        self.spin(lambda: self.wbc.get_clock().now().nanoseconds == t_ns, 5.0)
+
+    def publish_state(self, t_ns):
+        r = self.sim.read_sensors()
+        js = JointState(
+            header=cv.make_header(t_ns),
+            name=list(r.joint_names),
+            position=r.joint_positions.tolist(),
+            velocity=r.joint_velocities.tolist(),
+            effort=[0.0] * len(r.joint_names),
+        )
+        imu = cv.imu_to_msg(
+            ImuReading(
+                t_ns,
+                names.BASE_LINK_FRAME,
+                r.imu_orientation_wxyz,
+                r.imu_angular_velocity,
+                r.imu_linear_acceleration,
+            )
+        )
+        self.pubs[names.JOINT_STATES].publish(js)
+        self.pubs[names.IMU].publish(imu)
+
+    def close(self):
+        self.ex.shutdown()
+        self.wbc.destroy_node()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.ctx)
+
+
+@pytest.fixture
+def harness():
+    h = Harness()
+    yield h
+    h.close()
+
+
+@pytest.mark.dds
+def test_effort_answers_each_state_and_rejects_bad_targets(harness):
+    h = harness
+    for k in range(3):
+        t_ns = 1_000_000_000 + k * 2_000_000
+        h.clock(t_ns)
+        h.pubs[names.BALANCE_COMMAND].publish(
+            cv.balance_command_to_msg(BalanceCommand(t_ns, 0.0, 0.0, 0.0))
+        )
+        h.publish_state(t_ns)
+        assert h.spin(lambda n=k: len(h.efforts) > n and len(h.coms) > n)
+        eff = h.efforts[-1]
+        assert cv.time_msg_to_ns(eff.header.stamp) == t_ns
+        assert cv.time_msg_to_ns(h.coms[-1].header.stamp) == t_ns
+        assert list(eff.name) == list(h.wbc.model.actuated_joint_names)
+        assert all(math.isfinite(e) for e in eff.effort)
+        tau = np.array(eff.effort)
+        h.sim.apply_effort(tau)
+        h.sim.step(2)
+    # a non-finite target is rejected, counted, and the target is unchanged
+    before = h.wbc.controller.hand_target("hand").copy()
+    bad = PoseStamped(header=cv.make_header(0, "frame0"))
+    bad.pose.position.x = float("nan")
+    bad.pose.orientation.w = 1.0
+    h.pubs[names.LEFT_HAND_TARGET].publish(bad)
+    assert h.spin(lambda: h.wbc.rejected.get("hand target", 0) == 1)
+    wrong_frame = PoseStamped(header=cv.make_header(0, "map"))
+    wrong_frame.pose.orientation.w = 1.0
+    h.pubs[names.LEFT_HAND_TARGET].publish(wrong_frame)
+    assert h.spin(lambda: h.wbc.rejected.get("hand target", 0) == 2)
+    np.testing.assert_array_equal(h.wbc.controller.hand_target("hand"), before)
+    # a valid target in frame 0 is applied
+    good = PoseStamped(header=cv.make_header(0, "frame0"))
+    good.pose.position.x, good.pose.position.z = 0.5, 0.9
+    good.pose.orientation.w = 1.0
+    h.pubs[names.LEFT_HAND_TARGET].publish(good)
+    assert h.spin(lambda: h.wbc.controller.hand_target("hand")[0, 3] == 0.5)
+
+
+@pytest.mark.dds
+def test_stale_state_stops_output_with_error(harness):
+    h = harness
+    h.clock(2_000_000_000)
+    h.publish_state(1_000_000_000)  # 1 s old, timeout 0.05 s
+    assert h.spin(lambda: h.wbc.rejected.get("stale state", 0) == 1)
+    assert h.spin(
+        lambda: any(
+            status_level(s) == 2 and "stale" in s.message for d in h.diags for s in d.status
+        )
+    )
+    assert h.efforts == []
+    assert isinstance(h.diags[-1], DiagnosticArray)
+    assert "rejected_stale state" in status_values(h.diags[-1].status[0])

@@ -1,0 +1,684 @@
+"""Whole-body controllers of the low level: eq. (17), the RES-CLF-QP of eqs. (20)/(28) with the
+relaxation of section V, and the weighted-QP baseline of [8].
+
+All three share the task stack (:mod:`wip_wbc.tasks`), the torque limits and the QP workspace
+(:mod:`wip_wbc.qp`) and expose ``step(observation, dt) -> WbcOutput``; they know nothing of
+transport.
+
+Redundancy (all controllers but the weighted QP, which resolves it by its posture and
+regularisation weights): the operational-space acceleration uses the exact pseudo-inverse of
+``J_aug`` and the remaining freedom is given to a posture task projected into the null space of
+``J_aug``,
+
+    q_ddot = J_aug^+ (z_ddot^des + mu - J_dot_aug q_dot) + N q_ddot^post,   N = I - J_aug^+ J_aug,
+
+q_ddot^post = -Kp (q - q_nom) - Kd q_dot.  Because ``J_aug N = 0`` the posture term changes no task
+acceleration, so eq. (18)/(19) still hold exactly and no task weight is introduced; the torque is
+``Gamma = Mq q_ddot + kappa_h`` (eq. 4/20).
+
+RES-CLF-QP solve ladder (every tick):
+
+1. strict QP of eq. (28): min mu^T mu, every CLF decay row hard, torque limits hard -> ``OK``;
+2. if (1) has no verified solution: relaxed QP (section V): the balance CLF row stays hard, each
+   manipulation task in ``relaxation_priority`` gets a slack ``delta_k`` on its CLF row, and the
+   null-space posture (lowest priority of all) gets a free null-space acceleration ``nu``
+   (q_ddot += N nu); cost ``mu^T mu + sum_k p_k delta_k^2 + p_post |nu|^2`` with
+   ``p_k = p_0 r^k`` (higher priority, larger penalty) and ``p_post = p_0 r^K``.  Since
+   ``range(J^+) + range(N) = R^n`` this QP is feasible whenever some torque within the limits
+   satisfies the balance CLF row -> ``RELAXED``;
+3. if (2) fails too: ``ERROR`` with the defined safe output: the unconstrained torque of eq. (17)
+   (mu = 0, same null-space posture) saturated actuator by actuator to the torque limits, or zero
+   torque if that is not finite.  A non-finite observation (or a model evaluation that fails)
+   gives ``ERROR`` with zero torque.  Every output torque is finite.
+"""
+
+from __future__ import annotations
+
+import enum
+import functools
+import math
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
+
+import numpy as np
+from numpy.typing import NDArray
+from wip_msgs_py.state import FullState
+
+from wip_wbc.clf import ClfEvaluation, StackClf, StackClfEvaluation, TaskClf
+from wip_wbc.config import WbcConfig
+from wip_wbc.qp import INF, NoSolutionFound, QpProblem, QpSettings, QpWorkspace, TorqueLimits
+from wip_wbc.tasks import (
+    ComAngleTask,
+    FrameOrientationTask,
+    FramePositionTask,
+    PostureTask,
+    StackTerms,
+    Task,
+    TaskStack,
+)
+
+if TYPE_CHECKING:  # pragma: no cover
+    from wip_wbc.model import FullBodyModel, ModelTerms
+
+FloatArray = NDArray[np.float64]
+
+BALANCE_TASK = "balance"
+
+
+class WbcStatus(enum.Enum):
+    """Outcome of one controller tick."""
+
+    OK = "ok"
+    RELAXED = "relaxed"
+    ERROR = "error"
+
+
+@dataclass(frozen=True)
+class BalanceCommand:
+    """High-level balance command (``/wip/balance_command``).
+
+    Attributes:
+        theta, theta_dot, theta_ddot: COM-angle references [rad, rad/s, rad/s^2].
+        tau0: spin torque of eq. (3) [N m] (0 for the planar robot).
+    """
+
+    theta: float = 0.0
+    theta_dot: float = 0.0
+    theta_ddot: float = 0.0
+    tau0: float = 0.0
+
+
+@dataclass(frozen=True)
+class Observation:
+    """What the controller needs at one tick.
+
+    Attributes:
+        state: full state in the paper's coordinates.
+        balance: balance command.
+        hand_targets: end-effector name -> 4x4 target pose in frame 0; a missing hand keeps
+            its previous target (the first tick latches the current pose).
+    """
+
+    state: FullState
+    balance: BalanceCommand = field(default_factory=BalanceCommand)
+    hand_targets: Mapping[str, FloatArray] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class WbcOutput:
+    """Result of one tick.
+
+    Attributes:
+        tau: actuator torques [N m], order ``model.actuated_joint_names``; always finite.
+        gamma: Gamma = [tau_1 ... tau_n] of eq. (3) [N m].
+        q_ddot: commanded body acceleration [rad/s^2].
+        status: OK / RELAXED / ERROR.
+        message: human-readable detail (empty when OK).
+        mu: auxiliary input of eq. (19) (RES-CLF-QP) or the implied one (others).
+        clf_V: per task V_eps.
+        clf_margin: per task predicted V_dot + c V (<= 0: eq. 27 satisfied).
+        slack: per relaxed task, the slack used.
+        active_limits: actuators at their torque limit.
+        qp_iterations: solver iterations (0 without QP).
+        qp_time_s: QP solve wall time [s].
+        tick_time_s: whole step wall time [s].
+        task_errors: per task |e|.
+    """
+
+    tau: FloatArray
+    gamma: FloatArray
+    q_ddot: FloatArray
+    status: WbcStatus
+    message: str = ""
+    mu: FloatArray | None = None
+    clf_V: dict[str, float] = field(default_factory=dict)
+    clf_margin: dict[str, float] = field(default_factory=dict)
+    slack: dict[str, float] = field(default_factory=dict)
+    active_limits: tuple[str, ...] = ()
+    qp_iterations: int = 0
+    qp_time_s: float = 0.0
+    tick_time_s: float = 0.0
+    task_errors: dict[str, float] = field(default_factory=dict)
+
+
+@dataclass
+class TickData:
+    """Intermediate quantities of one tick (inspectable by tests).
+
+    Attributes:
+        terms: model evaluation.
+        stack: evaluated tasks.
+        q: body configuration [rad].
+        q_dot: body velocity [rad/s].
+        tau0: spin torque [N m].
+        J_pinv: J_aug^+ (n, m).
+        N: null-space projector I - J^+ J (n, n), computed on first use.
+        q_ddot0: q_ddot at mu = 0 (eq. 17 plus null-space posture).
+        A_mu: Mq J^+ (n, m): d Gamma / d mu.
+        gamma0: Gamma at mu = 0.
+        clf_stack: every task's CLF evaluation as arrays (stack order).
+    """
+
+    terms: ModelTerms
+    stack: StackTerms
+    q: FloatArray
+    q_dot: FloatArray
+    tau0: float
+    J_pinv: FloatArray
+    q_ddot0: FloatArray
+    A_mu: FloatArray
+    gamma0: FloatArray
+    clf_stack: StackClfEvaluation
+
+    @functools.cached_property
+    def clf(self) -> list[ClfEvaluation]:
+        """Per task CLF evaluation (stack order)."""
+        return [self.clf_stack.task(i) for i in range(self.clf_stack.V.shape[0])]
+
+    @functools.cached_property
+    def N(self) -> FloatArray:
+        """Null-space projector of J_aug."""
+        J = self.stack.J_aug
+        return np.eye(J.shape[1]) - self.J_pinv @ J
+
+
+def build_task_stack(model: FullBodyModel, config: WbcConfig) -> TaskStack:
+    """Balance task first, then position and orientation of every end effector.
+
+    Planar robot: positions on (x, z), orientation about y.  Targets start at identity/zero and
+    are latched to the current pose on the controller's first tick.
+    """
+    tasks: list[Task] = [ComAngleTask(BALANCE_TASK, *config.gain(BALANCE_TASK, "balance"))]
+    pos_axes = (0, 2) if model.planar else None
+    rot_axes = (1,) if model.planar else None
+    for ee in model.end_effectors:
+        name = f"{ee}_position"
+        tasks.append(
+            FramePositionTask(name, ee, np.zeros(3), *config.gain(name, "position"), axes=pos_axes)
+        )
+        name = f"{ee}_orientation"
+        tasks.append(
+            FrameOrientationTask(
+                name, ee, np.eye(3), *config.gain(name, "orientation"), axes=rot_axes
+            )
+        )
+    return TaskStack(tasks)
+
+
+def _kind(task: Task) -> str:
+    if isinstance(task, ComAngleTask):
+        return "balance"
+    if isinstance(task, FramePositionTask):
+        return "position"
+    if isinstance(task, FrameOrientationTask):
+        return "orientation"
+    return "posture"
+
+
+class WholeBodyController:
+    """Shared machinery: model evaluation, task references, null-space posture, limits, output.
+
+    Args:
+        model: full-body model (eqs. 1-4).
+        config: parameters.
+        stack: task stack (default :func:`build_task_stack`).
+        q_nominal: posture of the null-space task (default: the first observed q).
+    """
+
+    name = "base"
+
+    def __init__(
+        self,
+        model: FullBodyModel,
+        config: WbcConfig | None = None,
+        stack: TaskStack | None = None,
+        q_nominal: FloatArray | None = None,
+    ) -> None:
+        self.model = model
+        self.config = config or WbcConfig()
+        self.data = model.create_data()
+        self.stack = stack or build_task_stack(model, self.config)
+        kp, kd = self.config.gain("posture", "posture")
+        self.posture = PostureTask(
+            "posture", np.zeros(model.n) if q_nominal is None else q_nominal, kp, kd
+        )
+        self._posture_latched = q_nominal is not None
+        self._targets_latched = False
+        self.clfs: list[TaskClf] = [
+            TaskClf(
+                t.dim,
+                t.relative_degree,
+                self._clf_q(t),
+                self.config.epsilon,
+            )
+            for t in self.stack
+        ]
+        self.stack_clf = StackClf(self.clfs)
+        self.limits: TorqueLimits | None = None
+        self.ticks = 0
+        self.status_counts: dict[WbcStatus, int] = dict.fromkeys(WbcStatus, 0)
+
+    def clf_rates(self) -> dict[str, float]:
+        """Per task RES-CLF decay rate c = lambda_min(Q) / lambda_max(P) / eps [1/s]."""
+        return {t.name: clf.rate for t, clf in zip(self.stack, self.clfs, strict=True)}
+
+    def _clf_q(self, task: Task) -> list[float]:
+        return self.config.q_of(task.name, _kind(task))
+
+    # --- references ----------------------------------------------------------------------------
+
+    def set_hand_target(self, ee: str, pose_in_frame0: FloatArray) -> None:
+        """Set the position and orientation targets of end effector ``ee`` (4x4 in frame 0)."""
+        T = np.asarray(pose_in_frame0, dtype=float)
+        if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+            raise ValueError(f"target of {ee} must be a finite 4x4 pose, got {T.shape}")
+        for t in self.stack:
+            if isinstance(t, FramePositionTask) and t.frame == ee:
+                t.set_target(T[:3, 3])
+            elif isinstance(t, FrameOrientationTask) and t.frame == ee:
+                t.set_target(T[:3, :3])
+
+    def hand_target(self, ee: str) -> FloatArray:
+        """Current 4x4 target of end effector ``ee`` in frame 0."""
+        T = np.eye(4)
+        for t in self.stack:
+            if isinstance(t, FramePositionTask) and t.frame == ee:
+                T[:3, 3] = t.target_position_m
+            elif isinstance(t, FrameOrientationTask) and t.frame == ee:
+                T[:3, :3] = t.target_rotation
+        return T
+
+    def _update_references(self, terms: ModelTerms, obs: Observation) -> None:
+        if not self._targets_latched:
+            for ee in self.model.end_effectors:
+                self.set_hand_target(ee, terms.frames[ee].pose_in_frame0)
+            self._targets_latched = True
+        if not self._posture_latched:
+            self.posture.q_nominal = obs.state.q.copy()
+            self._posture_latched = True
+        for ee, pose in obs.hand_targets.items():
+            self.set_hand_target(ee, pose)
+        b = obs.balance
+        bal = self.stack[BALANCE_TASK] if BALANCE_TASK in self.stack.names else None
+        if isinstance(bal, ComAngleTask):
+            bal.set_reference(b.theta, b.theta_dot, b.theta_ddot)
+
+    # --- shared computations -------------------------------------------------------------------
+
+    def _limits(self, terms: ModelTerms) -> TorqueLimits:
+        if self.limits is None:
+            self.limits = TorqueLimits.from_tau_map(
+                terms.tau_from_gamma,
+                self.model.n,
+                self.model.effort_limits,
+                self.model.actuated_joint_names,
+                self.config.torque_limit_scale,
+            )
+        return self.limits
+
+    def posture_acceleration(self, q: FloatArray, q_dot: FloatArray) -> FloatArray:
+        """q_ddot^post = -Kp (q - q_nom) - Kd q_dot (full n-vector)."""
+        return self.posture.desired_acceleration(q, q_dot)
+
+    def prepare(self, obs: Observation) -> TickData:
+        """Model, tasks, pseudo-inverse, null space and CLF evaluations for one tick."""
+        state = obs.state
+        terms = self.model.compute(self.data, state, obs.balance.tau0)
+        self._limits(terms)
+        self._update_references(terms, obs)
+        q_dot = state.q_dot
+        st = self.stack.evaluate(terms, q_dot)
+        J = st.J_aug
+        JJt = J @ J.T
+        if self.config.pinv_damping > 0.0:
+            JJt = JJt + self.config.pinv_damping * np.eye(J.shape[0])
+        try:
+            J_pinv = np.linalg.solve(JJt, J).T
+        except np.linalg.LinAlgError:
+            J_pinv = np.linalg.pinv(J, rcond=1e-10)
+        post = self.posture_acceleration(state.q, q_dot)
+        # q_ddot0 = J^+ (z_ddot^des - J_dot q_dot) + N q_ddot^post, with N v = v - J^+ J v
+        q_ddot0 = J_pinv @ (st.desired_acc_aug - st.jdot_qdot_aug - J @ post) + post
+        A_mu = terms.Mq @ J_pinv
+        gamma0 = terms.Mq @ q_ddot0 + terms.kappa_h
+        evals = self.stack_clf.evaluate(
+            st.error_aug, st.error_dot_aug, st.desired_acc_aug - st.ref_acc_aug
+        )
+        return TickData(
+            terms, st, state.q, q_dot, obs.balance.tau0, J_pinv, q_ddot0, A_mu, gamma0, evals
+        )
+
+    def _implied_mu(self, tick: TickData, q_ddot: FloatArray) -> FloatArray:
+        """mu_i = J_i q_ddot + J_dot_i q_dot - z_ddot^des_i (eq. 19) for any controller."""
+        st = tick.stack
+        return st.J_aug @ q_ddot + st.jdot_qdot_aug - st.desired_acc_aug
+
+    def _output(
+        self,
+        tick: TickData,
+        q_ddot: FloatArray,
+        status: WbcStatus,
+        t_start: float,
+        message: str = "",
+        slack: dict[str, float] | None = None,
+        qp_iterations: int = 0,
+        qp_time_s: float = 0.0,
+        gamma: FloatArray | None = None,
+        clip: bool = False,
+    ) -> WbcOutput:
+        limits = self._limits(tick.terms)
+        if gamma is None:
+            gamma = tick.terms.Mq @ q_ddot + tick.terms.kappa_h
+        tau = limits.actuator_torques(gamma, tick.tau0)
+        if clip:
+            tau = limits.clip(tau)
+        if not (np.isfinite(tau).all() and np.isfinite(q_ddot).all()):
+            tau = np.zeros(limits.n_act)
+            gamma = np.zeros_like(gamma)
+            q_ddot = np.zeros_like(q_ddot)
+            status = WbcStatus.ERROR
+            message = (message + "; " if message else "") + "non-finite torque replaced by zero"
+        mu = self._implied_mu(tick, q_ddot)
+        names = self.stack.names
+        cs = tick.clf_stack
+        V = dict(zip(names, cs.V.tolist(), strict=True))
+        margin = dict(zip(names, cs.margins(mu).tolist(), strict=True))
+        errors = {tt.name: math.sqrt(float(tt.error @ tt.error)) for tt in tick.stack.tasks}
+        self.ticks += 1
+        self.status_counts[status] += 1
+        return WbcOutput(
+            tau=tau,
+            gamma=gamma,
+            q_ddot=q_ddot,
+            status=status,
+            message=message,
+            mu=mu,
+            clf_V=V,
+            clf_margin=margin,
+            slack=slack or {},
+            active_limits=limits.active(tau),
+            qp_iterations=qp_iterations,
+            qp_time_s=qp_time_s,
+            tick_time_s=time.perf_counter() - t_start,
+            task_errors=errors,
+        )
+
+    def safe_output(self, tick: TickData, t_start: float, message: str) -> WbcOutput:
+        """ERROR output: eq. (17) torque (mu = 0) saturated to the limits (zero if non-finite)."""
+        return self._output(tick, tick.q_ddot0, WbcStatus.ERROR, t_start, message, clip=True)
+
+    def step(self, observation: Observation, dt: float) -> WbcOutput:
+        """One control tick: torques answering ``observation``; ``dt`` is the control period [s]."""
+        t_start = time.perf_counter()
+        s, b = observation.state, observation.balance
+        values = (s.x, s.psi, b.theta, b.theta_dot, b.theta_ddot, b.tau0)
+        if not (np.isfinite(s.nu).all() and np.isfinite(s.q).all() and math.isfinite(sum(values))):
+            return self.zero_output(t_start, "non-finite observation")
+        try:
+            tick = self.prepare(observation)
+        except (ValueError, np.linalg.LinAlgError) as exc:
+            return self.zero_output(t_start, f"{type(exc).__name__}: {exc}")
+        try:
+            return self._control(tick, dt, t_start)
+        except (NoSolutionFound, np.linalg.LinAlgError) as exc:
+            return self.safe_output(tick, t_start, f"{type(exc).__name__}: {exc}")
+
+    def zero_output(self, t_start: float, message: str) -> WbcOutput:
+        """ERROR output with zero torque (no usable state or model evaluation)."""
+        self.ticks += 1
+        self.status_counts[WbcStatus.ERROR] += 1
+        n = self.model.n
+        return WbcOutput(
+            tau=np.zeros(len(self.model.actuated_joint_names)),
+            gamma=np.zeros(n),
+            q_ddot=np.zeros(n),
+            status=WbcStatus.ERROR,
+            message=message,
+            tick_time_s=time.perf_counter() - t_start,
+        )
+
+    def _control(self, tick: TickData, dt: float, t_start: float) -> WbcOutput:
+        raise NotImplementedError
+
+
+class PseudoInverseController(WholeBodyController):
+    """Eq. (17): Gamma = Mq J_aug^+ (z_ddot^des - J_dot q_dot) + kappa_h, no constraints."""
+
+    name = "pseudo_inverse"
+
+    def _control(self, tick: TickData, dt: float, t_start: float) -> WbcOutput:
+        return self._output(tick, tick.q_ddot0, WbcStatus.OK, t_start, gamma=tick.gamma0)
+
+
+class ResClfQpController(WholeBodyController):
+    """RES-CLF-QP: eq. (20) with mu from eq. (28), relaxation of section V (module docstring)."""
+
+    name = "res_clf_qp"
+
+    def __init__(
+        self,
+        model: FullBodyModel,
+        config: WbcConfig | None = None,
+        stack: TaskStack | None = None,
+        q_nominal: FloatArray | None = None,
+    ) -> None:
+        super().__init__(model, config, stack, q_nominal)
+        names = self.stack.names
+        self.relaxed_tasks = [n for n in self.config.relaxation_priority if n in names]
+        if BALANCE_TASK not in names or BALANCE_TASK in self.relaxed_tasks:
+            raise ValueError("the RES-CLF-QP needs a balance task, and it is never relaxed")
+        c = self.config
+        self.relaxation_penalties = {
+            n: c.relaxation_penalty * c.relaxation_penalty_ratio**k
+            for k, n in enumerate(self.relaxed_tasks)
+        }
+        self.posture_penalty = c.relaxation_penalty * c.relaxation_penalty_ratio ** len(
+            self.relaxed_tasks
+        )
+        m, n_tasks = self.stack.dim, len(self.stack)
+        n_act = len(model.actuated_joint_names)
+        settings = QpSettings(eps_abs=c.qp_eps_abs)
+        self.workspace = QpWorkspace(m, n_tasks + n_act, settings)
+        self.relaxed_workspace = QpWorkspace(
+            m + len(self.relaxed_tasks) + model.n, n_tasks + n_act, settings
+        )
+        self.relaxation_events = 0
+        self._cost_cache: dict[bool, tuple[FloatArray, tuple[str, ...], tuple[str, ...]]] = {}
+        self.last_row_scale = np.ones(len(self.stack))
+
+    def build_problem(self, tick: TickData, relaxed: bool = False) -> QpProblem:
+        """QP of eq. (28) (``relaxed=False``) or its section-V relaxation (``relaxed=True``)."""
+        st = tick.stack
+        m = st.dim
+        n = tick.q.shape[0]
+        n_slack = len(self.relaxed_tasks) if relaxed else 0
+        nv = m + n_slack + (n if relaxed else 0)
+        n_tasks = len(st.tasks)
+        limits = self._limits(tick.terms)
+        A = tick.A_mu
+        if relaxed:  # Gamma = gamma0 + Mq J^+ mu + Mq N nu (slack columns do not enter Gamma)
+            A = np.hstack((A, np.zeros((n, n_slack)), tick.terms.Mq @ tick.N))
+        C_tau, l_tau, u_tau = limits.inequalities(A, tick.gamma0, tick.tau0)
+        C = np.zeros((n_tasks + limits.n_act, nv))
+        lo = np.empty(n_tasks + limits.n_act)
+        u = np.empty(n_tasks + limits.n_act)
+        lo[:n_tasks] = -INF
+        C_clf, ub = tick.clf_stack.rows()
+        # Row scaling (same feasible set): |row| = 1, so slacks are in units of mu [m/s^2].
+        row_scale = 1.0 / np.maximum(np.sqrt(np.einsum("ij,ij->i", C_clf, C_clf)), 1e-9)
+        self.last_row_scale = row_scale
+        C[:n_tasks, :m] = C_clf * row_scale[:, None]
+        u[:n_tasks] = ub * row_scale
+        C[n_tasks:] = C_tau
+        lo[n_tasks:] = l_tau
+        u[n_tasks:] = u_tau
+        if relaxed:
+            names = self.stack.names
+            for k, name in enumerate(self.relaxed_tasks):
+                C[names.index(name), m + k] = -1.0
+        H, rows, var_labels = self._cost_and_labels(relaxed, limits)
+        return QpProblem(H, np.zeros(nv), C, lo, u, rows, var_labels)
+
+    def _cost_and_labels(
+        self, relaxed: bool, limits: TorqueLimits
+    ) -> tuple[FloatArray, tuple[str, ...], tuple[str, ...]]:
+        """Constant cost matrix and labels of the strict / relaxed QP (built once)."""
+        key = bool(relaxed)
+        if key not in self._cost_cache:
+            m, n = self.stack.dim, self.model.n
+            var_labels = [f"mu:{t.name}[{k}]" for t in self.stack for k in range(t.dim)]
+            diag = [1.0] * m
+            if relaxed:
+                for name in self.relaxed_tasks:
+                    diag.append(self.relaxation_penalties[name])
+                    var_labels.append(f"slack:{name}")
+                diag += [self.posture_penalty] * n
+                var_labels += [f"nu[{i}]" for i in range(n)]
+            rows = tuple(f"clf:{t.name}" for t in self.stack) + tuple(
+                f"tau:{a}" for a in limits.names
+            )
+            self._cost_cache[key] = (np.diag(diag), rows, tuple(var_labels))
+        H, rows, labels = self._cost_cache[key]
+        return H.copy(), rows, labels
+
+    def balance_feasible(self, tick: TickData) -> bool:
+        """Exact test of the relaxed QP's feasibility: is there a Gamma within the torque limits
+        that satisfies the (hard) balance CLF row?  With every other direction free in the
+        relaxed QP, that row and the limits are its only constraints.  The row is linear in
+        Gamma through q_ddot = Mq^-1 (Gamma - kappa_h) and mu = J q_ddot + J_dot q_dot -
+        z_ddot^des; the limits are a box in Gamma (eq. 3), so the test is a closed-form LP.
+        Returns True (let the QP decide) when the limits are not a box.
+        """
+        limits = self._limits(tick.terms)
+        i = self.stack.names.index(BALANCE_TASK)
+        tt, ev = tick.stack.tasks[i], tick.clf[i]
+        row, ub = ev.constraint()
+        W = np.linalg.solve(tick.terms.Mq.T, tt.jacobian.T @ row)  # c = row J Mq^-1
+        q_ddot_free = -np.linalg.solve(tick.terms.Mq, tick.terms.kappa_h)
+        offset = float(row @ (tt.jacobian @ q_ddot_free + tt.jdot_qdot - tt.desired_acc))
+        best = limits.min_over_limits(W, tick.tau0)
+        if best is None:
+            return True
+        return best + offset <= ub + 1e-9 * max(1.0, abs(ub))
+
+    def _control(self, tick: TickData, dt: float, t_start: float) -> WbcOutput:
+        m = tick.stack.dim
+        problem = self.build_problem(tick, relaxed=False)
+        try:
+            sol = self.workspace.solve(problem)
+            status, slack, message = WbcStatus.OK, {}, ""
+        except NoSolutionFound as strict_exc:
+            self.relaxation_events += 1
+            if not self.balance_feasible(tick):
+                return self.safe_output(
+                    tick,
+                    t_start,
+                    f"strict QP: {strict_exc.status}; balance CLF infeasible within torque limits",
+                )
+            problem = self.build_problem(tick, relaxed=True)
+            try:
+                sol = self.relaxed_workspace.solve(problem)
+            except NoSolutionFound as exc:
+                return self.safe_output(
+                    tick, t_start, f"strict QP: {strict_exc.status}; relaxed QP: {exc.status}"
+                )
+            # slack in V_dot units (undo the row scaling): V_dot + c V <= slack
+            names = self.stack.names
+            slack = {
+                n: float(sol.x[m + k]) / self.last_row_scale[names.index(n)]
+                for k, n in enumerate(self.relaxed_tasks)
+            }
+            status, message = WbcStatus.RELAXED, f"strict QP: {strict_exc.status}"
+        mu = sol.x[:m]
+        q_ddot = tick.q_ddot0 + tick.J_pinv @ mu
+        if status is WbcStatus.RELAXED:
+            q_ddot = q_ddot + tick.N @ sol.x[m + len(self.relaxed_tasks) :]
+        gamma = tick.terms.Mq @ q_ddot + tick.terms.kappa_h
+        return self._output(
+            tick,
+            q_ddot,
+            status,
+            t_start,
+            message,
+            slack=slack,
+            qp_iterations=sol.iterations,
+            qp_time_s=sol.solve_time_s,
+            gamma=gamma,
+        )
+
+
+class WeightedQpController(WholeBodyController):
+    """Weighted-QP baseline of [8] on q_ddot with the same torque limits.
+
+    Cost (weights from the configuration)::
+
+        sum_k w_k |J_k q_ddot + J_dot_k q_dot - z_ddot^des_k|^2        (balance, hand pos/ori)
+        + w_post |q_ddot - q_ddot^post|^2 + w_speed |q_dot + dt q_ddot|^2 + w_reg |q_ddot|^2
+
+    subject to |T (Mq q_ddot + kappa_h) + t0 tau_0| <= u_m.  On failure: the ERROR safe output.
+    """
+
+    name = "weighted_qp"
+
+    def __init__(
+        self,
+        model: FullBodyModel,
+        config: WbcConfig | None = None,
+        stack: TaskStack | None = None,
+        q_nominal: FloatArray | None = None,
+    ) -> None:
+        super().__init__(model, config, stack, q_nominal)
+        c = self.config
+        self.task_weights = np.concatenate(
+            [np.full(t.dim, c.weight(t.name, _kind(t))) for t in self.stack]
+        )
+        self.w_posture = c.weight("posture", "posture")
+        self.w_speed = float(c.weights["speed"])
+        self.w_reg = float(c.weights["regularization"])
+        n_act = len(model.actuated_joint_names)
+        self.workspace = QpWorkspace(model.n, n_act, QpSettings(eps_abs=c.qp_eps_abs))
+
+    def build_problem(self, tick: TickData, dt: float) -> QpProblem:
+        """Weighted cost blocks and torque-limit rows (variables: q_ddot)."""
+        st = tick.stack
+        n = st.J_aug.shape[1]
+        WJ = self.task_weights[:, None] * st.J_aug
+        post = self.posture_acceleration(tick.q, tick.q_dot)
+        H = st.J_aug.T @ WJ + (self.w_posture + self.w_speed * dt * dt + self.w_reg) * np.eye(n)
+        g = (
+            WJ.T @ (st.jdot_qdot_aug - st.desired_acc_aug)
+            - self.w_posture * post
+            + self.w_speed * dt * tick.q_dot
+        )
+        limits = self._limits(tick.terms)
+        C, lo, u = limits.inequalities(tick.terms.Mq, tick.terms.kappa_h, tick.tau0)
+        names = tuple(f"tau:{a}" for a in limits.names)
+        return QpProblem(H, g, C, lo, u, names, tuple(f"q_ddot[{i}]" for i in range(n)))
+
+    def _control(self, tick: TickData, dt: float, t_start: float) -> WbcOutput:
+        sol = self.workspace.solve(self.build_problem(tick, dt))
+        q_ddot = sol.x
+        return self._output(
+            tick,
+            q_ddot,
+            WbcStatus.OK,
+            t_start,
+            qp_iterations=sol.iterations,
+            qp_time_s=sol.solve_time_s,
+        )
+
+
+CONTROLLERS: dict[str, type[WholeBodyController]] = {
+    PseudoInverseController.name: PseudoInverseController,
+    ResClfQpController.name: ResClfQpController,
+    WeightedQpController.name: WeightedQpController,
+}
+
+
+def make_controller(
+    model: FullBodyModel, config: WbcConfig, q_nominal: FloatArray | None = None
+) -> WholeBodyController:
+    """Controller named by ``config.controller``."""
+    return CONTROLLERS[config.controller](model, config, q_nominal=q_nominal)

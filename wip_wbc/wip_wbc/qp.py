@@ -1,0 +1,381 @@
+"""QP building blocks shared by the RES-CLF-QP (eq. 28) and the weighted QP of [8].
+
+* :class:`QpProblem`: ``min 1/2 x^T H x + g^T x  s.t.  l <= C x <= u`` with row labels, built
+  separately from solving so tests can inspect it.
+* :class:`TorqueLimits`: actuator torque limits as QP inequalities.  The actuators are
+  ``tau = [tau_L, tau_R, tau_2 ... tau_n]`` (planar: ``[tau_wheel, tau_2 ... tau_n]``); the QP
+  works on ``Gamma = [tau_1 ... tau_n]`` of eq. (3), so the wheel torques are recovered from
+  ``tau_1`` and ``tau_0`` (eq. 3 inverted): ``tau = T Gamma + t0 tau_0``.
+* :class:`QpWorkspace`: one proxsuite dense solver, built once and warm-started every tick, with
+  its own solution check (primal feasibility, stationarity, complementarity) because the solver's
+  status alone is not trusted; :class:`NoSolutionFound` carries the problem.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+import proxsuite
+from numpy.typing import ArrayLike, NDArray
+
+FloatArray = NDArray[np.float64]
+
+INF = 1e20
+"""Bound used for one-sided rows (proxsuite treats |bound| >= 1e20 as infinite)."""
+
+
+@dataclass
+class QpProblem:
+    """``min 1/2 x^T H x + g^T x  s.t.  l <= C x <= u``.
+
+    Attributes:
+        H: (n, n) symmetric positive (semi-)definite cost.
+        g: (n,) linear cost.
+        C: (k, n) inequality matrix.
+        l, u: (k,) bounds (+-INF for one-sided rows).
+        row_labels: one label per row of C (e.g. ``"clf:balance"``, ``"tau:LJ1"``).
+        var_labels: one label per variable.
+    """
+
+    H: FloatArray
+    g: FloatArray
+    C: FloatArray
+    l: FloatArray  # noqa: E741 - the QP literature name of the lower bound
+    u: FloatArray
+    row_labels: tuple[str, ...] = ()
+    var_labels: tuple[str, ...] = ()
+
+    @property
+    def n_var(self) -> int:
+        """Number of variables."""
+        return int(self.H.shape[0])
+
+    @property
+    def n_in(self) -> int:
+        """Number of inequality rows."""
+        return int(self.C.shape[0])
+
+    def is_finite(self) -> bool:
+        """True when every entry is finite (bounds: no NaN, at most +-INF in magnitude)."""
+        total = float(self.H.sum() + self.g.sum() + self.C.sum() + self.l.sum() + self.u.sum())
+        return math.isfinite(total)
+
+
+@dataclass(frozen=True)
+class Residuals:
+    """Optimality residuals of a candidate QP solution (infinity norms).
+
+    Attributes:
+        primal: largest bound violation of ``C x``.
+        dual: ``|H x + g + C^T z|``.
+        complementarity: largest ``|z_i| * distance of row i to the bound z_i pushes on``.
+        sign: largest multiplier with the wrong sign for its row's bound (inactive side).
+    """
+
+    primal: float
+    dual: float
+    complementarity: float
+    sign: float
+
+
+def residuals(
+    problem: QpProblem,
+    x: FloatArray,
+    z: FloatArray,
+    Hx: FloatArray | None = None,
+    Ctz: FloatArray | None = None,
+) -> Residuals:
+    """KKT residuals of ``(x, z)``; proxsuite's sign convention: z > 0 on ``u``, z < 0 on ``l``.
+
+    ``Hx`` and ``Ctz`` may be passed when already computed.
+    """
+    Cx = problem.C @ x
+    du, dl = problem.u - Cx, Cx - problem.l
+    primal = max(0.0, -float(du.min(initial=0.0)), -float(dl.min(initial=0.0)))
+    Hx = problem.H @ x if Hx is None else Hx
+    Ctz = problem.C.T @ z if Ctz is None else Ctz
+    dual = float(np.abs(Hx + problem.g + Ctz).max())
+    if not z.size:
+        return Residuals(primal, dual, 0.0, 0.0)
+    upper = z > 0.0
+    gap = np.where(upper, du, dl)
+    # a multiplier on an infinite bound has a gap of ~INF: complementarity catches it too
+    comp = float((np.abs(z) * np.minimum(np.abs(gap), INF)).max())
+    sign = 0.0
+    if comp > 1e-3:
+        on_inf = np.where(upper, problem.u >= INF, problem.l <= -INF)
+        sign = float(np.abs(z[on_inf]).max(initial=0.0))
+    return Residuals(primal, dual, comp, sign)
+
+
+class NoSolutionFound(RuntimeError):  # noqa: N818 - name fixed by the project's style anchors
+    """The QP has no verified solution (infeasible, not converged or failed verification).
+
+    Attributes:
+        problem: the QP that was solved.
+        status: proxsuite status name.
+        residuals: residuals of the last candidate (None when not computed).
+    """
+
+    def __init__(
+        self, message: str, problem: QpProblem, status: str, res: Residuals | None = None
+    ) -> None:
+        super().__init__(message)
+        self.problem = problem
+        self.status = status
+        self.residuals = res
+
+
+@dataclass(frozen=True)
+class QpSolution:
+    """Verified QP solution.
+
+    Attributes:
+        x: primal solution.
+        z: inequality multipliers (proxsuite convention).
+        status: proxsuite status name.
+        iterations: solver iterations (both tries when a cold retry was needed).
+        solve_time_s: wall time of the solve call(s) [s].
+        residuals: KKT residuals.
+        cold_retry: True when the warm-started solution failed verification and a cold solve
+            was needed.
+    """
+
+    x: FloatArray
+    z: FloatArray
+    status: str
+    iterations: int
+    solve_time_s: float
+    residuals: Residuals
+    cold_retry: bool = False
+
+
+@dataclass
+class QpSettings:
+    """Solver settings (see the measured trap in the project notes: eps_abs <= 1e-7).
+
+    Attributes:
+        eps_abs: proxsuite absolute tolerance.
+        eps_rel: proxsuite relative tolerance.
+        max_iter: proxsuite iteration limit.
+        verify_primal_tol: accepted bound violation, relative to ``1 + max |bound|``.
+        verify_dual_tol: accepted stationarity residual, relative to the size of the terms.
+    """
+
+    eps_abs: float = 1e-9
+    eps_rel: float = 0.0
+    max_iter: int = 1000
+    verify_primal_tol: float = 1e-6
+    verify_dual_tol: float = 1e-6
+
+
+class QpWorkspace:
+    """A proxsuite dense QP of fixed size, built once and warm-started every tick.
+
+    Args:
+        n_var: number of variables.
+        n_in: number of inequality rows.
+        settings: tolerances.
+    """
+
+    def __init__(self, n_var: int, n_in: int, settings: QpSettings | None = None) -> None:
+        self.n_var, self.n_in = int(n_var), int(n_in)
+        self.settings = settings or QpSettings()
+        self._qp = proxsuite.proxqp.dense.QP(self.n_var, 0, self.n_in)
+        s = self._qp.settings
+        s.eps_abs = self.settings.eps_abs
+        s.eps_rel = self.settings.eps_rel
+        s.max_iter = self.settings.max_iter
+        s.verbose = False
+        s.compute_timings = False
+        self._initialised = False
+        self._warm = proxsuite.proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
+        self._cold = proxsuite.proxqp.InitialGuess.NO_INITIAL_GUESS
+        self.solves = 0
+        self.cold_retries = 0
+        self._last_H: FloatArray | None = None
+
+    def reset(self) -> None:
+        """Forget the warm start (next solve is cold)."""
+        self._initialised = False
+
+    def _run(self, p: QpProblem, warm: bool) -> tuple[FloatArray, FloatArray, str, int]:
+        qp = self._qp
+        if not self._initialised or not warm:
+            qp.settings.initial_guess = self._cold
+            qp.init(p.H, p.g, None, None, p.C, p.l, p.u)
+            self._initialised = True
+            self._last_H = p.H
+        else:
+            qp.settings.initial_guess = self._warm
+            same_H = self._last_H is not None and np.array_equal(p.H, self._last_H)
+            qp.update(H=None if same_H else p.H, g=p.g, C=p.C, l=p.l, u=p.u)
+        self._last_H = p.H
+        qp.solve()
+        r = qp.results
+        return r.x.copy(), r.z.copy(), r.info.status.name, int(r.info.iter)
+
+    def check(self, problem: QpProblem, x: FloatArray, z: FloatArray) -> tuple[bool, Residuals]:
+        """Verify a candidate: finite, primal feasible and KKT stationary within tolerance.
+
+        Tolerances are relative: primal ``verify_primal_tol (1 + max finite |bound|)``, dual
+        ``verify_dual_tol (1 + max(|H x|, |g|, |C^T z|))``; complementarity (each multiplier
+        times its row's distance to the bound it pushes on, which also rejects a multiplier on
+        an infinite bound) within ``dual_tol * primal_scale``.
+        """
+        if not math.isfinite(float(x.sum() + z.sum())):
+            return False, Residuals(np.inf, np.inf, np.inf, np.inf)
+        Hx, Ctz = problem.H @ x, problem.C.T @ z
+        res = residuals(problem, x, z, Hx, Ctz)
+        b = np.abs(np.concatenate((problem.l, problem.u)))
+        scale_p = 1.0 + float(b[b < INF].max(initial=0.0))
+        scale_d = 1.0 + max(
+            float(np.abs(Hx).max()), float(np.abs(problem.g).max()), float(np.abs(Ctz).max())
+        )
+        tol_p = self.settings.verify_primal_tol * scale_p
+        tol_d = self.settings.verify_dual_tol * scale_d
+        ok = (
+            res.primal <= tol_p
+            and res.dual <= tol_d
+            and res.complementarity <= tol_d * scale_p
+            and res.sign <= tol_d
+        )
+        return ok, res
+
+    def solve(self, problem: QpProblem) -> QpSolution:
+        """Solve warm-started, verify, retry cold once; raise :class:`NoSolutionFound`."""
+        if problem.n_var != self.n_var or problem.n_in != self.n_in:
+            raise ValueError(
+                f"problem size ({problem.n_var}, {problem.n_in}) != workspace "
+                f"({self.n_var}, {self.n_in})"
+            )
+        if not problem.is_finite():
+            raise NoSolutionFound("QP data not finite", problem, "NOT_RUN")
+        t0 = time.perf_counter()
+        self.solves += 1
+        x, z, status, it = self._run(problem, warm=True)
+        ok, res = self.check(problem, x, z)
+        cold = False
+        if not ok:  # includes a warm-started PRIMAL_INFEASIBLE: seen false on feasible problems
+            cold = True
+            self.cold_retries += 1
+            x, z, status, it2 = self._run(problem, warm=False)
+            it += it2
+            ok, res = self.check(problem, x, z)
+        dt = time.perf_counter() - t0
+        if not ok or status not in ("PROXQP_SOLVED", "PROXQP_SOLVED_CLOSEST_PRIMAL_FEASIBLE"):
+            self._initialised = False  # never warm-start from a rejected iterate
+            raise NoSolutionFound(
+                f"QP not solved: status {status}, residuals {res}", problem, status, res
+            )
+        return QpSolution(x, z, status, it, dt, res, cold)
+
+
+@dataclass
+class TorqueLimits:
+    """Actuator torque limits as QP inequalities (eq. 28, first two rows).
+
+    ``tau = T Gamma + t0 tau_0`` maps Gamma = [tau_1 ... tau_n] and the spin torque tau_0 of
+    eq. (3) to the actuators; the limits are ``|tau_j| <= u_m,j``.
+
+    Attributes:
+        gamma_to_tau: T (n_act, n).
+        tau0_to_tau: t0 (n_act,).
+        limits: u_m (n_act,) [N m].
+        names: actuator names (n_act).
+    """
+
+    gamma_to_tau: FloatArray
+    tau0_to_tau: FloatArray
+    limits: FloatArray
+    names: tuple[str, ...] = field(default_factory=tuple)
+
+    @classmethod
+    def from_tau_map(
+        cls,
+        tau_from_gamma: Callable[[FloatArray, float], FloatArray],
+        n: int,
+        limits: ArrayLike,
+        names: Sequence[str],
+        scale: float = 1.0,
+    ) -> TorqueLimits:
+        """Probe the (affine) eq.-(3) inverse ``tau_from_gamma(Gamma, tau_0)`` once.
+
+        Args:
+            tau_from_gamma: the model's map from (Gamma, tau_0) to actuator torques.
+            n: len(Gamma).
+            limits: u_m per actuator [N m].
+            names: actuator names.
+            scale: multiplies every limit (e.g. < 1 for a safety margin or a tight-limit test).
+        """
+        zero = np.asarray(tau_from_gamma(np.zeros(n), 0.0), dtype=float)
+        cols = [np.asarray(tau_from_gamma(e, 0.0), dtype=float) - zero for e in np.eye(n)]
+        T = np.column_stack(cols)
+        t0 = np.asarray(tau_from_gamma(np.zeros(n), 1.0), dtype=float) - zero
+        um = scale * np.asarray(limits, dtype=float)
+        if um.shape != (T.shape[0],) or np.any(um <= 0.0):
+            raise ValueError(f"limits must be {T.shape[0]} positive values, got {um}")
+        return cls(T, t0, um, tuple(names))
+
+    @property
+    def n_act(self) -> int:
+        """Number of actuators."""
+        return int(self.limits.shape[0])
+
+    def actuator_torques(self, gamma: FloatArray, tau0: float) -> FloatArray:
+        """tau = T Gamma + t0 tau_0 [N m]."""
+        return self.gamma_to_tau @ gamma + self.tau0_to_tau * tau0
+
+    def inequalities(
+        self, A_gamma: FloatArray, b_gamma: FloatArray, tau0: float
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Rows ``l <= C x <= u`` of ``|T (A_gamma x + b_gamma) + t0 tau_0| <= u_m``."""
+        C = self.gamma_to_tau @ A_gamma
+        offset = self.gamma_to_tau @ b_gamma + self.tau0_to_tau * tau0
+        return C, -self.limits - offset, self.limits - offset
+
+    def gamma_box(self, tau0: float) -> tuple[FloatArray, FloatArray] | None:
+        """The limits as a box ``lo <= Gamma <= hi`` when every actuator depends on one Gamma
+        component (true for eq. 3: tau_L, tau_R on tau_1 only, tau_j = tau_j otherwise).
+
+        Returns None when T is not separable; an empty box has some ``lo > hi``.
+        """
+        T = self.gamma_to_tau
+        n = T.shape[1]
+        lo, hi = np.full(n, -np.inf), np.full(n, np.inf)
+        offset = self.tau0_to_tau * tau0
+        for row in range(T.shape[0]):
+            nz = np.flatnonzero(T[row])
+            if nz.size != 1:
+                if nz.size == 0 and abs(offset[row]) <= self.limits[row]:
+                    continue
+                return None
+            j, t = int(nz[0]), float(T[row, nz[0]])
+            a = (-self.limits[row] - offset[row]) / t
+            b = (self.limits[row] - offset[row]) / t
+            lo[j], hi[j] = max(lo[j], min(a, b)), min(hi[j], max(a, b))
+        return lo, hi
+
+    def min_over_limits(self, c: FloatArray, tau0: float) -> float | None:
+        """min of ``c @ Gamma`` over the torque limits (exact LP on the box), None if unknown;
+        +inf if the limits themselves are infeasible."""
+        box = self.gamma_box(tau0)
+        if box is None:
+            return None
+        lo, hi = box
+        if np.any(lo > hi):
+            return float("inf")
+        return float(np.sum(np.minimum(c * lo, c * hi)))
+
+    def clip(self, tau: FloatArray) -> FloatArray:
+        """Element-wise saturation of actuator torques."""
+        return np.clip(tau, -self.limits, self.limits)
+
+    def active(self, tau: FloatArray, rel_tol: float = 1e-6) -> tuple[str, ...]:
+        """Names of actuators at (or beyond) their limit."""
+        hit = np.abs(tau) >= self.limits * (1.0 - rel_tol)
+        return tuple(self.names[i] if i < len(self.names) else str(i) for i in np.flatnonzero(hit))

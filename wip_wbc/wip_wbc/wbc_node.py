@@ -1,0 +1,386 @@
+"""ROS 2 node around the whole-body controller: sensors + balance command + hand targets in,
+effort command out.
+
+Subscribes ``/joint_states`` and ``/imu/data`` (joined by exact stamp), ``/wip/balance_command``,
+``/wbc/left_hand/target`` and ``/wbc/right_hand/target`` (PoseStamped in ``odom`` or in frame 0,
+``frame0_id``; the planar robot's one hand listens on the left topic).  For every joined state it
+estimates the full state, publishes ``/wip/com_state`` (stamped with the state), picks the balance
+command (the one with that stamp; at a ``balance_period_s`` boundary it waits up to
+``balance_wait_s`` wall seconds for it, otherwise the newest at or before the stamp), runs the
+controller and publishes ``/wbc/effort_command`` stamped with the state it answers, plus
+``/wip/markers`` and ``/diagnostics`` (solve time, QP status, active torque limits, CLF margin
+V_dot + c V per task, slack used, rejected inputs).
+
+Faults: a state older than ``stale_timeout_s`` (node clock, sim time with ``use_sim_time``) or
+no state for that long -> no output and an ERROR diagnostic; a malformed or non-finite message
+is rejected with one log line per burst and counted; the controller itself never returns a
+non-finite torque (its ERROR output is defined in :mod:`wip_wbc.controllers`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from typing import Any
+
+import numpy as np
+import rclpy
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.utilities import remove_ros_args
+from wip_msgs_py.diagnostics import BurstLimiter, DiagLevel, make_array, make_status
+from wip_msgs_py.qos import topic_specs
+from wip_msgs_py.sync import StampBuffer, StampJoiner
+from wip_msgs_py.sync_ros import spin_forever
+from wip_msgs_py.validation import InvalidInputError
+
+from wip_msgs_py import names
+from wip_wbc.config import WbcConfig, flatten_parameters
+from wip_wbc.controllers import BalanceCommand, Observation, WbcStatus, make_controller
+from wip_wbc.estimator import StateEstimator
+
+NODE_PARAMETERS: dict[str, tuple[Any, str]] = {
+    "robot": ("krang", "config/robots/<robot>.urdf: krang | krang_planar"),
+    "stale_timeout_s": (0.05, "state older than this (node clock) -> no output, ERROR [s]"),
+    "balance_period_s": (0.0, "high-level period; 0 = never wait for the balance command [s]"),
+    "balance_wait_s": (0.5, "wall time to wait for the balance command at a boundary [s]"),
+    "diagnostics_period_s": (0.1, "/diagnostics period (state stamps) [s]"),
+    "frame0_id": ("frame0", "frame id meaning the controller's frame 0 for hand targets"),
+    "log_quiet_period_s": (1.0, "one log line per burst of rejected inputs [wall s]"),
+}
+
+
+def _parameter_table() -> dict[str, tuple[Any, str]]:
+    table = dict(NODE_PARAMETERS)
+    for key, value in flatten_parameters(WbcConfig().__dict__).items():
+        table[key] = (value, "see config/wbc.yaml")
+    return table
+
+
+def _parse_cli(argv: list[str]) -> argparse.Namespace:
+    lines = [f"  {k} (default {d!r}): {text}" for k, (d, text) in _parameter_table().items()]
+    parser = argparse.ArgumentParser(
+        prog="wbc_node",
+        description=__doc__.split("\n\n")[0],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="ROS parameters (--ros-args -p name:=value, or --params-file config/wbc.yaml):\n"
+        + "\n".join(lines),
+    )
+    return parser.parse_args(argv[1:])
+
+
+def _yaw_transform(x0: float, y0: float, z: float, psi: float) -> np.ndarray:
+    c, s = np.cos(psi), np.sin(psi)
+    T = np.eye(4)
+    T[:3, :3] = [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]
+    T[:3, 3] = [x0, y0, z]
+    return T
+
+
+class WbcNode(Node):
+    """Whole-body controller node (see the module docstring)."""
+
+    def __init__(self, node_name: str = "wbc_node", **node_kwargs: Any) -> None:
+        """Declare parameters, build model, controller and estimator, create endpoints."""
+        super().__init__(node_name, **node_kwargs)
+        from wip_msgs_py.conversions import (  # message side, imported with rclpy
+            balance_command_from_msg,
+            com_state_to_msg,
+            effort_command_msg,
+            imu_from_msg,
+            joint_state_to_named,
+            pose_from_msg,
+        )
+        from wip_msgs_py.values import ComState
+
+        from wip_wbc.model import FullBodyModel
+
+        self._conv = {
+            "balance": balance_command_from_msg,
+            "com": com_state_to_msg,
+            "effort": effort_command_msg,
+            "imu": imu_from_msg,
+            "joints": joint_state_to_named,
+            "pose": pose_from_msg,
+        }
+        self._ComState = ComState
+        table = _parameter_table()
+        for pname, (default, text) in table.items():
+            self.declare_parameter(pname, default, ParameterDescriptor(description=text))
+        p = {k: self.get_parameter(k).value for k in table}
+        wbc_params = {k: v for k, v in p.items() if k not in NODE_PARAMETERS}
+        self.config = WbcConfig.from_parameters(wbc_params)
+        self.model = FullBodyModel.load(str(p["robot"]))
+        self.controller = make_controller(self.model, self.config)
+        self.estimator = StateEstimator.for_model(self.model)
+        self._stale_ns = int(float(p["stale_timeout_s"]) * 1e9)
+        self._balance_period_ns = int(float(p["balance_period_s"]) * 1e9)
+        self._balance_wait_s = float(p["balance_wait_s"])
+        self._diag_period_ns = int(float(p["diagnostics_period_s"]) * 1e9)
+        self._frame0 = str(p["frame0_id"])
+        self._limiter = BurstLimiter(float(p["log_quiet_period_s"]))
+        self._joiner = StampJoiner(("joints", "imu"))
+        self._balance = StampBuffer[BalanceCommand](256)
+        self._pending: list[tuple[int, Any, Any]] = []
+        self._waiting_since: float | None = None
+        self._last_state_ns: int | None = None
+        self._last_diag_ns: int | None = None
+        self._last_out = None
+        self._last_estimate = None
+        self._stale_reported = False
+        self.rejected: dict[str, int] = {}
+        self.outputs = 0
+
+        specs = topic_specs()
+
+        def pub(topic: str) -> Any:
+            return self.create_publisher(specs[topic].msg_type, topic, specs[topic].qos)
+
+        def sub(topic: str, cb: Any) -> Any:
+            return self.create_subscription(specs[topic].msg_type, topic, cb, specs[topic].qos)
+
+        self._effort_pub = pub(names.EFFORT_COMMAND)
+        self._com_pub = pub(names.COM_STATE)
+        self._diag_pub = pub(names.DIAGNOSTICS)
+        self._marker_pub = pub(names.MARKERS)
+        sub(names.JOINT_STATES, self._on_joints)
+        sub(names.IMU, self._on_imu)
+        sub(names.BALANCE_COMMAND, self._on_balance)
+        hands = self.model.end_effectors
+        left, right = (hands[0], hands[1]) if len(hands) > 1 else (hands[0], None)
+        sub(names.LEFT_HAND_TARGET, lambda m: self._on_target(left, m))
+        if right is not None:
+            sub(names.RIGHT_HAND_TARGET, lambda m: self._on_target(right, m))
+        self.create_timer(0.02, self._on_timer)
+
+    # --- inputs ------------------------------------------------------------------------------
+
+    def _reject(self, what: str, exc: Exception) -> None:
+        self.rejected[what] = self.rejected.get(what, 0) + 1
+        burst = self._limiter.event()
+        if burst is not None:
+            self.get_logger().warning(f"rejected {what}: {exc} ({burst} in this burst)")
+
+    def _on_joints(self, msg: Any) -> None:
+        try:
+            named = self._conv["joints"](msg)
+        except InvalidInputError as exc:
+            self._reject("joint_states", exc)
+            return
+        self._join("joints", named.stamp_ns, named)
+
+    def _on_imu(self, msg: Any) -> None:
+        try:
+            imu = self._conv["imu"](msg)
+        except InvalidInputError as exc:
+            self._reject("imu", exc)
+            return
+        self._join("imu", imu.stamp_ns, imu)
+
+    def _join(self, key: str, stamp_ns: int, value: Any) -> None:
+        joined = self._joiner.push(key, stamp_ns, value)
+        if joined is not None:
+            self._pending.append((stamp_ns, joined["joints"], joined["imu"]))
+            self._process()
+
+    def _on_balance(self, msg: Any) -> None:
+        try:
+            cmd = self._conv["balance"](msg)
+        except InvalidInputError as exc:
+            self._reject("balance_command", exc)
+            return
+        self._balance.push(
+            cmd.stamp_ns,
+            BalanceCommand(cmd.theta_rad, cmd.theta_dot_rad_s, cmd.theta_ddot_rad_s2, cmd.tau0_nm),
+        )
+        self._process()
+
+    def _on_target(self, ee: str, msg: Any) -> None:
+        try:
+            pose = self._conv["pose"](msg)
+            T = pose.as_matrix()
+            if pose.frame_id == names.ODOM_FRAME:
+                est = self._last_estimate
+                if est is None:
+                    raise InvalidInputError("target in odom before the first state")
+                T0 = _yaw_transform(est.x0, est.y0, self.model.wheel_radius, est.psi)
+                T = np.linalg.solve(T0, T)
+            elif pose.frame_id != self._frame0:
+                raise InvalidInputError(
+                    f"target frame {pose.frame_id!r} is neither {names.ODOM_FRAME!r} nor "
+                    f"{self._frame0!r}"
+                )
+            self.controller.set_hand_target(ee, T)
+        except (InvalidInputError, ValueError) as exc:
+            self._reject(f"{ee} target", exc)
+
+    # --- processing --------------------------------------------------------------------------
+
+    def _balance_for(self, stamp_ns: int) -> tuple[BalanceCommand | None, bool]:
+        """(command, ready): the command for ``stamp_ns`` or None to keep waiting."""
+        exact = self._balance.get(stamp_ns)
+        if exact is not None:
+            return exact, True
+        boundary = self._balance_period_ns > 0 and stamp_ns % self._balance_period_ns == 0
+        if boundary:
+            now = time.monotonic()
+            if self._waiting_since is None:
+                self._waiting_since = now
+            if now - self._waiting_since < self._balance_wait_s:
+                return None, False
+        latest = self._balance.latest_at_or_before(stamp_ns)
+        return (latest[1] if latest else None), True
+
+    def _process(self) -> None:
+        while self._pending:
+            stamp_ns, joints, imu = self._pending[0]
+            now_ns = self.get_clock().now().nanoseconds
+            if now_ns - stamp_ns > self._stale_ns:
+                self._pending.pop(0)
+                self._reject(
+                    "stale state",
+                    InvalidInputError(
+                        f"state stamped {stamp_ns} ns is {(now_ns - stamp_ns) * 1e-9:.3f} s old"
+                    ),
+                )
+                self._publish_diagnostics(
+                    stamp_ns, force_level=DiagLevel.ERROR, message="stale state: output stopped"
+                )
+                continue
+            cmd, ready = self._balance_for(stamp_ns)
+            if not ready:
+                return
+            self._pending.pop(0)
+            self._waiting_since = None
+            self._tick(stamp_ns, joints, imu, cmd)
+
+    def _tick(self, stamp_ns: int, joints: Any, imu: Any, cmd: BalanceCommand | None) -> None:
+        try:
+            est = self.estimator.update(
+                stamp_ns * 1e-9,
+                joints.names,
+                joints.position,
+                joints.velocity,
+                imu.orientation_wxyz,
+                imu.angular_velocity_rad_s,
+            ).state
+        except ValueError as exc:
+            self._reject("state", exc)
+            return
+        self._last_estimate = est
+        self._last_state_ns = stamp_ns
+        self._stale_reported = False
+        out = self.controller.step(
+            Observation(est, cmd if cmd is not None else BalanceCommand()),
+            self.config.control_period_s,
+        )
+        self._last_out = (out, cmd is None)
+        self._effort_pub.publish(
+            self._conv["effort"](stamp_ns, self.model.actuated_joint_names, out.tau)
+        )
+        self.outputs += 1
+        self._publish_com(stamp_ns, est)
+        if self._last_diag_ns is None or stamp_ns - self._last_diag_ns >= self._diag_period_ns:
+            self._last_diag_ns = stamp_ns
+            self._publish_diagnostics(stamp_ns)
+            self._publish_markers(stamp_ns, est)
+
+    def _publish_com(self, stamp_ns: int, est: Any) -> None:
+        terms = self.controller.model.compute(self.controller.data, est, 0.0)
+        theta, theta_dot = terms.theta, float(terms.theta_jacobian @ est.q_dot)
+        if self.model.planar:
+            X = [est.x, theta, est.x_dot, theta_dot]
+        else:
+            X = [est.x, est.psi, theta, est.x_dot, est.psi_dot, theta_dot, est.x0, est.y0]
+        self._com_pub.publish(self._conv["com"](self._ComState(stamp_ns, X, self.model.planar)))
+
+    def _publish_diagnostics(
+        self, stamp_ns: int, force_level: DiagLevel | None = None, message: str = ""
+    ) -> None:
+        values: dict[str, object] = {f"rejected_{k}": v for k, v in self.rejected.items()}
+        level, text = DiagLevel.OK, "ok"
+        if self._last_out is not None:
+            out, no_balance = self._last_out
+            values.update(
+                qp_status=out.status.value,
+                qp_message=out.message,
+                solve_time_us=out.qp_time_s * 1e6,
+                tick_time_us=out.tick_time_s * 1e6,
+                qp_iterations=out.qp_iterations,
+                active_torque_limits=",".join(out.active_limits),
+                relaxation_events=getattr(self.controller, "relaxation_events", 0),
+            )
+            for name, margin in out.clf_margin.items():
+                values[f"clf_margin_{name}"] = margin
+            for name, slack in out.slack.items():
+                values[f"slack_{name}"] = slack
+            level = {
+                WbcStatus.OK: DiagLevel.OK,
+                WbcStatus.RELAXED: DiagLevel.WARN,
+                WbcStatus.ERROR: DiagLevel.ERROR,
+            }[out.status]
+            text = out.message or out.status.value
+            if no_balance and level == DiagLevel.OK:
+                level, text = DiagLevel.WARN, "no balance command received: holding theta = 0"
+        if force_level is not None:
+            level, text = force_level, message
+        status = make_status("wbc: controller", level, text, values, self.model.robot)
+        self._diag_pub.publish(make_array(stamp_ns, [status]))
+
+    def _publish_markers(self, stamp_ns: int, est: Any) -> None:
+        from visualization_msgs.msg import Marker, MarkerArray
+        from wip_msgs_py.conversions import make_header
+
+        T0 = _yaw_transform(est.x0, est.y0, self.model.wheel_radius, est.psi)
+        terms = self.controller.model.compute(self.controller.data, est, 0.0)
+        points = [("com", terms.com_in_frame0, (0.0, 0.3, 1.0))]
+        for ee in self.model.end_effectors:
+            points.append((f"{ee}_target", self.controller.hand_target(ee)[:3, 3], (1.0, 0.2, 0.2)))
+        msg = MarkerArray()
+        for i, (ns, p, rgb) in enumerate(points):
+            m = Marker(header=make_header(stamp_ns, names.ODOM_FRAME), ns=ns, id=i)
+            m.type, m.action = Marker.SPHERE, Marker.ADD
+            pw = T0[:3, :3] @ np.asarray(p) + T0[:3, 3]
+            m.pose.position.x, m.pose.position.y, m.pose.position.z = (float(v) for v in pw)
+            m.pose.orientation.w = 1.0
+            m.scale.x = m.scale.y = m.scale.z = 0.05
+            m.color.r, m.color.g, m.color.b, m.color.a = (*rgb, 1.0)
+            msg.markers.append(m)
+        self._marker_pub.publish(msg)
+
+    def _on_timer(self) -> None:
+        """Balance-wait timeout and the stale-state watchdog."""
+        if self._pending:
+            self._process()
+        if self._last_state_ns is None or self._stale_reported:
+            return
+        now_ns = self.get_clock().now().nanoseconds
+        if now_ns - self._last_state_ns > self._stale_ns:
+            self._stale_reported = True
+            self._publish_diagnostics(
+                now_ns, force_level=DiagLevel.ERROR, message="no fresh state: output stopped"
+            )
+
+
+def main(args: list[str] | None = None) -> None:
+    """Run the WBC node until SIGINT / SIGTERM."""
+    _parse_cli(remove_ros_args(args=sys.argv if args is None else args))
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = WbcNode()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        spin_forever(executor)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == "__main__":
+    main()
