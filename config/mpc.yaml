@@ -4,6 +4,7 @@ wip_mpc:
     planar: false
     control_period_s: 0.01
     use_lockstep: true
+    model_file: wip_model.yaml     # the simplified model's parameters (one file for all nodes)
     mpc:
       horizon_steps: 10
       dt_s: 0.01
@@ -17,16 +18,3 @@ wip_mpc:
       exit_x_dot_mps: 0.01
       exit_psi_dot_radps: 0.03
       exit_theta_dot_radps: 0.03
-    wip:
-      wheel_radius_m: 0.275
-      axle_track_m: 0.715
-      wheel_mass_kg: 4.66
-      wheel_inertia_axial_kgm2: 0.176
-      wheel_inertia_diametral_kgm2: 0.0906
-      body_mass_kg: 152.7
-      com_distance_m: 0.6
-      body_inertia_roll_kgm2: 12.0
-      body_inertia_pitch_kgm2: 12.0
-      body_inertia_yaw_kgm2: 6.0
-      body_inertia_xz_kgm2: 0.0
-      gravity_mps2: 9.81

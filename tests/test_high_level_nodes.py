@@ -31,6 +31,10 @@ from wip_msgs_py import names
 
 pytestmark = pytest.mark.dds
 
+NO_MONITOR = Parameter("monitor.enabled", value=False)
+"""The funnel monitor (tests/test_funnel_replan.py) would certify these 3-D plans in the
+background for minutes; these tests are about the commands."""
+
 
 class Harness:
     """A probe node publishing inputs and recording outputs, plus the node under test."""
@@ -135,7 +139,7 @@ def test_tvlqr_node_answers_period_boundaries_deterministically() -> None:
     model, plan = _core_plan()
     gains = tvlqr_along_plan(model, plan, TvlqrSettings())
     plan_stamp = 5_000_000_000
-    h = Harness(TvlqrNode)
+    h = Harness(lambda **kw: TvlqrNode(parameter_overrides=[NO_MONITOR], **kw))
     try:
         # before any plan: station keeping ("hold") at the first state
         h.pub_com.publish(_com(plan_stamp - 200_000_000, np.zeros(8)))
@@ -198,7 +202,7 @@ def test_mpc_node_answers_every_10ms_with_the_mpc_core() -> None:
 def test_nodes_accept_parameter_overrides() -> None:
     h = Harness(
         lambda **kw: TvlqrNode(
-            parameter_overrides=[Parameter("control_period_s", value=0.05)], **kw
+            parameter_overrides=[Parameter("control_period_s", value=0.05), NO_MONITOR], **kw
         )
     )
     try:

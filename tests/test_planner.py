@@ -9,7 +9,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 from wip_planner.ddp import NotConverged, PlanningError
-from wip_planner.params import WipParameters, load_yaml_section
+from wip_planner.params import (
+    WipParameters,
+    load_wip_parameters,
+    load_yaml_section,
+    resolve_model_file,
+)
 from wip_planner.planner import DdpPlanner, PlannerSettings, load_parameters_yaml
 
 CONFIG = Path(__file__).resolve().parents[1] / "config"
@@ -86,14 +91,40 @@ def test_yaml_defaults_are_reference_8_settings() -> None:
     assert settings.terminal_weights[1] == 1e4 and settings.negative_theta_factor == 100.0
 
 
-def test_model_parameters_identical_in_all_high_level_yaml() -> None:
-    sections = [
-        load_yaml_section(CONFIG / name, node)["wip"]
-        for name, node in (
-            ("planner.yaml", "wip_planner"),
-            ("tvlqr.yaml", "wip_tvlqr"),
-            ("mpc.yaml", "wip_mpc"),
-        )
-    ]
-    assert sections[0] == sections[1] == sections[2]
-    assert WipParameters.from_dict(sections[0]).total_mass_kg == pytest.approx(162.02)
+def test_model_parameters_live_in_one_file_named_by_all_high_level_yaml() -> None:
+    """planner.yaml, tvlqr.yaml and mpc.yaml name wip_model.yaml and repeat none of it."""
+    import yaml
+
+    model = load_wip_parameters(CONFIG / "wip_model.yaml")
+    for name, node in (
+        ("planner.yaml", "wip_planner"),
+        ("tvlqr.yaml", "wip_tvlqr"),
+        ("mpc.yaml", "wip_mpc"),
+    ):
+        raw = yaml.safe_load((CONFIG / name).read_text())[node]["ros__parameters"]
+        assert raw["model_file"] == "wip_model.yaml" and "wip" not in raw, name
+        section = load_yaml_section(CONFIG / name, node)
+        assert WipParameters.from_dict(section["wip"]) == model, name
+    assert model.total_mass_kg == pytest.approx(162.02)
+
+
+def test_model_file_resolution_and_precedence(tmp_path) -> None:
+    (tmp_path / "m.yaml").write_text(
+        "/**:\n  ros__parameters:\n    wip:\n      wheel_radius_m: 0.3\n"
+    )
+    (tmp_path / "n.yaml").write_text(
+        "wip_planner:\n  ros__parameters:\n    model_file: m.yaml\n    wip:\n"
+        "      body_mass_kg: 100.0\n"
+    )
+    wip = load_yaml_section(tmp_path / "n.yaml", "wip_planner")["wip"]
+    assert wip == {"wheel_radius_m": 0.3, "body_mass_kg": 100.0}  # the node's own keys win
+    assert load_yaml_section(tmp_path / "n.yaml", "wip_planner", resolve_model=False)["wip"] == {
+        "body_mass_kg": 100.0
+    }
+    found = resolve_model_file("wip_model.yaml")  # the config directory
+    assert found.read_text() == (CONFIG / "wip_model.yaml").read_text()
+    with pytest.raises(FileNotFoundError):
+        resolve_model_file(tmp_path / "missing.yaml")
+    (tmp_path / "bad.yaml").write_text("/**:\n  ros__parameters:\n    wip:\n      radius: 1.0\n")
+    with pytest.raises(KeyError, match="radius"):
+        load_wip_parameters(tmp_path / "bad.yaml")

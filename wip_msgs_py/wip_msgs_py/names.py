@@ -39,6 +39,9 @@ DIAGNOSTICS: Final = "/diagnostics"
 """diagnostic_msgs/DiagnosticArray, every node."""
 MARKERS: Final = "/wip/markers"
 """visualization_msgs/MarkerArray, wbc and tvlqr -> viz."""
+REPLAN_REQUEST: Final = "/wip/replan_request"
+"""std_msgs/Header, tvlqr -> planner (extension of the contract): plan again from the com state
+with this stamp (else the newest) to the current goal, sent when the state leaves the funnel."""
 
 ALL_TOPICS: Final[tuple[str, ...]] = (
     JOINT_STATES,
@@ -56,6 +59,7 @@ ALL_TOPICS: Final[tuple[str, ...]] = (
     EFFORT_COMMAND,
     DIAGNOSTICS,
     MARKERS,
+    REPLAN_REQUEST,
 )
 
 TOPIC_TYPE_NAMES: Final[dict[str, str]] = {
@@ -74,6 +78,7 @@ TOPIC_TYPE_NAMES: Final[dict[str, str]] = {
     EFFORT_COMMAND: "sensor_msgs/msg/JointState",
     DIAGNOSTICS: "diagnostic_msgs/msg/DiagnosticArray",
     MARKERS: "visualization_msgs/msg/MarkerArray",
+    REPLAN_REQUEST: "std_msgs/msg/Header",
 }
 """ROS 2 type name (``pkg/msg/Type``) of every contract topic; the bag tools use these."""
 

@@ -14,7 +14,7 @@ from nav_msgs.msg import Odometry, Path
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState
-from std_msgs.msg import String
+from std_msgs.msg import Header, String
 from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import MarkerArray
 
@@ -97,6 +97,7 @@ def topic_specs() -> dict[str, TopicSpec]:
         (names.EFFORT_COMMAND, JointState, state_qos()),
         (names.DIAGNOSTICS, DiagnosticArray, default_qos()),
         (names.MARKERS, MarkerArray, default_qos()),
+        (names.REPLAN_REQUEST, Header, goal_qos()),
     ]
     return {t: TopicSpec(t, m, q) for t, m, q in table}
 

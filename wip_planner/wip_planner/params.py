@@ -181,10 +181,52 @@ class WipParameters:
         )
 
 
-def load_yaml_section(path: str | Path, node_name: str) -> dict[str, Any]:
+MODEL_FILE = "wip_model.yaml"
+"""Default ``model_file``: the one YAML holding the simplified model's ``wip.*`` parameters."""
+
+
+def resolve_model_file(name: str | Path, base_dir: str | Path | None = None) -> Path:
+    """Path of a ``model_file`` value: absolute as given; relative: next to ``base_dir`` (the
+    YAML that names it) when it exists there, else in the config directory
+    (:func:`wip_msgs_py.paths.config_path`, which raises ``ConfigNotFoundError`` if missing)."""
+    path = Path(name)
+    if path.is_absolute():
+        if not path.exists():
+            raise FileNotFoundError(f"model_file not found: {path}")
+        return path
+    if base_dir is not None and (Path(base_dir) / path).exists():
+        return Path(base_dir) / path
+    from wip_msgs_py.paths import config_path
+
+    return config_path(str(path))
+
+
+def load_model_file(path: str | Path) -> dict[str, Any]:
+    """The ``wip`` group (``WipParameters`` fields) of a model file such as ``wip_model.yaml``.
+
+    The file is a ROS 2 params file with the ``/**`` wildcard section (any node name); unknown
+    keys raise ``KeyError`` when turned into :class:`WipParameters`.
+    """
+    section = load_yaml_section(path, "/**", resolve_model=False)
+    if "wip" not in section:
+        raise KeyError(f"{path}: no 'wip' group under ros__parameters")
+    return dict(section["wip"])
+
+
+def load_wip_parameters(path: str | Path) -> WipParameters:
+    """:class:`WipParameters` of a model file (``wip_model.yaml``)."""
+    return WipParameters.from_dict(load_model_file(path))
+
+
+def load_yaml_section(
+    path: str | Path, node_name: str, resolve_model: bool = True
+) -> dict[str, Any]:
     """Return ``<node_name>.ros__parameters`` of a ROS 2 parameter YAML file as a nested dict.
 
-    Dotted parameter names (``wip.wheel_radius_m``) stay nested as YAML writes them.
+    Dotted parameter names (``wip.wheel_radius_m``) stay nested as YAML writes them.  With
+    ``resolve_model`` (default), a ``model_file`` entry is resolved (:func:`resolve_model_file`,
+    relative to this YAML's directory first) and its ``wip`` group becomes the section's
+    ``wip`` group, keys set in the section itself taking precedence - what the nodes see.
     """
     import yaml
 
@@ -192,5 +234,11 @@ def load_yaml_section(path: str | Path, node_name: str) -> dict[str, Any]:
         data = yaml.safe_load(handle) or {}
     for key in (node_name, f"/{node_name}", "/**"):
         if key in data:
-            return dict(data[key].get("ros__parameters", {}))
-    raise KeyError(f"{path}: no '{node_name}: ros__parameters' section")
+            section = dict(data[key].get("ros__parameters", {}))
+            break
+    else:
+        raise KeyError(f"{path}: no '{node_name}: ros__parameters' section")
+    if resolve_model and "model_file" in section:
+        model = resolve_model_file(str(section["model_file"]), Path(path).resolve().parent)
+        section["wip"] = {**load_model_file(model), **dict(section.get("wip") or {})}
+    return section

@@ -8,6 +8,17 @@ the plan's t = 0) and latched ``/wip/plan_path`` (nav_msgs/Path of the axle midp
 solve time, iterations and cost on ``/diagnostics``.  A non-finite goal, a goal in another frame,
 a goal beyond ``ddp.max_goal_distance_m`` or a plan that fails (``PlanningError`` /
 ``NotConverged``) is rejected with one log line and a diagnostics entry; the old plan stays.
+
+Replan requests (extension of the interface contract): ``/wip/replan_request``
+(std_msgs/Header, reliable, volatile, depth 5; published by ``tvlqr_node`` when the state has left
+the certified funnel).  The header's stamp names the com state to plan from: the planner keeps the
+last ``replan_history`` com states and plans from the one with that stamp (lockstep: the same
+state every run), else from the newest one; the goal is the last accepted ``/goal_pose``.  The new
+plan is published exactly like a goal's (stamp = the com state's stamp).  A request before any
+goal, or one whose plan fails, is rejected with a diagnostics entry (the old plan stays).
+
+The model parameters come from ``model_file`` (default ``wip_model.yaml`` in the config
+directory, the one file the planner, TVLQR and MPC nodes share); ``wip.*`` parameters override it.
 """
 
 from __future__ import annotations
@@ -15,6 +26,7 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+from collections import deque
 from dataclasses import fields
 from typing import Any
 
@@ -28,6 +40,7 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.utilities import remove_ros_args
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Header
 from trajectory_msgs.msg import JointTrajectory
 from wip_msgs_py.diagnostics import DiagLevel, make_array, make_status
 from wip_msgs_py.qos import qos_for
@@ -38,24 +51,51 @@ from wip_msgs_py.values import ComState, WipPlan
 from wip_msgs_py import conversions as cv
 from wip_msgs_py import names
 from wip_planner.ddp import PlanningError
-from wip_planner.params import WipParameters
+from wip_planner.params import MODEL_FILE, WipParameters, load_model_file, resolve_model_file
 from wip_planner.planner import DdpPlanner, Plan, PlannerSettings
 
 
 def declare_dataclass(node: Node, prefix: str, default: Any) -> dict[str, Any]:
     """Declare ``<prefix>.<field>`` ROS parameters for a dataclass instance's fields (defaults =
-    its values; tuples become double arrays) and return ``{field: value}`` as set."""
+    its values; tuples become double arrays, non-empty tuples of strings string arrays) and return
+    ``{field: value}`` as set."""
     out: dict[str, Any] = {}
     for f in fields(default):
         value = getattr(default, f.name)
+        is_str = isinstance(value, tuple) and bool(value) and all(isinstance(v, str) for v in value)
         if isinstance(value, tuple):
-            value = [float(v) for v in value]
+            value = [str(v) for v in value] if is_str else [float(v) for v in value]
         param = node.declare_parameter(
             f"{prefix}.{f.name}", value, ParameterDescriptor(description=f"{prefix} {f.name}")
         )
         got = param.value
-        out[f.name] = tuple(float(v) for v in got) if isinstance(value, list) else got
+        if isinstance(value, list):
+            out[f.name] = tuple(str(v) for v in got) if is_str else tuple(float(v) for v in got)
+        else:
+            out[f.name] = got
     return out
+
+
+def declare_model_parameters(node: Node) -> WipParameters:
+    """Declare ``model_file`` and ``wip.*``; the file's values are the ``wip.*`` defaults.
+
+    ``model_file`` (default :data:`~wip_planner.params.MODEL_FILE`): absolute path, or a name in
+    the config directory; empty: the built-in :class:`WipParameters` defaults.  ``wip.*`` given as
+    parameters (params file, overrides) win over the file.
+    """
+    name = str(
+        node.declare_parameter(
+            "model_file",
+            MODEL_FILE,
+            ParameterDescriptor(description="YAML with the simplified model's wip.* parameters"),
+        ).value
+    )
+    base = WipParameters()
+    if name:
+        path = resolve_model_file(name)
+        base = WipParameters.from_dict(load_model_file(path))
+        node.get_logger().info(f"model parameters from {path}")
+    return WipParameters(**declare_dataclass(node, "wip", base))
 
 
 def com_state_to_model(com: ComState, planar: bool) -> np.ndarray:
@@ -106,11 +146,15 @@ class PlannerNode(Node):
         super().__init__(names.PLANNER_NODE, **node_kwargs)
         self.planar = bool(self.declare_parameter("planar", False).value)
         self.frame_id = str(self.declare_parameter("frame_id", names.ODOM_FRAME).value)
-        params = WipParameters(**declare_dataclass(self, "wip", WipParameters()))
+        params = declare_model_parameters(self)
         settings = PlannerSettings(**declare_dataclass(self, "ddp", PlannerSettings()))
+        history = int(self.declare_parameter("replan_history", 50).value)
         self.planner = DdpPlanner(params, settings, planar=self.planar)
         self._com: ComState | None = None
+        self._recent: deque[ComState] = deque(maxlen=max(history, 1))
+        self._goal: tuple[float, float, float] | None = None
         self._plan_count = 0
+        self._replan_count = 0
         self._rejected = 0
         self._pub_plan = self.create_publisher(JointTrajectory, names.PLAN, qos_for(names.PLAN))
         self._pub_path = self.create_publisher(Path, names.PLAN_PATH, qos_for(names.PLAN_PATH))
@@ -123,6 +167,9 @@ class PlannerNode(Node):
         self.create_subscription(
             JointState, names.COM_STATE, self._on_com_state, qos_for(names.COM_STATE)
         )
+        self.create_subscription(
+            Header, names.REPLAN_REQUEST, self._on_replan, qos_for(names.REPLAN_REQUEST)
+        )
         self.get_logger().info(
             f"planner ready ({'planar' if self.planar else '3-D'} model, "
             f"{settings.n_knots} knots of {settings.dt_s} s)"
@@ -131,6 +178,7 @@ class PlannerNode(Node):
     def _on_com_state(self, msg: JointState) -> None:
         try:
             self._com = cv.com_state_from_msg(msg)
+            self._recent.append(self._com)
         except InvalidInputError as exc:
             self._report_input(f"com state rejected: {exc}")
 
@@ -156,15 +204,38 @@ class PlannerNode(Node):
         except InvalidInputError as exc:
             self._report_input(f"goal rejected (old plan kept): {exc}")
             return
-        if self._com is not None:
-            X_init = com_state_to_model(self._com, self.planar)
-            stamp_ns = self._com.stamp_ns
-        else:
-            X_init = np.zeros(self.planner.model.nx)
-            stamp_ns = self.get_clock().now().nanoseconds
         w, _, _, z = goal.orientation_wxyz
         yaw = 2.0 * math.atan2(z, w)
         px, py = float(goal.position_m[0]), float(goal.position_m[1])
+        if self._plan_to((px, py, yaw), self._com, "goal"):
+            self._goal = (px, py, yaw)
+
+    def _on_replan(self, msg: Header) -> None:
+        """Replan request: plan from the com state stamped ``msg.stamp`` (else the newest)."""
+        stamp = cv.time_msg_to_ns(msg.stamp)
+        if self._goal is None:
+            self._report_input(f"replan request (stamp {stamp} ns) rejected: no goal yet")
+            return
+        com = next((c for c in reversed(self._recent) if c.stamp_ns == stamp), self._com)
+        if com is None:
+            self._report_input(f"replan request (stamp {stamp} ns) rejected: no com state yet")
+            return
+        self._replan_count += 1
+        self.get_logger().warn(
+            f"replan request {self._replan_count} (stamp {stamp} ns): planning from the com "
+            f"state stamped {com.stamp_ns} ns to goal ({self._goal[0]:.3f}, {self._goal[1]:.3f})"
+        )
+        self._plan_to(self._goal, com, "replan")
+
+    def _plan_to(self, goal: tuple[float, float, float], com: ComState | None, reason: str) -> bool:
+        """Plan from ``com`` (zeros without one) to ``goal`` = (x, y, yaw); publish; True if ok."""
+        px, py, yaw = goal
+        if com is not None:
+            X_init = com_state_to_model(com, self.planar)
+            stamp_ns = com.stamp_ns
+        else:
+            X_init = np.zeros(self.planner.model.nx)
+            stamp_ns = self.get_clock().now().nanoseconds
         if self.planar:
             X_goal = self.planner.goal_state(px)
         else:
@@ -175,17 +246,18 @@ class PlannerNode(Node):
         try:
             plan = self.planner.plan(X_init, X_goal)
         except PlanningError as exc:
-            text = f"goal ({px:.3f}, {py:.3f}, yaw {yaw:.3f}) rejected, old plan kept: {exc}"
+            what = "goal" if reason == "goal" else "replan request for goal"
+            text = f"{what} ({px:.3f}, {py:.3f}, yaw {yaw:.3f}) rejected, old plan kept: {exc}"
             self._report_input(text)
             self._publish_diag(
                 make_status(
                     names.DIAG_PLANNER,
                     DiagLevel.ERROR,
                     f"{type(exc).__name__}: {exc}",
-                    {"iterations": len(exc.log), "plans": self._plan_count},
+                    {"iterations": len(exc.log), "plans": self._plan_count, "reason": reason},
                 )
             )
-            return
+            return False
         self._plan_count += 1
         self._pub_plan.publish(cv.plan_to_msg(plan_to_wip_plan(plan, stamp_ns, self.frame_id)))
         self._pub_path.publish(plan_path_msg(plan, stamp_ns, self.frame_id))
@@ -193,7 +265,7 @@ class PlannerNode(Node):
             make_status(
                 names.DIAG_PLANNER,
                 DiagLevel.OK,
-                "plan published",
+                "plan published" if reason == "goal" else "replan published",
                 {
                     "solve_time_ms": plan.solve_time_s * 1e3,
                     "iterations": plan.iterations,
@@ -202,13 +274,16 @@ class PlannerNode(Node):
                     "goal_y": py,
                     "goal_yaw": yaw,
                     "plans": self._plan_count,
+                    "replans": self._replan_count,
+                    "reason": reason,
                 },
             )
         )
         self.get_logger().info(
-            f"plan {self._plan_count}: goal ({px:.3f}, {py:.3f}, yaw {yaw:.3f}) in "
+            f"plan {self._plan_count} ({reason}): goal ({px:.3f}, {py:.3f}, yaw {yaw:.3f}) in "
             f"{plan.solve_time_s * 1e3:.1f} ms, {plan.iterations} iterations, cost {plan.cost:.4g}"
         )
+        return True
 
 
 def _parse_cli(argv: list[str]) -> argparse.Namespace:
@@ -216,8 +291,10 @@ def _parse_cli(argv: list[str]) -> argparse.Namespace:
         prog="planner_node",
         description=__doc__.split("\n\n")[0],
         formatter_class=argparse.RawDescriptionHelpFormatter,
-        epilog="ROS parameters: planar, frame_id, wip.* (WipParameters), ddp.* "
-        "(PlannerSettings); load them with --ros-args --params-file config/planner.yaml",
+        epilog="ROS parameters: planar, frame_id, model_file (wip.* defaults, config/"
+        "wip_model.yaml), wip.* (WipParameters), ddp.* (PlannerSettings), replan_history; load "
+        "them with --ros-args --params-file config/planner.yaml.  Answers /wip/replan_request "
+        "(std_msgs/Header) by planning from the com state with that stamp to the current goal.",
     )
     return parser.parse_args(argv[1:])
 

@@ -1,4 +1,5 @@
-"""ROS 2 node: TVLQR (section III-C, eqs. 29-36) along ``/wip/plan`` -> ``/wip/balance_command``.
+"""ROS 2 node: TVLQR (section III-C, eqs. 29-36) along ``/wip/plan`` -> ``/wip/balance_command``,
+with the live region-of-attraction monitor (section V, eqs. 37-39).
 
 Subscribes latched ``/wip/plan`` and ``/wip/com_state``.  On a new plan it linearises along it
 and integrates the Riccati equation (``tvlqr_along_plan``).  It answers the first com state of
@@ -12,13 +13,29 @@ after its final time it keeps station with the fixed-point LQR (``BalanceTracker
 rejected with one log line per burst and a ``/diagnostics`` entry; nothing non-finite is
 published.
 
-``BalanceCommandNode`` is shared with ``mpc_node`` (the MPC baseline of [8]).
+Funnel monitor (``monitor.*`` parameters, :mod:`wip_tvlqr.monitor`): every plan's TVLQR closed
+loop is certified (goal ROA of the hold LQR, then the funnel of eq. 37 along the plan, cached on
+disk) in a background thread, so balance commands keep flowing with the uncertified plan while
+the status reads "funnel pending" (``monitor.background: false`` certifies in the plan callback
+instead, e.g. for deterministic lockstep replays with a warm cache).  Every answered com state
+then gets a ``wip_tvlqr: funnel`` status on ``/diagnostics`` with ``margin = V~(X, t) / rho(t)``
+(OK inside, WARN once the state has been at or beyond ``monitor.margin_threshold`` for
+``monitor.debounce_samples`` periods; back to OK below ``monitor.clear_threshold``), the funnel is
+drawn on ``/wip/markers`` (LINE_STRIP ellipses, frame ``odom``, namespace ``funnel``: projections
+of the slices onto ``monitor.marker_states``), and each out-of-funnel event publishes a
+``/wip/replan_request`` (std_msgs/Header stamped with the com state that left the funnel;
+``wip_planner.planner_node`` answers with a new plan from that state) - at most one per plan.
+
+``BalanceCommandNode`` is shared with ``mpc_node`` (the MPC baseline of [8]; no funnel: the
+certificate is for the TVLQR closed loop).  The model parameters come from ``model_file``
+(default ``config/wip_model.yaml``, shared with the planner and MPC nodes).
 """
 
 from __future__ import annotations
 
 import argparse
 import sys
+import threading
 import time
 from collections.abc import Callable
 from typing import Any
@@ -26,26 +43,48 @@ from typing import Any
 import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import Point
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.utilities import remove_ros_args
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Header
 from trajectory_msgs.msg import JointTrajectory
+from visualization_msgs.msg import Marker, MarkerArray
 from wip_msgs_py.diagnostics import BurstLimiter, DiagLevel, make_array, make_status
 from wip_msgs_py.qos import qos_for
 from wip_msgs_py.sync_ros import spin_forever
 from wip_msgs_py.validation import InvalidInputError
 from wip_msgs_py.values import BalanceCommand
 from wip_planner.model import WipModel
-from wip_planner.params import WipParameters
 from wip_planner.planner import Plan
-from wip_planner.planner_node import com_state_to_model, declare_dataclass
+from wip_planner.planner_node import (
+    com_state_to_model,
+    declare_dataclass,
+    declare_model_parameters,
+)
 
 from wip_msgs_py import conversions as cv
 from wip_msgs_py import names
-from wip_tvlqr.tvlqr import BalanceTracker, TvlqrSettings, tvlqr_along_plan
+from wip_tvlqr.monitor import (
+    CertifiedTracking,
+    FunnelMonitor,
+    MonitorSettings,
+    certify_tracking,
+    slice_points,
+    slice_states,
+)
+from wip_tvlqr.tvlqr import BalanceTracker, TvlqrGains, TvlqrSettings, tvlqr_along_plan
 
 Policy = Callable[[float, np.ndarray], np.ndarray]
+
+
+class _AbandonedError(Exception):
+    """Raised inside a certification whose plan is stale or whose node is closing."""
+
+
+DIAG_FUNNEL = f"{names.TVLQR_NODE}: funnel"
+"""Diagnostic status of the funnel monitor (published with every answered com state)."""
 
 
 class BalanceCommandNode(Node):
@@ -65,7 +104,7 @@ class BalanceCommandNode(Node):
         if not period > 0.0:
             raise ValueError(f"control_period_s must be > 0, got {period}")
         self.period_ns = round(period * 1e9)
-        params = WipParameters(**declare_dataclass(self, "wip", WipParameters()))
+        params = declare_model_parameters(self)
         self.model = WipModel(params, planar=self.planar)
         self.tvlqr_settings = TvlqrSettings(**declare_dataclass(self, "tvlqr", TvlqrSettings()))
         Q, _, R = self.tvlqr_settings.weights_for(self.model)
@@ -150,6 +189,13 @@ class BalanceCommandNode(Node):
             f"plan received: {len(wplan)} samples, t_f {plan.times_s[-1]:.2f} s, "
             f"stamp {wplan.stamp_ns} ns"
         )
+        self.plan_installed(plan, wplan.stamp_ns)
+
+    def plan_installed(self, plan: Plan, stamp_ns: int) -> None:
+        """Hook: called after a new plan's policy is in place."""
+
+    def command_sent(self, stamp_ns: int, t_plan_s: float, X: np.ndarray, mode: str) -> None:
+        """Hook: called after each balance command (for the com state stamped ``stamp_ns``)."""
 
     def _on_com_state(self, msg: JointState) -> None:
         stamp = cv.time_msg_to_ns(msg.header.stamp)
@@ -179,6 +225,7 @@ class BalanceCommandNode(Node):
         )
         self._pub_cmd.publish(cv.balance_command_to_msg(cmd))
         self._answered += 1
+        self.command_sent(com.stamp_ns, t_plan, X, mode)
         due = self._last_diag_ns is None or (
             com.stamp_ns - self._last_diag_ns >= round(self.diag_period_s * 1e9)
         )
@@ -197,23 +244,261 @@ class BalanceCommandNode(Node):
 
 
 class TvlqrNode(BalanceCommandNode):
-    """TVLQR along the plan (eqs. 29-36)."""
+    """TVLQR along the plan (eqs. 29-36) with the funnel monitor (eqs. 37-39)."""
 
     def __init__(self, **node_kwargs: Any) -> None:
         """``node_kwargs`` go to ``rclpy.node.Node`` (e.g. ``context``, ``parameter_overrides``)."""
         super().__init__(names.TVLQR_NODE, default_period_s=0.1, **node_kwargs)
         self._gains_ms = float("nan")
+        self._gains: TvlqrGains | None = None
+        pair = MonitorSettings().marker_pair(self.planar)
+        self.monitor_settings = MonitorSettings(
+            **declare_dataclass(self, "monitor", MonitorSettings(marker_states=pair))
+        )
+        self._marker_pair = self.monitor_settings.marker_pair(self.planar)
+        if not all(n in self.model.state_names for n in self._marker_pair):
+            self.get_logger().warn(
+                f"monitor.marker_states {list(self._marker_pair)} are not states of the "
+                f"{'planar' if self.planar else '3-D'} model; drawing {list(pair)}"
+            )
+            self._marker_pair = pair
+        self._marker_idx = tuple(self.model.index(n) for n in self._marker_pair)
+        self._pub_replan = self.create_publisher(
+            Header, names.REPLAN_REQUEST, qos_for(names.REPLAN_REQUEST)
+        )
+        self._pub_markers = self.create_publisher(
+            MarkerArray, names.MARKERS, qos_for(names.MARKERS)
+        )
+        # certification worker: one daemon thread, latest job only
+        self._lock = threading.Lock()
+        self._wake = threading.Condition(self._lock)
+        self._job: tuple[int, TvlqrGains] | None = None
+        self._done: tuple[int, CertifiedTracking | Exception] | None = None
+        self._closing = False
+        self._generation = 0
+        self._cert_started = 0.0
+        self._cert: CertifiedTracking | None = None
+        self._cert_error: str | None = None
+        self._monitor: FunnelMonitor | None = None
+        self._replans_requested = 0
+        self._replan_sent = False
+        self._markers: MarkerArray | None = None
+        self._last_marker_ns: int | None = None
+        self._worker: threading.Thread | None = None
+        if self.monitor_settings.enabled and self.monitor_settings.background:
+            self._worker = threading.Thread(
+                target=self._certify_loop, name="funnel-certify", daemon=True
+            )
+            self._worker.start()
 
+    # ------------------------------------------------------------------ policy
     def make_policy(self, plan: Plan) -> Policy:
         """Gains along the plan (eq. 35); policy eq. 36."""
         t0 = time.perf_counter()
         gains = tvlqr_along_plan(self.model, plan, self.tvlqr_settings)
         self._gains_ms = (time.perf_counter() - t0) * 1e3
+        self._gains = gains
         return gains.control
 
     def extra_diag_values(self) -> dict[str, Any]:
         """Gain computation time of the current plan."""
         return {"gains_ms": self._gains_ms}
+
+    # ------------------------------------------------------------------ certification
+    def _certify(self, gains: TvlqrGains, generation: int) -> CertifiedTracking:
+        Q, _, R = self.tvlqr_settings.weights_for(self.model)
+        s = self.monitor_settings
+
+        def abandon_if_stale(_knot: int, _rho: float) -> None:
+            if self._closing or generation != self._generation:
+                raise _AbandonedError
+
+        return certify_tracking(
+            self.model,
+            gains,
+            Q,
+            R,
+            s.knot_stride,
+            directory=s.cache_dir or None,
+            progress=abandon_if_stale,
+        )
+
+    def _certify_loop(self) -> None:
+        """Worker thread: certify the latest submitted plan, hand the result back."""
+        while True:
+            with self._wake:
+                while self._job is None and not self._closing:
+                    self._wake.wait()
+                if self._closing:
+                    return
+                assert self._job is not None
+                generation, gains = self._job
+                self._job = None
+            try:
+                result: CertifiedTracking | Exception = self._certify(gains, generation)
+            except _AbandonedError:
+                continue  # a newer plan, or shutdown
+            except Exception as exc:  # reported on /diagnostics
+                result = exc
+            with self._lock:
+                self._done = (generation, result)
+
+    def plan_installed(self, plan: Plan, stamp_ns: int) -> None:
+        """New plan: drop the old certificate, certify this one (background or here)."""
+        self._generation += 1
+        self._cert, self._cert_error, self._monitor = None, None, None
+        self._replan_sent = False
+        self._markers = None
+        if not self.monitor_settings.enabled or self._gains is None:
+            return
+        self._cert_started = time.perf_counter()
+        if self._worker is not None:
+            with self._wake:
+                self._job = (self._generation, self._gains)
+                self._done = None
+                self._wake.notify()
+            return
+        try:
+            self._install(self._generation, self._certify(self._gains, self._generation))
+        except Exception as exc:  # reported on /diagnostics
+            self._install(self._generation, exc)
+
+    def funnel_ready(self) -> bool:
+        """True once the current plan's funnel is certified and monitored (polls the worker)."""
+        self._poll()
+        return self._monitor is not None
+
+    def _poll(self) -> None:
+        with self._lock:
+            done, self._done = self._done, None
+        if done is not None:
+            self._install(*done)
+
+    def _install(self, generation: int, result: CertifiedTracking | Exception) -> None:
+        if generation != self._generation:
+            return  # a newer plan arrived meanwhile
+        if isinstance(result, Exception):
+            self._cert_error = f"{type(result).__name__}: {result}"
+            self.get_logger().error(f"funnel certification failed: {self._cert_error}")
+            return
+        self._cert = result
+        self._monitor = FunnelMonitor(
+            result.funnel,
+            result.goal,
+            self.monitor_settings,
+            nominal=self._gains.nominal if self._gains is not None else None,
+        )
+        self._markers = self._funnel_markers(result)
+        self._last_marker_ns = None
+        f = result.funnel
+        self.get_logger().info(
+            f"funnel certified: {f.t.size} knots, rho in [{f.rho.min():.3g}, {f.rho.max():.3g}], "
+            f"goal rho {result.goal.rho:.3g}, {result.solve_time_s:.2f} s"
+            f"{' (cache hit)' if result.cache_hit else ''}"
+        )
+
+    def destroy_node(self) -> None:
+        """Stop the certification worker: a running certification is abandoned at its next knot
+        (waits up to 10 s; a goal certificate in progress finishes first)."""
+        with self._wake:
+            self._closing = True
+            self._wake.notify()
+        if self._worker is not None:
+            self._worker.join(timeout=10.0)
+        super().destroy_node()
+
+    # ------------------------------------------------------------------ monitor
+    def command_sent(self, stamp_ns: int, t_plan_s: float, X: np.ndarray, mode: str) -> None:
+        """Funnel margin of the answered state on /diagnostics; replan request on an event."""
+        s = self.monitor_settings
+        if not s.enabled:
+            return
+        self._poll()
+        values: dict[str, Any] = {
+            "t_plan_s": t_plan_s,
+            "replans_requested": self._replans_requested,
+        }
+        if self._monitor is None or self._cert is None:
+            if not self.tracker.has_plan:
+                level, text = DiagLevel.OK, "no plan"
+            elif self._cert_error is not None:
+                level, text = DiagLevel.ERROR, f"funnel certification failed: {self._cert_error}"
+            else:
+                level, text = DiagLevel.OK, "funnel pending"
+                values["pending_s"] = time.perf_counter() - self._cert_started
+            self._pub_diag.publish(
+                make_array(stamp_ns, [make_status(DIAG_FUNNEL, level, text, values)])
+            )
+            return
+        sample = self._monitor.update(X, t_plan_s)
+        if sample.event:
+            self.get_logger().warn(
+                f"state left the funnel at t_plan {t_plan_s:.2f} s: margin {sample.margin:.3g} "
+                f"(threshold {s.margin_threshold})"
+            )
+            if s.replan and not self._replan_sent:
+                self._replan_sent = True
+                self._replans_requested += 1
+                self._pub_replan.publish(cv.make_header(stamp_ns, names.ODOM_FRAME))
+                values["replans_requested"] = self._replans_requested
+        cert = self._cert
+        values.update(
+            {
+                "margin": sample.margin,
+                "rho": sample.rho,
+                "phase": sample.phase,
+                "events": sample.events,
+                "max_margin": self._monitor.max_margin,
+                "knots": int(cert.funnel.t.size),
+                "certify_s": cert.solve_time_s,
+                "cache_hit": cert.cache_hit,
+            }
+        )
+        level = DiagLevel.WARN if sample.outside else DiagLevel.OK
+        text = "outside funnel" if sample.outside else "inside funnel"
+        self._pub_diag.publish(
+            make_array(stamp_ns, [make_status(DIAG_FUNNEL, level, text, values)])
+        )
+        due = self._last_marker_ns is None or (
+            stamp_ns - self._last_marker_ns >= round(self.diag_period_s * 1e9)
+        )
+        if due and self._markers is not None:
+            self._last_marker_ns = stamp_ns
+            self._pub_markers.publish(self._markers)
+
+    def _funnel_markers(self, cert: CertifiedTracking) -> MarkerArray:
+        """DELETEALL + one LINE_STRIP per drawn knot (projection onto ``marker_states``)."""
+        s = self.monitor_settings
+        f = cert.funnel
+        out = MarkerArray()
+        clear = Marker()
+        clear.header = cv.make_header(self._plan_stamp_ns, names.ODOM_FRAME)
+        clear.ns = "funnel"
+        clear.action = Marker.DELETEALL
+        out.markers.append(clear)
+        knots = list(range(0, f.t.size, s.marker_knot_stride))
+        if knots[-1] != f.t.size - 1:
+            knots.append(f.t.size - 1)
+        for k in knots:
+            pts = slice_points(
+                self.model,
+                slice_states(f, k, self._marker_idx, s.marker_points),  # type: ignore[arg-type]
+                self._marker_pair,
+            )
+            if not np.all(np.isfinite(pts)):
+                continue
+            m = Marker()
+            m.header = cv.make_header(self._plan_stamp_ns, names.ODOM_FRAME)
+            m.ns = "funnel"
+            m.id = int(k)
+            m.type = Marker.LINE_STRIP
+            m.action = Marker.ADD
+            m.pose.orientation.w = 1.0
+            m.scale.x = 0.01
+            m.color.r, m.color.g, m.color.b, m.color.a = 0.1, 0.8, 0.3, 0.8
+            m.points = [Point(x=float(p[0]), y=float(p[1]), z=float(p[2])) for p in pts]
+            out.markers.append(m)
+        return out
 
 
 def parse_cli(prog: str, doc: str, yaml_name: str, argv: list[str]) -> argparse.Namespace:
@@ -222,8 +507,9 @@ def parse_cli(prog: str, doc: str, yaml_name: str, argv: list[str]) -> argparse.
         prog=prog,
         description=doc.split("\n\n")[0],
         formatter_class=argparse.RawDescriptionHelpFormatter,
-        epilog="ROS parameters: planar, control_period_s, diagnostics_period_s, wip.*, tvlqr.* "
-        f"(and mpc.* for mpc_node); load them with --ros-args --params-file config/{yaml_name}",
+        epilog="ROS parameters: planar, control_period_s, diagnostics_period_s, model_file "
+        "(wip.* defaults, config/wip_model.yaml), wip.*, tvlqr.* (and monitor.* for tvlqr_node, "
+        f"mpc.* for mpc_node); load them with --ros-args --params-file config/{yaml_name}",
     )
     return parser.parse_args(argv[1:])
 
