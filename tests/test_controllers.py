@@ -1,6 +1,9 @@
 """Controllers on the synthetic eq.-(4) model: eq. (17), RES-CLF-QP (eqs. 20, 28), relaxation
 (section V), safe output, weighted QP of [8]."""
 
+import ast
+from pathlib import Path
+
 import numpy as np
 import pytest
 from wip_msgs_py.state import FullState
@@ -206,3 +209,91 @@ def test_controller_classes_share_interface(model):
         out = c.step(Observation(state, BalanceCommand(theta=theta)), 0.001)
         assert out.tau.shape == (len(model.actuated_joint_names),)
         assert out.status is WbcStatus.OK
+
+
+def test_balance_command_propagation_is_consistent():
+    """theta_ddot_ref is the second derivative of the propagated theta_ref (eq. 21 normal form)
+    and propagating in two steps equals one step."""
+    cmd = BalanceCommand(theta=0.02, theta_dot=-0.3, theta_ddot=4.0, tau0=1.5)
+    assert cmd.propagate(0.0) is cmd
+    h, d = 0.037, 1e-4
+    p, pp, pm = cmd.propagate(h), cmd.propagate(h + d), cmd.propagate(h - d)
+    assert p.theta_ddot == cmd.theta_ddot and p.tau0 == cmd.tau0
+    assert (pp.theta - pm.theta) / (2 * d) == pytest.approx(p.theta_dot, rel=1e-9)
+    assert (pp.theta - 2 * p.theta + pm.theta) / d**2 == pytest.approx(cmd.theta_ddot, rel=1e-5)
+    two = cmd.propagate(0.01).propagate(h - 0.01)
+    assert two.theta == pytest.approx(p.theta, abs=1e-15)
+    assert two.theta_dot == pytest.approx(p.theta_dot, abs=1e-15)
+
+
+GOLDEN = Path(__file__).parent / "data" / "wbc_golden_ticks.npz"
+# Relative differences allowed against the recording: torques and V to 1e-12; q_ddot, mu and the
+# margins (amplified by the conditioning of J_aug^+) to 1e-10.  A run with relaxed ticks (cold
+# restarts, the relaxed QP) is held to 1e-9: its QP solutions are defined to the solver tolerance
+# qp_eps_abs = 1e-9 only, so round-off in the QP data moves them by up to that much.
+GOLDEN_TOL = {
+    "tau": 1e-12,
+    "gamma": 1e-12,
+    "V": 1e-12,
+    "q_ddot": 1e-10,
+    "mu": 1e-10,
+    "margin": 1e-10,
+}
+GOLDEN_TOL_RELAXED = 1e-9
+GOLDEN_RUNS = ["krang_res", "krang_relax", "krang_w", "planar_res", "planar_pinv"]
+
+
+@pytest.mark.parametrize("run", GOLDEN_RUNS)
+def test_ticks_reproduce_recorded_outputs(run):
+    """Regression guard of the optimised tick: observations recorded in closed loops (Krang 3-D
+    and planar; RES-CLF-QP incl. relaxed ticks at tight limits, weighted QP, eq. 17) replayed
+    through a fresh controller give the torques the straightforward implementation gave."""
+    from wip_msgs_py.paths import config_path
+    from wip_wbc.model import FullBodyModel
+
+    g = np.load(GOLDEN)
+    robot, controller, overrides = g[f"{run}/meta"]
+    base = WbcConfig.from_yaml(config_path("wbc.yaml"))
+    params = {f: getattr(base, f) for f in base.__dataclass_fields__}
+    params.update(ast.literal_eval(str(overrides)), controller=str(controller))
+    cfg = WbcConfig(**params)
+    model = FullBodyModel.load(str(robot))
+    c = make_controller(model, cfg)
+    targets: dict[int, dict[str, np.ndarray]] = {}
+    for k, ee, T in zip(
+        g[f"{run}/target_tick"], g[f"{run}/target_ee"], g[f"{run}/target_pose"], strict=True
+    ):
+        targets.setdefault(int(k), {})[str(ee)] = T
+    worst = dict.fromkeys(GOLDEN_TOL, 0.0)
+    relaxed_run = WbcStatus.RELAXED.value in g[f"{run}/status"]
+    for k in range(g[f"{run}/q"].shape[0]):
+        x, psi, x0, y0 = g[f"{run}/xyz"][k]
+        state = FullState(x, psi, x0, y0, g[f"{run}/q"][k], g[f"{run}/nu"][k], model.planar)
+        obs = Observation(state, BalanceCommand(*g[f"{run}/balance"][k]), targets.get(k, {}))
+        out = c.step(obs, cfg.control_period_s)
+        assert out.status.value == g[f"{run}/status"][k], k
+        got = {
+            "tau": out.tau,
+            "gamma": out.gamma,
+            "q_ddot": out.q_ddot,
+            "mu": out.mu,
+            "V": np.array(list(out.clf_V.values())),
+            "margin": np.array(list(out.clf_margin.values())),
+        }
+        for f, v in got.items():
+            ref = g[f"{run}/{f}"][k]
+            worst[f] = max(worst[f], float(np.abs(v - ref).max() / max(1.0, np.abs(ref).max())))
+    print(f"\n{run}: worst relative differences {worst}")
+    for f, tol in GOLDEN_TOL.items():
+        assert worst[f] <= (GOLDEN_TOL_RELAXED if relaxed_run else tol), (f, worst[f])
+
+
+def test_pseudo_inverse_cholesky_and_rank_deficient_fallback(model):
+    """J^+ by one Cholesky solve equals the SVD pseudo-inverse; a rank-deficient J (J J^T
+    singular) falls back to the SVD one."""
+    c = make_controller(model, WbcConfig(controller="pseudo_inverse"))
+    rng = np.random.default_rng(5)
+    J = rng.normal(size=(9, model.n))
+    np.testing.assert_allclose(c._pseudo_inverse(J), np.linalg.pinv(J), atol=1e-12)
+    J[4] = J[2]  # two identical task rows
+    np.testing.assert_allclose(c._pseudo_inverse(J), np.linalg.pinv(J, rcond=1e-10), atol=1e-12)

@@ -165,3 +165,32 @@ def test_stale_state_stops_output_with_error(harness):
     assert h.efforts == []
     assert isinstance(h.diags[-1], DiagnosticArray)
     assert "rejected_stale state" in status_values(h.diags[-1].status[0])
+
+
+@pytest.mark.dds
+def test_balance_command_propagated_inside_the_period_and_com_state_from_the_tick(harness):
+    """A command stamped t_k answers the states after it with theta_ref = theta_k + theta_dot_k h
+    + theta_ddot h^2 / 2 and theta_dot_ref = theta_dot_k + theta_ddot h (h = t - t_k); the
+    com_state carries the controller's own eq.-(5) theta and theta_dot of that tick."""
+    h = harness
+    t_k = 3_000_000_000
+    theta_k, theta_dot_k, theta_ddot = 0.01, 0.2, 3.0
+    h.clock(t_k)
+    h.pubs[names.BALANCE_COMMAND].publish(
+        cv.balance_command_to_msg(BalanceCommand(t_k, theta_k, theta_dot_k, theta_ddot))
+    )
+    assert h.spin(lambda: len(h.wbc._balance) == 1)
+    bal = h.wbc.controller.stack["balance"]
+    for k in range(3):
+        t_ns = t_k + k * 4_000_000
+        h.clock(t_ns)
+        h.publish_state(t_ns)
+        assert h.spin(lambda n=k: len(h.efforts) > n and len(h.coms) > n)
+        dt = k * 4e-3
+        assert bal.theta_ref == pytest.approx(theta_k + theta_dot_k * dt + 0.5 * theta_ddot * dt**2)
+        assert bal.theta_dot_ref == pytest.approx(theta_dot_k + theta_ddot * dt)
+        assert bal.theta_ddot_ref == theta_ddot
+        out = h.wbc._last_out[0]
+        com = cv.com_state_from_msg(h.coms[-1])
+        assert com.theta == out.theta and com.theta_dot == out.theta_dot
+        assert math.isfinite(out.theta) and out.com_in_frame0.shape == (3,)

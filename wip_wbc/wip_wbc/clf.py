@@ -159,8 +159,12 @@ class StackClfEvaluation:
         n_tasks = self.V.shape[0]
         C = np.zeros((n_tasks, self.LgV.shape[0]))
         C[self.task_of_mu, np.arange(self.LgV.shape[0])] = self.LgV
-        lga = np.bincount(self.task_of_mu, self.LgV * self.a, minlength=n_tasks)
-        return C, -self.rate * self.V - self.LfV - lga
+        return C, self.upper_bounds()
+
+    def upper_bounds(self) -> FloatArray:
+        """``ub (N,)`` of eq. (28): ``-c V - L_F V - L_G V a`` per task."""
+        lga = np.bincount(self.task_of_mu, self.LgV * self.a, minlength=self.V.shape[0])
+        return -self.rate * self.V - self.LfV - lga
 
     def margins(self, mu: FloatArray) -> FloatArray:
         """Per task V_dot + c V for auxiliary input mu (<= 0: eq. 27 holds)."""
@@ -211,13 +215,19 @@ class StackClf:
         self.eta_index = np.array(eta_index, dtype=np.intp)
         self.rates = np.array([c.rate for c in clfs])
         self.n_tasks = len(clfs)
+        self._P_LF = np.vstack((self.P, self.LF))
+        self._task_of_eta2 = np.concatenate((self.task_of_eta, self.task_of_eta + self.n_tasks))
+        self._eta_index2 = np.concatenate((self.eta_index, self.eta_index))
 
     def evaluate(
         self, error: FloatArray, error_dot: FloatArray, a: FloatArray
     ) -> StackClfEvaluation:
         """All tasks' V, L_F V, L_G V from the stacked e, e_dot and PD part ``a``."""
-        eta = np.concatenate((error, error_dot))[self.eta_index]
+        # [eta; eta] gathered at once: [V; L_F V] in one product and one sum per task (25-26)
+        eta2 = np.concatenate((error, error_dot))[self._eta_index2]
+        eta = eta2[: self.P.shape[0]]
+        both = np.bincount(self._task_of_eta2, eta2 * (self._P_LF @ eta))
         n = self.n_tasks
-        V = np.bincount(self.task_of_eta, eta * (self.P @ eta), minlength=n)
-        LfV = np.bincount(self.task_of_eta, eta * (self.LF @ eta), minlength=n)
-        return StackClfEvaluation(V, LfV, eta @ self.PG2, self.rates, a, self.task_of_mu)
+        return StackClfEvaluation(
+            both[:n], both[n:], eta @ self.PG2, self.rates, a, self.task_of_mu
+        )

@@ -48,7 +48,8 @@ class LqrStationKeeping:
 
     u = -K (X - X_eq) is the LQR of the simplified model linearised at rest (``wip_planner``
     model, ``scipy`` CARE), evaluated on the measured simplified state.  Its theta_ddot is the
-    acceleration of a reference COM angle that this object integrates itself,
+    acceleration of a reference COM angle that this object integrates itself with
+    :meth:`BalanceCommand.propagate` of its previous command (theta_ddot = u held),
 
         theta_r(t + h) = theta_r + h theta_dot_r + h^2/2 u,
         theta_dot_r(t + h) = theta_dot_r + h u,
@@ -110,8 +111,7 @@ class LqrStationKeeping:
         self.x_ref, self.psi_ref = float(x_ref), float(psi_ref)
         self.u_max = np.array(u_max[: B.shape[1]])
         self.resync_rad = float(resync_rad)
-        self._ref: tuple[float, float, float] | None = None  # (t, theta_r, theta_dot_r)
-        self._u_prev = 0.0
+        self._last: tuple[float, BalanceCommand] | None = None  # (t, command sent at t)
 
     def __call__(self, X: SimplifiedState, t: float) -> BalanceCommand:
         """Command for the measured simplified state ``X`` at time ``t`` [s]."""
@@ -129,23 +129,20 @@ class LqrStationKeeping:
                 ]
             )
         u = np.clip(-self.K @ dX, -self.u_max, self.u_max)
-        if self._ref is None:
-            theta_r, theta_dot_r = X.theta, X.theta_dot
-        else:
-            t_prev, theta_r, theta_dot_r = self._ref
-            h = t - t_prev
-            theta_r += h * theta_dot_r + 0.5 * h * h * self._u_prev
-            theta_dot_r += h * self._u_prev
-            if abs(theta_r - X.theta) > self.resync_rad:
-                theta_r, theta_dot_r = X.theta, X.theta_dot
-        self._ref = (t, theta_r, theta_dot_r)
-        self._u_prev = float(u[0])
-        return BalanceCommand(
+        theta_r, theta_dot_r = X.theta, X.theta_dot
+        if self._last is not None:
+            t_prev, previous = self._last
+            ref = previous.propagate(t - t_prev)
+            if abs(ref.theta - X.theta) <= self.resync_rad:
+                theta_r, theta_dot_r = ref.theta, ref.theta_dot
+        command = BalanceCommand(
             theta=theta_r,
             theta_dot=theta_dot_r,
             theta_ddot=float(u[0]),
             tau0=0.0 if self.planar else float(u[1]),
         )
+        self._last = (t, command)
+        return command
 
 
 @dataclass

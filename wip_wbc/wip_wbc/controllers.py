@@ -44,6 +44,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.linalg.lapack import dposv
 from wip_msgs_py.state import FullState
 
 from wip_wbc.clf import ClfEvaluation, StackClf, StackClfEvaluation, TaskClf
@@ -89,6 +90,27 @@ class BalanceCommand:
     theta_ddot: float = 0.0
     tau0: float = 0.0
 
+    def propagate(self, h: float) -> BalanceCommand:
+        """The reference ``h`` seconds after the command's stamp, theta_ddot (and tau0) held.
+
+        A command answers the state at its stamp ``t_k`` with ``theta_k, theta_dot_k`` and
+        ``theta_ddot``; inside the high-level period the low level follows
+
+            theta_ref(t) = theta_k + theta_dot_k h + 1/2 theta_ddot h^2,
+            theta_dot_ref(t) = theta_dot_k + theta_ddot h,        h = t - t_k,
+
+        so that theta_ddot_ref is the second derivative of theta_ref and the balance task's
+        error obeys the normal form of eq. (21).  ``h = 0`` returns the command unchanged.
+        """
+        if h == 0.0:
+            return self
+        return BalanceCommand(
+            theta=self.theta + h * self.theta_dot + 0.5 * h * h * self.theta_ddot,
+            theta_dot=self.theta_dot + h * self.theta_ddot,
+            theta_ddot=self.theta_ddot,
+            tau0=self.tau0,
+        )
+
 
 @dataclass(frozen=True)
 class Observation:
@@ -125,6 +147,10 @@ class WbcOutput:
         qp_time_s: QP solve wall time [s].
         tick_time_s: whole step wall time [s].
         task_errors: per task |e|.
+        theta, theta_dot: eq.-(5) COM angle [rad] and its rate ``d theta/d q q_dot`` [rad/s] at
+            the observed state, from the tick's model evaluation (None when the model was not
+            evaluated: non-finite observation or failed evaluation).
+        com_in_frame0: whole-body COM at the observed state [m] (None likewise).
     """
 
     tau: FloatArray
@@ -141,6 +167,9 @@ class WbcOutput:
     qp_time_s: float = 0.0
     tick_time_s: float = 0.0
     task_errors: dict[str, float] = field(default_factory=dict)
+    theta: float | None = None
+    theta_dot: float | None = None
+    com_in_frame0: FloatArray | None = None
 
 
 @dataclass
@@ -256,6 +285,9 @@ class WholeBodyController:
             for t in self.stack
         ]
         self.stack_clf = StackClf(self.clfs)
+        self._names = tuple(self.stack.names)
+        balance = next((t for t in self.stack if t.name == BALANCE_TASK), None)
+        self._balance_task = balance if isinstance(balance, ComAngleTask) else None
         self.limits: TorqueLimits | None = None
         self.ticks = 0
         self.status_counts: dict[WbcStatus, int] = dict.fromkeys(WbcStatus, 0)
@@ -300,10 +332,9 @@ class WholeBodyController:
             self._posture_latched = True
         for ee, pose in obs.hand_targets.items():
             self.set_hand_target(ee, pose)
-        b = obs.balance
-        bal = self.stack[BALANCE_TASK] if BALANCE_TASK in self.stack.names else None
-        if isinstance(bal, ComAngleTask):
-            bal.set_reference(b.theta, b.theta_dot, b.theta_ddot)
+        if self._balance_task is not None:
+            b = obs.balance
+            self._balance_task.set_reference(b.theta, b.theta_dot, b.theta_ddot)
 
     # --- shared computations -------------------------------------------------------------------
 
@@ -331,13 +362,7 @@ class WholeBodyController:
         q_dot = state.q_dot
         st = self.stack.evaluate(terms, q_dot)
         J = st.J_aug
-        JJt = J @ J.T
-        if self.config.pinv_damping > 0.0:
-            JJt = JJt + self.config.pinv_damping * np.eye(J.shape[0])
-        try:
-            J_pinv = np.linalg.solve(JJt, J).T
-        except np.linalg.LinAlgError:
-            J_pinv = np.linalg.pinv(J, rcond=1e-10)
+        J_pinv = self._pseudo_inverse(J)
         post = self.posture_acceleration(state.q, q_dot)
         # q_ddot0 = J^+ (z_ddot^des - J_dot q_dot) + N q_ddot^post, with N v = v - J^+ J v
         q_ddot0 = J_pinv @ (st.desired_acc_aug - st.jdot_qdot_aug - J @ post) + post
@@ -349,6 +374,18 @@ class WholeBodyController:
         return TickData(
             terms, st, state.q, q_dot, obs.balance.tau0, J_pinv, q_ddot0, A_mu, gamma0, evals
         )
+
+    def _pseudo_inverse(self, J: FloatArray) -> FloatArray:
+        """``J^+ = J^T (J J^T + d I)^-1`` (d = ``pinv_damping``, 0: exact) by one Cholesky
+        solve; ``numpy.linalg.pinv`` (SVD) when ``J J^T + d I`` is not numerically positive
+        definite (J rank deficient)."""
+        JJt = J @ J.T
+        if self.config.pinv_damping > 0.0:
+            JJt.flat[:: J.shape[0] + 1] += self.config.pinv_damping
+        _, X, info = dposv(JJt, J)
+        if info != 0:
+            return np.linalg.pinv(J, rcond=1e-10)
+        return X.T
 
     def _implied_mu(self, tick: TickData, q_ddot: FloatArray) -> FloatArray:
         """mu_i = J_i q_ddot + J_dot_i q_dot - z_ddot^des_i (eq. 19) for any controller."""
@@ -374,18 +411,17 @@ class WholeBodyController:
         tau = limits.actuator_torques(gamma, tick.tau0)
         if clip:
             tau = limits.clip(tau)
-        if not (np.isfinite(tau).all() and np.isfinite(q_ddot).all()):
+        if not math.isfinite(float(np.add.reduce(tau)) + float(np.add.reduce(q_ddot))):
             tau = np.zeros(limits.n_act)
             gamma = np.zeros_like(gamma)
             q_ddot = np.zeros_like(q_ddot)
             status = WbcStatus.ERROR
             message = (message + "; " if message else "") + "non-finite torque replaced by zero"
         mu = self._implied_mu(tick, q_ddot)
-        names = self.stack.names
+        names = self._names
         cs = tick.clf_stack
-        V = dict(zip(names, cs.V.tolist(), strict=True))
-        margin = dict(zip(names, cs.margins(mu).tolist(), strict=True))
-        errors = {tt.name: math.sqrt(float(tt.error @ tt.error)) for tt in tick.stack.tasks}
+        e = tick.stack.error_aug
+        norms = np.sqrt(np.bincount(cs.task_of_mu, e * e, minlength=len(names)))
         self.ticks += 1
         self.status_counts[status] += 1
         return WbcOutput(
@@ -395,14 +431,17 @@ class WholeBodyController:
             status=status,
             message=message,
             mu=mu,
-            clf_V=V,
-            clf_margin=margin,
+            clf_V=dict(zip(names, cs.V.tolist(), strict=True)),
+            clf_margin=dict(zip(names, cs.margins(mu).tolist(), strict=True)),
             slack=slack or {},
             active_limits=limits.active(tau),
             qp_iterations=qp_iterations,
             qp_time_s=qp_time_s,
             tick_time_s=time.perf_counter() - t_start,
-            task_errors=errors,
+            task_errors=dict(zip(names, norms.tolist(), strict=True)),
+            theta=float(tick.terms.theta),
+            theta_dot=float(tick.terms.theta_jacobian @ tick.q_dot),
+            com_in_frame0=tick.terms.com_in_frame0,
         )
 
     def safe_output(self, tick: TickData, t_start: float, message: str) -> WbcOutput:
@@ -414,7 +453,7 @@ class WholeBodyController:
         t_start = time.perf_counter()
         s, b = observation.state, observation.balance
         values = (s.x, s.psi, b.theta, b.theta_dot, b.theta_ddot, b.tau0)
-        if not (np.isfinite(s.nu).all() and np.isfinite(s.q).all() and math.isfinite(sum(values))):
+        if not math.isfinite(float(np.add.reduce(s.nu)) + float(np.add.reduce(s.q)) + sum(values)):
             return self.zero_output(t_start, "non-finite observation")
         try:
             tick = self.prepare(observation)
@@ -485,46 +524,59 @@ class ResClfQpController(WholeBodyController):
             m + len(self.relaxed_tasks) + model.n, n_tasks + n_act, settings
         )
         self.relaxation_events = 0
-        self._cost_cache: dict[bool, tuple[FloatArray, tuple[str, ...], tuple[str, ...]]] = {}
+        self._cost_cache: dict[
+            bool, tuple[FloatArray, FloatArray, tuple[str, ...], tuple[str, ...]]
+        ] = {}
         self.last_row_scale = np.ones(len(self.stack))
+        self._mu_columns = np.arange(m)
+        self._relaxed_rows = np.array([names.index(n) for n in self.relaxed_tasks], dtype=np.intp)
 
     def build_problem(self, tick: TickData, relaxed: bool = False) -> QpProblem:
-        """QP of eq. (28) (``relaxed=False``) or its section-V relaxation (``relaxed=True``)."""
+        """QP of eq. (28) (``relaxed=False``) or its section-V relaxation (``relaxed=True``).
+
+        Rows: one CLF decay row per task, scaled to unit norm (same feasible set; slacks are
+        then in units of mu [m/s^2]), then ``|tau| <= u_m`` per actuator.
+        """
         st = tick.stack
         m = st.dim
         n = tick.q.shape[0]
         n_slack = len(self.relaxed_tasks) if relaxed else 0
         nv = m + n_slack + (n if relaxed else 0)
-        n_tasks = len(st.tasks)
+        n_tasks = len(st.names)
         limits = self._limits(tick.terms)
-        A = tick.A_mu
-        if relaxed:  # Gamma = gamma0 + Mq J^+ mu + Mq N nu (slack columns do not enter Gamma)
-            A = np.hstack((A, np.zeros((n, n_slack)), tick.terms.Mq @ tick.N))
-        C_tau, l_tau, u_tau = limits.inequalities(A, tick.gamma0, tick.tau0)
-        C = np.zeros((n_tasks + limits.n_act, nv))
-        lo = np.empty(n_tasks + limits.n_act)
-        u = np.empty(n_tasks + limits.n_act)
-        lo[:n_tasks] = -INF
-        C_clf, ub = tick.clf_stack.rows()
-        # Row scaling (same feasible set): |row| = 1, so slacks are in units of mu [m/s^2].
-        row_scale = 1.0 / np.maximum(np.sqrt(np.einsum("ij,ij->i", C_clf, C_clf)), 1e-9)
-        self.last_row_scale = row_scale
-        C[:n_tasks, :m] = C_clf * row_scale[:, None]
-        u[:n_tasks] = ub * row_scale
-        C[n_tasks:] = C_tau
-        lo[n_tasks:] = l_tau
-        u[n_tasks:] = u_tau
+        n_rows = n_tasks + limits.n_act
+        C = np.zeros((n_rows, nv))
+        lo = np.empty(n_rows)
+        u = np.empty(n_rows)
+        # torque rows: Gamma = gamma0 + Mq J^+ mu (+ Mq N nu, relaxed; slacks do not enter Gamma)
+        T = limits.gamma_to_tau
+        np.matmul(T, tick.A_mu, out=C[n_tasks:, :m])
         if relaxed:
-            names = self.stack.names
-            for k, name in enumerate(self.relaxed_tasks):
-                C[names.index(name), m + k] = -1.0
-        H, rows, var_labels = self._cost_and_labels(relaxed, limits)
-        return QpProblem(H, np.zeros(nv), C, lo, u, rows, var_labels)
+            np.matmul(T, tick.terms.Mq @ tick.N, out=C[n_tasks:, m + n_slack :])
+        offset = T @ tick.gamma0
+        if tick.tau0 != 0.0:
+            offset += limits.tau0_to_tau * tick.tau0
+        np.subtract(-limits.limits, offset, out=lo[n_tasks:])
+        np.subtract(limits.limits, offset, out=u[n_tasks:])
+        # CLF rows of eq. (28), task i's L_G V on its own mu slice
+        cs = tick.clf_stack
+        lg, task_of_mu = cs.LgV, cs.task_of_mu
+        norms = np.sqrt(np.bincount(task_of_mu, lg * lg, minlength=n_tasks))
+        row_scale = 1.0 / np.maximum(norms, 1e-9)
+        self.last_row_scale = row_scale
+        C[task_of_mu, self._mu_columns] = lg * row_scale[task_of_mu]
+        lo[:n_tasks] = -INF
+        np.multiply(cs.upper_bounds(), row_scale, out=u[:n_tasks])
+        if relaxed:
+            C[self._relaxed_rows, m + np.arange(n_slack)] = -1.0
+        H, g, rows, var_labels = self._cost_and_labels(relaxed, limits)
+        return QpProblem(H, g, C, lo, u, rows, var_labels)
 
     def _cost_and_labels(
         self, relaxed: bool, limits: TorqueLimits
-    ) -> tuple[FloatArray, tuple[str, ...], tuple[str, ...]]:
-        """Constant cost matrix and labels of the strict / relaxed QP (built once)."""
+    ) -> tuple[FloatArray, FloatArray, tuple[str, ...], tuple[str, ...]]:
+        """Constant cost (H, g = 0, read-only) and labels of the strict / relaxed QP (built
+        once)."""
         key = bool(relaxed)
         if key not in self._cost_cache:
             m, n = self.stack.dim, self.model.n
@@ -539,9 +591,10 @@ class ResClfQpController(WholeBodyController):
             rows = tuple(f"clf:{t.name}" for t in self.stack) + tuple(
                 f"tau:{a}" for a in limits.names
             )
-            self._cost_cache[key] = (np.diag(diag), rows, tuple(var_labels))
-        H, rows, labels = self._cost_cache[key]
-        return H.copy(), rows, labels
+            H, g = np.diag(diag), np.zeros(len(diag))
+            H.flags.writeable = g.flags.writeable = False
+            self._cost_cache[key] = (H, g, rows, tuple(var_labels))
+        return self._cost_cache[key]
 
     def balance_feasible(self, tick: TickData) -> bool:
         """Exact test of the relaxed QP's feasibility: is there a Gamma within the torque limits

@@ -81,16 +81,6 @@ class EstimatorOutput:
     psi_dot_wheels: float
 
 
-def _quat_to_matrix(w: float, x: float, y: float, z: float) -> FloatArray:
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ]
-    )
-
-
 class StateEstimator:
     """Encoders + IMU -> FullState.
 
@@ -134,6 +124,8 @@ class StateEstimator:
         self._last: tuple[float, float, float, float] | None = None  # t, x_dot, cos, sin psi
 
     def _lookup(self, names: Sequence[str]) -> dict[str, int]:
+        if self._index is not None and names is self._names_seen:  # the usual case
+            return self._index
         names = tuple(names)
         if self._index is None or names != self._names_seen:
             index = {n: i for i, n in enumerate(names)}
@@ -142,9 +134,17 @@ class StateEstimator:
             ]
             if missing:
                 raise ValueError(f"joint states lack joints {missing}")
-            self._index, self._names_seen = index, names
-            self._wheels = np.array([index[n] for n in self.wheel_joint_names], dtype=np.intp)
-            self._body = np.array([index[n] for n in self.body_joint_names], dtype=np.intp)
+            self._index = index
+            self._wheels = tuple(index[n] for n in self.wheel_joint_names)
+            body = [index[n] for n in self.body_joint_names]
+            # a slice (no fancy-index copy) when the body joints are contiguous and in order
+            first = body[0] if body else 0
+            self._body: slice | NDArray[np.intp] = (
+                slice(first, first + len(body))
+                if body == list(range(first, first + len(body)))
+                else np.array(body, dtype=np.intp)
+            )
+        self._names_seen = names
         return self._index
 
     def update(
@@ -169,7 +169,8 @@ class StateEstimator:
             raise ValueError("joint positions/velocities do not match the joint names")
         if quat.shape != (4,) or gyro.shape != (3,):
             raise ValueError("IMU orientation must be 4 values (wxyz), angular velocity 3")
-        total = float(pos.sum() + vel.sum() + quat.sum() + gyro.sum())
+        add = np.add.reduce  # ndarray.sum without its Python wrapper
+        total = float(add(pos) + add(vel) + add(quat) + add(gyro))
         if not (math.isfinite(total) and math.isfinite(time_s)):
             raise ValueError("non-finite sensor value")
         w, qx, qy, qz = quat.tolist()
@@ -181,8 +182,13 @@ class StateEstimator:
         # axle a = R e_y, up u = R e_z (columns of the rotation matrix)
         ax, ay = 2 * (qx * qy - w * qz), 1 - 2 * (qx * qx + qz * qz)
         ux, uy, uz = 2 * (qx * qz + w * qy), 2 * (qy * qz - w * qx), 1 - 2 * (qx * qx + qy * qy)
-        R = _quat_to_matrix(w, qx, qy, qz)
-        ox, oy, oz = (R @ gyro).tolist()
+        # omega_w = R omega (first column of R: e_x image; a, u the others)
+        gx, gy, gz = gyro.tolist()
+        ex, ey, ez = 1 - 2 * (qy * qy + qz * qz), 2 * (qx * qy + w * qz), 2 * (qx * qz - w * qy)
+        az = 2 * (qy * qz + w * qx)
+        ox = ex * gx + ax * gy + ux * gz
+        oy = ey * gx + ay * gy + uy * gz
+        oz = ez * gx + az * gy + uz * gz
         if self.planar:
             psi, c, s = 0.0, 1.0, 0.0
         else:
@@ -191,15 +197,17 @@ class StateEstimator:
         q1 = math.atan2(ux * c + uy * s, uz)
         q1_dot = -ox * s + oy * c
         psi_dot = 0.0 if self.planar else oz
-        phi, phi_dot = pos[self._wheels], vel[self._wheels]
-        x_raw = self.wheel_radius * (float(phi.mean()) + q1)
+        wheels = self._wheels
+        phi = [float(pos[i]) for i in wheels]
+        phi_dot = [float(vel[i]) for i in wheels]
+        x_raw = self.wheel_radius * (sum(phi) / len(phi) + q1)
         if self._x_offset is None:
             self._x_offset = x_raw - self._x_start
         x = x_raw - self._x_offset
-        x_dot = self.wheel_radius * (float(phi_dot.mean()) + q1_dot)
+        x_dot = self.wheel_radius * (sum(phi_dot) / len(phi_dot) + q1_dot)
         psi_dot_wheels = 0.0
-        if not self.planar and phi_dot.shape[0] == 2 and self.axle_track > 0.0:
-            psi_dot_wheels = self.wheel_radius * float(phi_dot[1] - phi_dot[0]) / self.axle_track
+        if not self.planar and len(phi_dot) == 2 and self.axle_track > 0.0:
+            psi_dot_wheels = self.wheel_radius * (phi_dot[1] - phi_dot[0]) / self.axle_track
         if self._last is not None:
             t_prev, xd_prev, c_prev, s_prev = self._last
             h = time_s - t_prev
@@ -208,16 +216,17 @@ class StateEstimator:
                 self._y0 += 0.5 * h * (xd_prev * s_prev + x_dot * s)
         self._last = (float(time_s), x_dot, c, s)
         n_base = 1 if self.planar else 2
-        nb = self._body.shape[0]
+        body_pos, body_vel = pos[self._body], vel[self._body]
+        nb = body_pos.shape[0]
         q = np.empty(nb + 1)
         q[0] = q1
-        q[1:] = pos[self._body]
+        q[1:] = body_pos
         nu = np.empty(nb + 1 + n_base)
         nu[0] = x_dot
         if not self.planar:
             nu[1] = psi_dot
         nu[n_base] = q1_dot
-        nu[n_base + 1 :] = vel[self._body]
+        nu[n_base + 1 :] = body_vel
         x0 = x if self.planar else self._x0
         state = FullState(
             x=x,

@@ -30,6 +30,7 @@ Conventions (all REP-103, SI units):
 
 from __future__ import annotations
 
+import math
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 
@@ -204,7 +205,7 @@ class FullBodyModel:
             [pm.effortLimit[i] for i in (*self._wheel_v, *self._body_v)]
         )
         self._frame_ids = {name: pm.getFrameId(name) for name in self.end_effectors}
-        self._lower = np.tril_indices(pm.nv, -1)
+        self._lower = np.tril(np.ones((pm.nv, pm.nv), dtype=bool), -1)
         self._wheel_joints = {pm.getJointId(j.get("name")) for j in wheels}
 
     @classmethod
@@ -231,9 +232,8 @@ class FullBodyModel:
         lay = self.layout
         data.q_full[lay.pitch_index] = state.q[0]
         data.q_full[self._body_q] = state.q[1:]
-        data.v_full[:] = self._projection.S @ state.nu
-        data.v_rel[:] = 0.0
-        data.v_rel[self._q_cols] = state.q_dot
+        np.dot(self._projection.S, state.nu, out=data.v_full)
+        data.v_rel[self._q_cols] = state.q_dot  # root and wheel entries stay zero
 
     def compute(self, data: FullBodyData, state: FullState, tau0: float = 0.0) -> ModelTerms:
         """All model terms at ``state`` (eqs. 1-5, 7-8); ``tau0`` enters ``kappa_h`` (eq. 4).
@@ -246,7 +246,7 @@ class FullBodyModel:
         q, proj = data.q_full, self._projection
         # eq. (1): M_full, h_full at v = S nu (S at psi = 0), projected
         M_full = pin.crba(pm, pd, q)  # upper triangle only
-        M_full[self._lower] = M_full.T[self._lower]
+        np.copyto(M_full, M_full.T, where=self._lower)
         h_full = pin.nonLinearEffects(pm, pd, q, data.v_full)
         block = proj.project(M_full, h_full, proj.s_dot_nu(state.nu, data.s_dot_nu))
         elim = proj.eliminate_wheels(block, tau0)
@@ -281,7 +281,7 @@ class FullBodyModel:
             wheel_acc_map=elim.wheel_acc_map,
             wheel_acc_offset=elim.wheel_acc_offset,
             com_in_frame0=com.copy(),
-            theta=float(np.arctan2(cx, cz)),
+            theta=math.atan2(cx, cz),
             theta_jacobian=theta_jac,
             theta_jdot_qdot=theta_jdot_qdot,
             frames=frames,

@@ -27,6 +27,11 @@ FloatArray = NDArray[np.float64]
 INF = 1e20
 """Bound used for one-sided rows (proxsuite treats |bound| >= 1e20 as infinite)."""
 
+# ufunc reductions called directly: ndarray.max/min/any go through a Python wrapper each call
+_max, _min, _any = np.maximum.reduce, np.minimum.reduce, np.logical_or.reduce
+
+_STATUS_NAMES = {v: k for k, v in proxsuite.proxqp.QPSolverOutput.__members__.items()}
+
 
 @dataclass
 class QpProblem:
@@ -59,10 +64,16 @@ class QpProblem:
         """Number of inequality rows."""
         return int(self.C.shape[0])
 
+    def max_finite_bound(self) -> float:
+        """Largest ``|bound|`` below INF (0 if none) [the primal scale of the verification]."""
+        b = np.abs(np.concatenate((self.l, self.u)))
+        return float(_max(b, initial=0.0, where=b < INF))
+
     def is_finite(self) -> bool:
         """True when every entry is finite (bounds: no NaN, at most +-INF in magnitude)."""
-        total = float(self.H.sum() + self.g.sum() + self.C.sum() + self.l.sum() + self.u.sum())
-        return math.isfinite(total)
+        add = np.add.reduce  # ndarray.sum without its Python wrapper
+        matrices = add(self.H, None) + add(self.C, None)
+        return math.isfinite(float(matrices + add(self.g) + add(self.l) + add(self.u)))
 
 
 @dataclass(frozen=True)
@@ -93,18 +104,33 @@ def residuals(
 
     ``Hx`` and ``Ctz`` may be passed when already computed.
     """
-    Cx = problem.C @ x
-    du, dl = problem.u - Cx, Cx - problem.l
-    primal = max(0.0, -float(du.min(initial=0.0)), -float(dl.min(initial=0.0)))
     Hx = problem.H @ x if Hx is None else Hx
     Ctz = problem.C.T @ z if Ctz is None else Ctz
-    dual = float(np.abs(Hx + problem.g + Ctz).max())
-    if not z.size:
-        return Residuals(primal, dual, 0.0, 0.0)
+    return _kkt(problem, x, z, Hx, Ctz)
+
+
+def _kkt(
+    problem: QpProblem, x: FloatArray, z: FloatArray, Hx: FloatArray, Ctz: FloatArray
+) -> Residuals:
+    r = Hx + problem.g
+    r += Ctz
+    dual = float(_max(np.abs(r)))
+    k = z.shape[0]
+    if not k:
+        return Residuals(0.0, dual, 0.0, 0.0)
+    Cx = problem.C @ x
+    d = np.empty(2 * k)  # [u - C x, C x - l]: the distances to the bounds
+    du, dl = d[:k], d[k:]
+    np.subtract(problem.u, Cx, out=du)
+    np.subtract(Cx, problem.l, out=dl)
+    primal = max(0.0, -float(_min(d)))
     upper = z > 0.0
     gap = np.where(upper, du, dl)
     # a multiplier on an infinite bound has a gap of ~INF: complementarity catches it too
-    comp = float((np.abs(z) * np.minimum(np.abs(gap), INF)).max())
+    np.abs(gap, out=gap)
+    np.minimum(gap, INF, out=gap)
+    gap *= z
+    comp = float(_max(np.abs(gap)))
     sign = 0.0
     if comp > 1e-3:
         on_inf = np.where(upper, problem.u >= INF, problem.l <= -INF)
@@ -195,6 +221,7 @@ class QpWorkspace:
         self._initialised = False
         self._warm = proxsuite.proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
         self._cold = proxsuite.proxqp.InitialGuess.NO_INITIAL_GUESS
+        self._guess = self._cold
         self.solves = 0
         self.cold_retries = 0
         self._last_H: FloatArray | None = None
@@ -206,18 +233,21 @@ class QpWorkspace:
     def _run(self, p: QpProblem, warm: bool) -> tuple[FloatArray, FloatArray, str, int]:
         qp = self._qp
         if not self._initialised or not warm:
-            qp.settings.initial_guess = self._cold
+            qp.settings.initial_guess = self._guess = self._cold
             qp.init(p.H, p.g, None, None, p.C, p.l, p.u)
             self._initialised = True
             self._last_H = p.H
         else:
-            qp.settings.initial_guess = self._warm
-            same_H = self._last_H is not None and np.array_equal(p.H, self._last_H)
+            if self._guess is not self._warm:  # a settings write costs a binding round trip
+                qp.settings.initial_guess = self._guess = self._warm
+            last = self._last_H
+            same_H = p.H is last or (last is not None and np.array_equal(p.H, last))
             qp.update(H=None if same_H else p.H, g=p.g, C=p.C, l=p.l, u=p.u)
         self._last_H = p.H
         qp.solve()
         r = qp.results
-        return r.x.copy(), r.z.copy(), r.info.status.name, int(r.info.iter)
+        info = r.info
+        return r.x.copy(), r.z.copy(), _STATUS_NAMES[info.status], info.iter
 
     def check(self, problem: QpProblem, x: FloatArray, z: FloatArray) -> tuple[bool, Residuals]:
         """Verify a candidate: finite, primal feasible and KKT stationary within tolerance.
@@ -227,15 +257,17 @@ class QpWorkspace:
         times its row's distance to the bound it pushes on, which also rejects a multiplier on
         an infinite bound) within ``dual_tol * primal_scale``.
         """
-        if not math.isfinite(float(x.sum() + z.sum())):
+        if not math.isfinite(float(np.add.reduce(x) + np.add.reduce(z))):
             return False, Residuals(np.inf, np.inf, np.inf, np.inf)
-        Hx, Ctz = problem.H @ x, problem.C.T @ z
-        res = residuals(problem, x, z, Hx, Ctz)
-        b = np.abs(np.concatenate((problem.l, problem.u)))
-        scale_p = 1.0 + float(b[b < INF].max(initial=0.0))
-        scale_d = 1.0 + max(
-            float(np.abs(Hx).max()), float(np.abs(problem.g).max()), float(np.abs(Ctz).max())
-        )
+        n = x.shape[0]
+        terms = np.empty(3 * n)  # [H x, g, C^T z] for the dual scale
+        Hx, Ctz = terms[:n], terms[2 * n :]
+        np.dot(problem.H, x, out=Hx)
+        terms[n : 2 * n] = problem.g
+        np.dot(problem.C.T, z, out=Ctz)
+        res = _kkt(problem, x, z, Hx, Ctz)
+        scale_p = 1.0 + problem.max_finite_bound()
+        scale_d = 1.0 + float(_max(np.abs(terms)))
         tol_p = self.settings.verify_primal_tol * scale_p
         tol_d = self.settings.verify_dual_tol * scale_d
         ok = (
@@ -328,7 +360,10 @@ class TorqueLimits:
 
     def actuator_torques(self, gamma: FloatArray, tau0: float) -> FloatArray:
         """tau = T Gamma + t0 tau_0 [N m]."""
-        return self.gamma_to_tau @ gamma + self.tau0_to_tau * tau0
+        tau = self.gamma_to_tau @ gamma
+        if tau0 != 0.0:
+            tau += self.tau0_to_tau * tau0
+        return tau
 
     def inequalities(
         self, A_gamma: FloatArray, b_gamma: FloatArray, tau0: float
@@ -378,4 +413,6 @@ class TorqueLimits:
     def active(self, tau: FloatArray, rel_tol: float = 1e-6) -> tuple[str, ...]:
         """Names of actuators at (or beyond) their limit."""
         hit = np.abs(tau) >= self.limits * (1.0 - rel_tol)
+        if not _any(hit):
+            return ()
         return tuple(self.names[i] if i < len(self.names) else str(i) for i in np.flatnonzero(hit))

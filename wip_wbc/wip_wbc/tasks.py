@@ -10,7 +10,9 @@ wheels eliminated).  Every task exposes, for the current model evaluation (``Mod
 * ``compute_jdot_qdot``  J_dot q_dot
 * ``relative_degree``    gamma in {1, 2} (eqs. 14, 22, 23)
 
-and ``evaluate`` bundles them into :class:`TaskTerms` in one pass.  Relative degree 2 tasks
+and ``evaluate`` bundles them into :class:`TaskTerms` in one pass (``fill`` writes them into the
+stacked arrays of :class:`TaskStack`; the built-in tasks override it with one-pass closed forms,
+the orientation task's log map and ``J_l^-1`` on 3-vectors).  Relative degree 2 tasks
 (positions, orientations, the COM angle) have ``eta = [e; e_dot]``; a relative degree 1 task
 has ``eta = [e]`` where ``e`` is already a velocity error and ``J q_ddot + J_dot q_dot`` its
 derivative.  :class:`TaskStack` composes tasks into ``J_aug`` (eq. 17) without any change
@@ -21,6 +23,7 @@ All quantities are expressed in frame 0 (axle midpoint, x along the heading, z u
 
 from __future__ import annotations
 
+import functools
 import math
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
@@ -36,7 +39,6 @@ if TYPE_CHECKING:  # pragma: no cover - typing only
 FloatArray = NDArray[np.float64]
 
 _SMALL_ANGLE = 1e-4
-_I3 = np.eye(3)
 
 
 # --- SO(3) helpers -------------------------------------------------------------------------------
@@ -48,24 +50,37 @@ def skew(v: ArrayLike) -> FloatArray:
     return np.array(((0.0, -z, y), (z, 0.0, -x), (-y, x, 0.0)))
 
 
-def log3(rotation: FloatArray) -> FloatArray:
-    """Rotation vector ``phi`` with ``exp([phi]x) = rotation`` (|phi| <= pi)."""
+Vec3 = tuple[float, float, float]
+
+
+def _log3(rotation: FloatArray) -> Vec3:
+    """Rotation vector of ``rotation`` as a 3-tuple (see :func:`log3`)."""
     (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = rotation.tolist()
     cos_t = min(1.0, max(-1.0, 0.5 * (r00 + r11 + r22 - 1.0)))
     theta = math.acos(cos_t)
     wx, wy, wz = r21 - r12, r02 - r20, r10 - r01
     if theta < _SMALL_ANGLE:
         k = 0.5 * (1.0 + theta * theta / 6.0)
-        return np.array((k * wx, k * wy, k * wz))
+        return k * wx, k * wy, k * wz
     if math.pi - theta < 1e-6:  # near pi: axis from the symmetric part
         B = 0.5 * (rotation + rotation.T) - cos_t * np.eye(3)
         j = int(np.argmax(np.diag(B)))
         axis = B[:, j] / math.sqrt(max(B[j, j], 1e-300))
         if axis @ np.array((wx, wy, wz)) < 0.0:
             axis = -axis
-        return theta * axis / np.linalg.norm(axis)
+        x, y, z = (theta * axis / np.linalg.norm(axis)).tolist()
+        return x, y, z
     k = theta / (2.0 * math.sin(theta))
-    return np.array((k * wx, k * wy, k * wz))
+    return k * wx, k * wy, k * wz
+
+
+def _dot3(a: Vec3, b: Vec3) -> float:
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+def log3(rotation: FloatArray) -> FloatArray:
+    """Rotation vector ``phi`` with ``exp([phi]x) = rotation`` (|phi| <= pi)."""
+    return np.array(_log3(rotation))
 
 
 def exp3(phi: ArrayLike) -> FloatArray:
@@ -89,19 +104,58 @@ def _beta(theta: float) -> tuple[float, float]:
     return beta, dbeta / theta
 
 
+def _jl_inv_rows(phi: Vec3, beta: float) -> tuple[Vec3, Vec3, Vec3]:
+    """Rows of ``J_l^-1(phi) = I - 1/2 [phi]x + beta [phi]x^2``, with
+    ``[phi]x^2 = phi phi^T - |phi|^2 I`` (closed form on the 3-vector)."""
+    x, y, z = phi
+    d = 1.0 - beta * (x * x + y * y + z * z)
+    bxy, bxz, byz = beta * x * y, beta * x * z, beta * y * z
+    return (
+        (d + beta * x * x, bxy + 0.5 * z, bxz - 0.5 * y),
+        (bxy - 0.5 * z, d + beta * y * y, byz + 0.5 * x),
+        (bxz + 0.5 * y, byz - 0.5 * x, d + beta * z * z),
+    )
+
+
+def _jl_inv_dot_apply(
+    phi: Vec3, phi_dot: Vec3, w: Vec3, beta: float, dbeta_over_theta: float
+) -> Vec3:
+    """``d/dt(J_l^-1(phi)) w`` along ``phi_dot``: with ``K = [phi]x``, ``Kd = [phi_dot]x``,
+    ``-1/2 Kd w + (beta'/theta)(phi . phi_dot) K^2 w + beta (K Kd + Kd K) w``, where
+    ``K^2 w = phi (phi . w) - |phi|^2 w``, ``Kd w = phi_dot x w``."""
+    px, py, pz = phi
+    dx, dy, dz = phi_dot
+    wx, wy, wz = w
+    pw = px * wx + py * wy + pz * wz
+    pp = px * px + py * py + pz * pz
+    g = dbeta_over_theta * (px * dx + py * dy + pz * dz)
+    ax, ay, az = dy * wz - dz * wy, dz * wx - dx * wz, dx * wy - dy * wx  # Kd w
+    cx, cy, cz = py * wz - pz * wy, pz * wx - px * wz, px * wy - py * wx  # K w
+    # K Kd w + Kd K w = phi x a + phi_dot x c
+    sx = py * az - pz * ay + dy * cz - dz * cy
+    sy = pz * ax - px * az + dz * cx - dx * cz
+    sz = px * ay - py * ax + dx * cy - dy * cx
+    return (
+        -0.5 * ax + g * (px * pw - pp * wx) + beta * sx,
+        -0.5 * ay + g * (py * pw - pp * wy) + beta * sy,
+        -0.5 * az + g * (pz * pw - pp * wz) + beta * sz,
+    )
+
+
 def left_jacobian_inverse(phi: FloatArray) -> FloatArray:
     """Inverse left Jacobian of SO(3): ``d/dt log(R R_d^T) = J_l^-1(phi) omega`` (omega in the
     axes the rotation ``R`` is expressed in)."""
-    K = skew(phi)
-    beta, _ = _beta(math.sqrt(float(phi @ phi)))
-    return _I3 - 0.5 * K + beta * (K @ K)
+    x, y, z = np.asarray(phi, dtype=float).tolist()
+    return np.array(_jl_inv_rows((x, y, z), _beta(math.sqrt(x * x + y * y + z * z))[0]))
 
 
 def left_jacobian_inverse_dot(phi: FloatArray, phi_dot: FloatArray) -> FloatArray:
     """Time derivative of :func:`left_jacobian_inverse` along ``phi_dot``."""
-    K, Kd = skew(phi), skew(phi_dot)
-    beta, dbeta_over_theta = _beta(math.sqrt(float(phi @ phi)))
-    return -0.5 * Kd + dbeta_over_theta * float(phi @ phi_dot) * (K @ K) + beta * (K @ Kd + Kd @ K)
+    x, y, z = np.asarray(phi, dtype=float).tolist()
+    pd = tuple(np.asarray(phi_dot, dtype=float).tolist())
+    beta, dbeta = _beta(math.sqrt(x * x + y * y + z * z))
+    cols = [_jl_inv_dot_apply((x, y, z), pd, w, beta, dbeta) for w in np.eye(3).tolist()]
+    return np.array(cols).T
 
 
 # --- Task interface ------------------------------------------------------------------------------
@@ -189,22 +243,33 @@ class Task(ABC):
         """e_dot = J q_dot - z_dot^d (eq. 7)."""
         return self.compute_jacobian(terms) @ q_dot - self.reference_velocity()
 
-    def evaluate(self, terms: ModelTerms, q_dot: FloatArray) -> TaskTerms:
-        """All task quantities at once, with z_ddot^des of eq. (16)."""
-        e = self.compute_error(terms)
-        J = self.compute_jacobian(terms)
-        e_dot = J @ q_dot - self.reference_velocity()
-        return self._terms(e, e_dot, J, self.compute_jdot_qdot(terms, q_dot))
+    def fill(
+        self,
+        terms: ModelTerms,
+        q_dot: FloatArray,
+        rows: FloatArray,
+        jacobian: FloatArray,
+    ) -> None:
+        """Write the task's columns of the stacked arrays of :class:`TaskStack`: ``rows``
+        (4, m) = [e (eq. 16); e_dot = J q_dot - z_dot^d; J_dot q_dot (eq. 8); z_ddot^d], arriving
+        zeroed, and ``jacobian`` (m, n) = J (eq. 7).  Generic version from the ``compute_*``
+        methods; subclasses override it with a one-pass evaluation."""
+        jacobian[:] = self.compute_jacobian(terms)
+        rows[0] = self.compute_error(terms)
+        rows[1] = jacobian @ q_dot - self.reference_velocity()
+        rows[2] = self.compute_jdot_qdot(terms, q_dot)
+        rows[3] = self.reference_acceleration()
 
-    def _terms(
-        self, e: FloatArray, e_dot: FloatArray, J: FloatArray, jdot_qdot: FloatArray
-    ) -> TaskTerms:
-        ref = self.reference_acceleration()
+    def evaluate(self, terms: ModelTerms, q_dot: FloatArray) -> TaskTerms:
+        """All task quantities at once (:meth:`fill`), with z_ddot^des of eq. (16)."""
+        rows, J = np.zeros((4, self.dim)), np.empty((self.dim, q_dot.shape[0]))
+        self.fill(terms, q_dot, rows, J)
+        e, e_dot, jdq, ref_acc = rows
         if self.relative_degree == 1:
-            desired = ref - self.kp * e
+            desired = ref_acc - self.kp * e
         else:
-            desired = ref - self.kp * e - self.kd * e_dot
-        return TaskTerms(self.name, e, e_dot, J, jdot_qdot, ref, desired, self.relative_degree)
+            desired = ref_acc - self.kp * e - self.kd * e_dot
+        return TaskTerms(self.name, e, e_dot, J, jdq, ref_acc, desired, self.relative_degree)
 
 
 def _select(axes: Sequence[int] | None) -> list[int]:
@@ -273,6 +338,21 @@ class FramePositionTask(Task):
         """Classical linear acceleration drift of the frame origin."""
         return terms.frames[self.frame].jdot_qdot[self._rows]
 
+    def fill(
+        self,
+        terms: ModelTerms,
+        q_dot: FloatArray,
+        rows: FloatArray,
+        jacobian: FloatArray,
+    ) -> None:
+        """e, e_dot, J, J_dot q_dot of the selected axes (static target: z_ddot^d = 0)."""
+        ft = terms.frames[self.frame]
+        r = self._rows
+        np.subtract(ft.pose_in_frame0[r, 3], self.target_position_m[r], out=rows[0])
+        jacobian[:] = ft.jacobian[r]
+        np.dot(jacobian, q_dot, out=rows[1])
+        rows[2] = ft.jdot_qdot[r]
+
 
 class FrameOrientationTask(Task):
     """Orientation of a frame in frame 0, error by the SO(3) log map.
@@ -317,47 +397,60 @@ class FrameOrientationTask(Task):
             raise ValueError(f"{self.name}: target is not a finite rotation matrix")
         self.target_rotation = R.copy()
 
-    def _full(self, terms: ModelTerms) -> tuple[FloatArray, FloatArray]:
-        ft = terms.frames[self.frame]
-        phi = log3(ft.pose_in_frame0[:3, :3] @ self.target_rotation.T)
-        return phi, left_jacobian_inverse(phi)
+    def _log(self, terms: ModelTerms) -> Vec3:
+        """phi = log(R R_d^T) as a 3-tuple."""
+        return _log3(terms.frames[self.frame].pose_in_frame0[:3, :3] @ self.target_rotation.T)
 
     def compute_error(self, terms: ModelTerms) -> FloatArray:
         """log(R R_d^T) on the selected components [rad]."""
-        return self._full(terms)[0][self._rows]
+        return np.array(self._log(terms))[self._rows]
 
     def compute_jacobian(self, terms: ModelTerms) -> FloatArray:
         """J_l^-1(e) J_omega."""
-        _, Jl_inv = self._full(terms)
+        phi = self._log(terms)
+        Jl_inv = np.array(_jl_inv_rows(phi, _beta(math.sqrt(_dot3(phi, phi)))[0]))
         return (Jl_inv @ terms.frames[self.frame].jacobian[3:])[self._rows]
 
     def compute_jdot_qdot(self, terms: ModelTerms, q_dot: FloatArray) -> FloatArray:
         """J_l^-1 (J_omega_dot q_dot) + d/dt(J_l^-1) omega."""
-        return self._all(terms, q_dot)[3][self._rows]
+        return np.array(self._closed_form(terms, q_dot)[3])[self._rows]
 
-    def _all(
+    def _closed_form(
         self, terms: ModelTerms, q_dot: FloatArray
-    ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    ) -> tuple[Vec3, Vec3, tuple[Vec3, Vec3, Vec3], Vec3]:
+        """phi = log(R R_d^T), phi_dot = J_l^-1 omega, the rows of J_l^-1(phi) and J_dot q_dot,
+        on 3-vectors."""
         ft = terms.frames[self.frame]
-        phi = log3(ft.pose_in_frame0[:3, :3] @ self.target_rotation.T)
-        K = skew(phi)
-        K2 = K @ K
-        beta, gamma = _beta(math.sqrt(float(phi @ phi)))
-        Jl_inv = _I3 - 0.5 * K + beta * K2
-        J_omega = ft.jacobian[3:]
-        omega = J_omega @ q_dot
-        phi_dot = Jl_inv @ omega
-        Kd = skew(phi_dot)
-        # d/dt J_l^-1 (see left_jacobian_inverse_dot), applied to omega
-        dJ = -0.5 * Kd + (gamma * float(phi @ phi_dot)) * K2 + beta * (K @ Kd + Kd @ K)
-        jdq = Jl_inv @ ft.jdot_qdot[3:] + dJ @ omega
-        return phi, phi_dot, Jl_inv @ J_omega, jdq
+        phi = self._log(terms)
+        beta, dbeta_over_theta = _beta(math.sqrt(_dot3(phi, phi)))
+        Jl_inv = _jl_inv_rows(phi, beta)
+        wx, wy, wz = (ft.jacobian[3:] @ q_dot).tolist()
+        omega = (wx, wy, wz)
+        phi_dot = (_dot3(Jl_inv[0], omega), _dot3(Jl_inv[1], omega), _dot3(Jl_inv[2], omega))
+        dw = _jl_inv_dot_apply(phi, phi_dot, omega, beta, dbeta_over_theta)
+        ax, ay, az = ft.jdot_qdot[3:].tolist()
+        alpha = (ax, ay, az)
+        jdq = (
+            _dot3(Jl_inv[0], alpha) + dw[0],
+            _dot3(Jl_inv[1], alpha) + dw[1],
+            _dot3(Jl_inv[2], alpha) + dw[2],
+        )
+        return phi, phi_dot, Jl_inv, jdq
 
-    def evaluate(self, terms: ModelTerms, q_dot: FloatArray) -> TaskTerms:
-        """All task quantities at once (one log map)."""
-        phi, phi_dot, J, jdq = self._all(terms, q_dot)
-        a = self._rows
-        return self._terms(phi[a], phi_dot[a], J[a], jdq[a])
+    def fill(
+        self,
+        terms: ModelTerms,
+        q_dot: FloatArray,
+        rows: FloatArray,
+        jacobian: FloatArray,
+    ) -> None:
+        """e, e_dot, J, J_dot q_dot in one log map (static target: z_ddot^d = 0)."""
+        phi, phi_dot, Jl_inv, jdq = self._closed_form(terms, q_dot)
+        axes = self.axes
+        np.matmul(
+            np.array([Jl_inv[a] for a in axes]), terms.frames[self.frame].jacobian[3:], out=jacobian
+        )
+        rows[:3] = [[phi[a] for a in axes], [phi_dot[a] for a in axes], [jdq[a] for a in axes]]
 
 
 class ComAngleTask(Task):
@@ -380,7 +473,7 @@ class ComAngleTask(Task):
     def set_reference(self, theta: float, theta_dot: float, theta_ddot: float) -> None:
         """Set the balance references [rad, rad/s, rad/s^2]."""
         values = (float(theta), float(theta_dot), float(theta_ddot))
-        if not all(np.isfinite(values)):
+        if not math.isfinite(values[0] + values[1] + values[2]):
             raise ValueError(f"{self.name}: non-finite balance reference {values}")
         self.theta_ref, self.theta_dot_ref, self.theta_ddot_ref = values
 
@@ -403,6 +496,22 @@ class ComAngleTask(Task):
     def compute_jdot_qdot(self, terms: ModelTerms, q_dot: FloatArray) -> FloatArray:
         """d/dt(d theta/d q) q_dot."""
         return np.array([float(terms.theta_jdot_qdot)])
+
+    def fill(
+        self,
+        terms: ModelTerms,
+        q_dot: FloatArray,
+        rows: FloatArray,
+        jacobian: FloatArray,
+    ) -> None:
+        """theta - theta_ref, its rate error, d theta/d q, its drift and theta_ddot_ref."""
+        jacobian[0] = terms.theta_jacobian
+        rows[:, 0] = (
+            terms.theta - self.theta_ref,
+            float(terms.theta_jacobian @ q_dot) - self.theta_dot_ref,
+            terms.theta_jdot_qdot,
+            self.theta_ddot_ref,
+        )
 
 
 class PostureTask:
@@ -440,15 +549,15 @@ class StackTerms:
     """Tasks of a stack composed for eq. (17)/(20).
 
     Attributes:
-        tasks: per-task terms, in stack order.
         J_aug: stacked Jacobian (m_total, n).
         jdot_qdot_aug: stacked J_dot q_dot (m_total,).
         desired_acc_aug: stacked z_ddot^des (m_total,).
         slices: row slice of each task in the stacked arrays.
         error_aug, error_dot_aug, ref_acc_aug: stacked e, e_dot, z_ddot^d (m_total,).
+        names, relative_degrees: per task, in stack order.
+        tasks: per-task terms (views of the stacked arrays), in stack order.
     """
 
-    tasks: tuple[TaskTerms, ...]
     J_aug: FloatArray
     jdot_qdot_aug: FloatArray
     desired_acc_aug: FloatArray
@@ -456,6 +565,25 @@ class StackTerms:
     error_aug: FloatArray
     error_dot_aug: FloatArray
     ref_acc_aug: FloatArray
+    names: tuple[str, ...]
+    relative_degrees: tuple[int, ...]
+
+    @functools.cached_property
+    def tasks(self) -> tuple[TaskTerms, ...]:
+        """Per-task terms (views of the stacked arrays), in stack order."""
+        return tuple(
+            TaskTerms(
+                name,
+                self.error_aug[s],
+                self.error_dot_aug[s],
+                self.J_aug[s],
+                self.jdot_qdot_aug[s],
+                self.ref_acc_aug[s],
+                self.desired_acc_aug[s],
+                degree,
+            )
+            for name, s, degree in zip(self.names, self.slices, self.relative_degrees, strict=True)
+        )
 
     @property
     def dim(self) -> int:
@@ -472,6 +600,7 @@ class TaskStack:
             raise ValueError(f"task names must be unique, got {names}")
         self.tasks: list[Task] = list(tasks)
         self._slices: tuple[slice, ...] | None = None
+        self._gains: list[tuple[float, float]] = []
 
     def __getitem__(self, name: str) -> Task:
         for t in self.tasks:
@@ -496,21 +625,26 @@ class TaskStack:
         return sum(t.dim for t in self.tasks)
 
     def evaluate(self, terms: ModelTerms, q_dot: FloatArray) -> StackTerms:
-        """Evaluate every task and stack J, J_dot q_dot and z_ddot^des."""
-        evaluated = tuple(t.evaluate(terms, q_dot) for t in self.tasks)
+        """Evaluate every task into the stacked J_aug, J_dot q_dot, e, e_dot (eqs. 7-8, 17)
+        and z_ddot^des = z_ddot^d - Kp e - Kd e_dot (eq. 16; Kd unused for degree 1)."""
         if self._slices is None:
             slices, start = [], 0
-            for tt in evaluated:
-                slices.append(slice(start, start + tt.dim))
-                start += tt.dim
+            for t in self.tasks:
+                slices.append(slice(start, start + t.dim))
+                start += t.dim
             self._slices = tuple(slices)
-        return StackTerms(
-            tasks=evaluated,
-            J_aug=np.concatenate([tt.jacobian for tt in evaluated]),
-            jdot_qdot_aug=np.concatenate([tt.jdot_qdot for tt in evaluated]),
-            desired_acc_aug=np.concatenate([tt.desired_acc for tt in evaluated]),
-            slices=self._slices,
-            error_aug=np.concatenate([tt.error for tt in evaluated]),
-            error_dot_aug=np.concatenate([tt.error_dot for tt in evaluated]),
-            ref_acc_aug=np.concatenate([tt.ref_acc for tt in evaluated]),
-        )
+            self._row_task = np.repeat(np.arange(len(self.tasks)), [t.dim for t in self.tasks])
+            self._names = tuple(t.name for t in self.tasks)
+            self._degrees = tuple(t.relative_degree for t in self.tasks)
+        m, sl = self._row_task.shape[0], self._slices
+        rows, J = np.zeros((4, m)), np.empty((m, q_dot.shape[0]))
+        for t, s in zip(self.tasks, sl, strict=True):
+            t.fill(terms, q_dot, rows[:, s], J[s])
+        e, e_dot, jdq, ref_acc = rows
+        gains = [(t.kp, t.kd if t.relative_degree == 2 else 0.0) for t in self.tasks]
+        if gains != self._gains:
+            self._gains = gains
+            self._kp_kd = np.array(gains)[self._row_task].T.copy()
+        kp, kd = self._kp_kd
+        desired = ref_acc - kp * e - kd * e_dot
+        return StackTerms(J, jdq, desired, sl, e, e_dot, ref_acc, self._names, self._degrees)

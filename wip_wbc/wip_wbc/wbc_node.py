@@ -6,7 +6,8 @@ Subscribes ``/joint_states`` and ``/imu/data`` (joined by exact stamp), ``/wip/b
 ``frame0_id``; the planar robot's one hand listens on the left topic).  For every joined state it
 estimates the full state, publishes ``/wip/com_state`` (stamped with the state), picks the balance
 command (the one with that stamp; at a ``balance_period_s`` boundary it waits up to
-``balance_wait_s`` wall seconds for it, otherwise the newest at or before the stamp), runs the
+``balance_wait_s`` wall seconds for it, otherwise the newest before the stamp, propagated to it
+with theta_ddot held: ``BalanceCommand.propagate``), runs the
 controller and publishes ``/wbc/effort_command`` stamped with the state it answers, plus
 ``/wip/markers`` and ``/diagnostics`` (solve time, QP status, active torque limits, CLF margin
 V_dot + c V per task, slack used, rejected inputs).
@@ -219,7 +220,11 @@ class WbcNode(Node):
     # --- processing --------------------------------------------------------------------------
 
     def _balance_for(self, stamp_ns: int) -> tuple[BalanceCommand | None, bool]:
-        """(command, ready): the command for ``stamp_ns`` or None to keep waiting."""
+        """(command, ready): the reference at ``stamp_ns``, or None to keep waiting.
+
+        The command stamped ``stamp_ns`` is used as is; otherwise the newest one before it,
+        propagated to ``stamp_ns`` (:meth:`BalanceCommand.propagate`, theta_ddot held).
+        """
         exact = self._balance.get(stamp_ns)
         if exact is not None:
             return exact, True
@@ -231,7 +236,10 @@ class WbcNode(Node):
             if now - self._waiting_since < self._balance_wait_s:
                 return None, False
         latest = self._balance.latest_at_or_before(stamp_ns)
-        return (latest[1] if latest else None), True
+        if latest is None:
+            return None, True
+        cmd_stamp_ns, cmd = latest
+        return cmd.propagate((stamp_ns - cmd_stamp_ns) * 1e-9), True
 
     def _process(self) -> None:
         while self._pending:
@@ -281,15 +289,15 @@ class WbcNode(Node):
             self._conv["effort"](stamp_ns, self.model.actuated_joint_names, out.tau)
         )
         self.outputs += 1
-        self._publish_com(stamp_ns, est)
+        if out.theta is not None:  # the controller evaluated the model at this state
+            self._publish_com(stamp_ns, est, out.theta, out.theta_dot)
         if self._last_diag_ns is None or stamp_ns - self._last_diag_ns >= self._diag_period_ns:
             self._last_diag_ns = stamp_ns
             self._publish_diagnostics(stamp_ns)
-            self._publish_markers(stamp_ns, est)
+            self._publish_markers(stamp_ns, est, out.com_in_frame0)
 
-    def _publish_com(self, stamp_ns: int, est: Any) -> None:
-        terms = self.controller.model.compute(self.controller.data, est, 0.0)
-        theta, theta_dot = terms.theta, float(terms.theta_jacobian @ est.q_dot)
+    def _publish_com(self, stamp_ns: int, est: Any, theta: float, theta_dot: float) -> None:
+        """``/wip/com_state`` from the estimate and the controller's eq.-(5) theta, theta_dot."""
         if self.model.planar:
             X = [est.x, theta, est.x_dot, theta_dot]
         else:
@@ -329,13 +337,13 @@ class WbcNode(Node):
         status = make_status("wbc: controller", level, text, values, self.model.robot)
         self._diag_pub.publish(make_array(stamp_ns, [status]))
 
-    def _publish_markers(self, stamp_ns: int, est: Any) -> None:
+    def _publish_markers(self, stamp_ns: int, est: Any, com_in_frame0: np.ndarray | None) -> None:
+        """COM (when the controller evaluated it) and hand targets as spheres in ``odom``."""
         from visualization_msgs.msg import Marker, MarkerArray
         from wip_msgs_py.conversions import make_header
 
         T0 = _yaw_transform(est.x0, est.y0, self.model.wheel_radius, est.psi)
-        terms = self.controller.model.compute(self.controller.data, est, 0.0)
-        points = [("com", terms.com_in_frame0, (0.0, 0.3, 1.0))]
+        points = [] if com_in_frame0 is None else [("com", com_in_frame0, (0.0, 0.3, 1.0))]
         for ee in self.model.end_effectors:
             points.append((f"{ee}_target", self.controller.hand_target(ee)[:3, 3], (1.0, 0.2, 0.2)))
         msg = MarkerArray()
