@@ -20,6 +20,8 @@ wip_sim:
     # push_start_times: [2.0]               # sim time [s]
     # push_forces: [40.0, 0.0, 0.0]         # 3 per push, odom frame [N]
     # push_durations: [0.2]                 # [s]
+    end_time: 0.0             # stop stepping at this sim time [s]; 0 = never
+    # wait_for_nodes: [wip_bag_recorder]  # publish the initial state once these subscribe it
     initial_base_pitch: .nan  # [rad]; .nan = the simulator's default
     # initial_joint_names: [JWaist]        # optional body pose, with
     # initial_joint_positions: [1.0]       # the matching positions [rad]

@@ -143,12 +143,18 @@ def test_effort_answers_each_state_and_rejects_bad_targets(harness):
     h.pubs[names.LEFT_HAND_TARGET].publish(wrong_frame)
     assert h.spin(lambda: h.wbc.rejected.get("hand target", 0) == 2)
     np.testing.assert_array_equal(h.wbc.controller.hand_target("hand"), before)
-    # a valid target in frame 0 is applied
+    # a valid target in frame 0 is applied with the next state's tick
     good = PoseStamped(header=cv.make_header(0, "frame0"))
     good.pose.position.x, good.pose.position.z = 0.5, 0.9
     good.pose.orientation.w = 1.0
     h.pubs[names.LEFT_HAND_TARGET].publish(good)
-    assert h.spin(lambda: h.wbc.controller.hand_target("hand")[0, 3] == 0.5)
+    assert h.spin(lambda: bool(h.wbc._new_targets))
+    np.testing.assert_array_equal(h.wbc.controller.hand_target("hand"), before)
+    t_ns = 1_000_000_000 + 3 * 2_000_000
+    h.clock(t_ns)
+    h.publish_state(t_ns)
+    assert h.spin(lambda: len(h.efforts) > 3)
+    assert h.wbc.controller.hand_target("hand")[0, 3] == 0.5
 
 
 @pytest.mark.dds

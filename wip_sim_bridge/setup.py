@@ -9,6 +9,8 @@ DESCRIPTION = (
     (Path(__file__).resolve().parent / "package.xml").read_text().split("<description>")[1]
 ).split("</description>")[0]
 
+LAUNCH = Path(__file__).resolve().parent / "launch"
+
 setup(
     name=PACKAGE,
     version="0.1.0",
@@ -16,6 +18,7 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
+        (f"share/{PACKAGE}/launch", [f"launch/{p.name}" for p in sorted(LAUNCH.glob("*.py"))]),
     ],
     install_requires=["setuptools"],
     zip_safe=True,
@@ -23,5 +26,12 @@ setup(
     maintainer_email="wip-wbc@example.org",
     description=DESCRIPTION,
     license="BSD-3-Clause",
-    entry_points={"console_scripts": ["sim_node = wip_sim_bridge.sim_node:main"]},
+    entry_points={
+        "console_scripts": [
+            "sim_node = wip_sim_bridge.sim_node:main",
+            "bringup = wip_sim_bridge.bringup:main",
+            "goal_publisher_node = wip_sim_bridge.goal_publisher_node:main",
+            "responder_node = wip_sim_bridge.responder_node:main",
+        ]
+    },
 )

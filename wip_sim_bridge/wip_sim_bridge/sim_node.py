@@ -33,6 +33,7 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+import time
 from collections import deque
 from collections.abc import Mapping
 from typing import TYPE_CHECKING
@@ -66,6 +67,8 @@ if TYPE_CHECKING:
 
 MODES = ("lockstep", "realtime")
 WATCHDOG_OK, WATCHDOG_HOLD, WATCHDOG_ZERO = "ok", "hold", "zero"
+START_SETTLE_NS = 300_000_000
+"""wait_for_nodes: wall time the subscriptions must stay matched before the first state."""
 
 # name -> (default, description); the same defaults as config/sim.yaml.
 PARAMETERS: dict[str, tuple[object, str]] = {
@@ -105,6 +108,15 @@ PARAMETERS: dict[str, tuple[object, str]] = {
         "push forces in odom (world), 3 values (x, y, z) per push [N]",
     ),
     "push_durations": (Parameter.Type.DOUBLE_ARRAY, "push durations, one per push [s]"),
+    "end_time": (
+        0.0,
+        "sim time [s] after which the sim stops stepping (holds the last state); 0 = never",
+    ),
+    "wait_for_nodes": (
+        Parameter.Type.STRING_ARRAY,
+        "node names (e.g. the bag recorder) that must subscribe each of /joint_states, "
+        "/imu/data and /odom before the initial state is published (unset: publish at once)",
+    ),
     "initial_joint_names": (
         Parameter.Type.STRING_ARRAY,
         "body joints given initial positions (unset: the simulator's default pose)",
@@ -183,6 +195,8 @@ class SimNode(Node):
         self._rtf_window_ns = max(1, seconds_to_ns(float(p["rtf_window"])))
         self._min_rtf = float(p["min_real_time_factor"])
         self._diag_period_ns = max(1, seconds_to_ns(p["diagnostics_period"]))
+        self._end_ns = seconds_to_ns(float(p["end_time"]))
+        self._finished = False
 
         if simulator is None:
             from wip_sim_bridge.simulator import SimOptions, Simulator  # MuJoCo: import late
@@ -240,7 +254,7 @@ class SimNode(Node):
         self._rtf_samples: deque[tuple[int, int]] = deque()  # (wall ns, sim ns) in the window
         self._rtf_first: tuple[int, int] | None = None  # (wall ns, sim ns) at the first command
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self._last_advance_wall_ns = self._steady.now().nanoseconds
+        self._last_advance_wall_ns = time.monotonic_ns()
         self._next_diag_ns = 0
         # counters and fault state
         self.rejected_count = 0
@@ -258,8 +272,15 @@ class SimNode(Node):
         self._clamp_log = BurstLimiter(p["log_quiet_period"], self._wall_s)
 
         self._pub_description.publish(String(data=simulator.urdf_text))
-        self._publish_state()
-        self._publish_diagnostics()
+        self._wait_for_nodes = [n for n in (p["wait_for_nodes"] or []) if n]
+        self._started = not self._wait_for_nodes
+        self._start_timer = None
+        self._start_ready_since: int | None = None
+        if self._started:
+            self._publish_state()
+            self._publish_diagnostics()
+        else:
+            self._start_timer = self.create_timer(0.02, self._check_start, clock=self._steady)
         self._timer = self.create_timer(
             p["republish_period"], self._on_lockstep_timer, clock=self._steady
         )
@@ -297,7 +318,7 @@ class SimNode(Node):
         return self._sim
 
     def _wall_s(self) -> float:
-        return self._steady.now().nanoseconds / NS_PER_S
+        return time.monotonic_ns() / NS_PER_S
 
     # --- input ---------------------------------------------------------------------------------
 
@@ -309,9 +330,12 @@ class SimNode(Node):
             self._reject(exc)
             return
         stamp_ns = named.stamp_ns
+        if not self._started:
+            self.stale_count += 1  # no state was published yet: it cannot answer one
+            return
         if not self._first_command_received:
             self._first_command_received = True
-            self._rtf_first = (self._steady.now().nanoseconds, self._t_ns)
+            self._rtf_first = (time.monotonic_ns(), self._t_ns)
             self._rtf_samples.append(self._rtf_first)
         if self._mode == "realtime":
             if self._latest_cmd is None or stamp_ns >= self._latest_cmd[0]:
@@ -345,6 +369,14 @@ class SimNode(Node):
     def _advance(self, effort: FloatArray) -> None:
         if self._failed:
             return
+        if self._end_ns and self._t_ns >= self._end_ns:
+            if not self._finished:
+                self._finished = True
+                self.get_logger().info(
+                    f"end_time {ns_to_seconds(self._end_ns)} s reached: stepping stopped"
+                )
+                self._publish_diagnostics()
+            return
         clamped = int(self._sim.apply_effort(np.asarray(effort, dtype=float)))
         while self._pushes and self._pushes[0][0] <= self._t_ns:
             _, force, duration_s = self._pushes.pop(0)
@@ -365,7 +397,7 @@ class SimNode(Node):
         self._sim.step(self._substeps)
         self._step_count += 1
         self._t_ns = self._step_count * self._period_ns
-        self._last_advance_wall_ns = self._steady.now().nanoseconds
+        self._last_advance_wall_ns = time.monotonic_ns()
         self._rtf_samples.append((self._last_advance_wall_ns, self._t_ns))
         while (
             len(self._rtf_samples) > 2
@@ -397,7 +429,36 @@ class SimNode(Node):
         total = (s[-1][1] - sim0) / max(1, s[-1][0] - wall0)
         return window, total
 
+    def _check_start(self) -> None:
+        """Publish the initial state once every ``wait_for_nodes`` node subscribes each of
+        /joint_states, /imu/data and /odom, and every subscription there is matched."""
+        for topic, pub in (
+            (names.JOINT_STATES, self._pub_joints),
+            (names.IMU, self._pub_imu),
+            (names.ODOM, self._pub_odom),
+        ):
+            infos = self.get_subscriptions_info_by_topic(topic)
+            if pub.get_subscription_count() < len(infos) or not set(self._wait_for_nodes) <= {
+                i.node_name for i in infos
+            }:
+                self._start_ready_since = None
+                return
+        # the writers see the readers matched; give the readers' side of the match (they drop
+        # samples of writers they have not matched yet) START_SETTLE_NS to complete
+        now = time.monotonic_ns()
+        if self._start_ready_since is None:
+            self._start_ready_since = now
+        if now - self._start_ready_since < START_SETTLE_NS:
+            return
+        self._started = True
+        self._start_timer.cancel()  # type: ignore[union-attr]
+        self.get_logger().info(f"subscribers {self._wait_for_nodes} present: starting")
+        self._publish_state()
+        self._publish_diagnostics()
+
     def _on_lockstep_timer(self) -> None:
+        if not self._started:
+            return
         if not self._first_command_received:
             self._publish_state()  # same stamp: late starters get the initial state
             self._publish_diagnostics()
@@ -405,11 +466,11 @@ class SimNode(Node):
             self._publish_diagnostics()
 
     def _waiting_too_long(self) -> bool:
-        waited_s = (self._steady.now().nanoseconds - self._last_advance_wall_ns) / NS_PER_S
+        waited_s = (time.monotonic_ns() - self._last_advance_wall_ns) / NS_PER_S
         return self._mode == "lockstep" and waited_s > self._command_timeout_s
 
     def _on_realtime_timer(self) -> None:
-        if not self._first_command_received:
+        if not self._first_command_received or self._finished:
             return  # wait at t = 0 (the re-publish timer keeps the initial state visible)
         assert self._latest_cmd is not None
         stamp_ns, last_effort = self._latest_cmd
@@ -422,6 +483,8 @@ class SimNode(Node):
             state = WATCHDOG_HOLD
         else:
             state = WATCHDOG_ZERO
+        if state == WATCHDOG_HOLD and self._watchdog_state == WATCHDOG_ZERO:
+            state = WATCHDOG_ZERO  # after zeroing only a fresh command clears, never a stale one
         if state != self._watchdog_state:
             self._watchdog_transition(state, age_ns)
         if state == WATCHDOG_ZERO:
@@ -501,7 +564,7 @@ class SimNode(Node):
         """The current DiagnosticStatus list (also published on ``/diagnostics``)."""
         hw = names.HARDWARE_ID_SIM
         t_s = ns_to_seconds(self._t_ns)
-        waiting = self._mode == "lockstep" and self._waiting_too_long()
+        waiting = self._mode == "lockstep" and self._waiting_too_long() and not self._finished
         rtf_window, rtf_total = self.real_time_factor()
         slow = self._mode == "realtime" and rtf_window < self._min_rtf  # False while NaN
         stepping_level = (
@@ -509,10 +572,16 @@ class SimNode(Node):
             if self._failed
             else (DiagLevel.WARN if waiting or slow else DiagLevel.OK)
         )
-        stepping_msg = self._failed or (
-            f"waiting for the effort command stamped {t_s:.6f} s"
-            if waiting
-            else (f"real-time factor {rtf_window:.3f} < {self._min_rtf}" if slow else "stepping")
+        stepping_msg = (
+            self._failed
+            or ("finished (end_time reached)" if self._finished else None)
+            or (
+                f"waiting for the effort command stamped {t_s:.6f} s"
+                if waiting
+                else (
+                    f"real-time factor {rtf_window:.3f} < {self._min_rtf}" if slow else "stepping"
+                )
+            )
         )
         if not self._first_command_received:
             stepping_msg = "waiting for the first effort command"
@@ -626,16 +695,24 @@ def main(args: list[str] | None = None) -> None:
     rclpy.init(args=args)
     node = None
     try:
-        node = SimNode()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        spin_forever(executor)
+        try:
+            node = SimNode()
+            executor = SingleThreadedExecutor()
+            executor.add_node(node)
+            spin_forever(executor)
+        except RuntimeError:
+            # SIGINT shuts the context down; a take racing with it raises RuntimeError
+            if rclpy.ok():
+                raise
     except (KeyboardInterrupt, ExternalShutdownException):
-        pass
+        pass  # also a KeyboardInterrupt delivered while handling the RuntimeError
     finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+        try:
+            if node is not None:
+                node.destroy_node()
+            rclpy.try_shutdown()
+        except KeyboardInterrupt:  # a second Ctrl-C while cleaning up
+            pass
 
 
 if __name__ == "__main__":

@@ -125,6 +125,13 @@ class WbcNode(Node):
         self._joiner = StampJoiner(("joints", "imu"))
         self._balance = StampBuffer[BalanceCommand](256)
         self._pending: list[tuple[int, Any, Any]] = []
+        # Estimate of the head pending state (stamp, FullState): computed once per stamp, and
+        # whether its /wip/com_state went out early (while waiting at a high-level boundary).
+        self._estimate_for: tuple[int, Any] | None = None
+        self._com_published_ns: int | None = None
+        # Hand targets received since the last tick, handed over with the next observation (so
+        # the controller's first-tick latch of the current pose cannot overwrite them).
+        self._new_targets: dict[str, Any] = {}
         self._waiting_since: float | None = None
         self._last_state_ns: int | None = None
         self._last_diag_ns: int | None = None
@@ -213,7 +220,7 @@ class WbcNode(Node):
                     f"target frame {pose.frame_id!r} is neither {names.ODOM_FRAME!r} nor "
                     f"{self._frame0!r}"
                 )
-            self.controller.set_hand_target(ee, T)
+            self._new_targets[ee] = T
         except (InvalidInputError, ValueError) as exc:
             self._reject(f"{ee} target", exc)
 
@@ -257,14 +264,28 @@ class WbcNode(Node):
                     stamp_ns, force_level=DiagLevel.ERROR, message="stale state: output stopped"
                 )
                 continue
+            est = self._estimate(stamp_ns, joints, imu)
+            if est is None:
+                self._pending.pop(0)
+                continue
             cmd, ready = self._balance_for(stamp_ns)
             if not ready:
+                # The high level answers /wip/com_state at its period boundary: publish it now
+                # (once per boundary), or it would wait for us while we wait for it.
+                if self._com_published_ns != stamp_ns:
+                    terms = self.controller.model.compute(self.controller.data, est, 0.0)
+                    theta_dot = float(terms.theta_jacobian @ est.q_dot)
+                    self._publish_com(stamp_ns, est, terms.theta, theta_dot)
+                    self._com_published_ns = stamp_ns
                 return
             self._pending.pop(0)
             self._waiting_since = None
-            self._tick(stamp_ns, joints, imu, cmd)
+            self._tick(stamp_ns, est, cmd)
 
-    def _tick(self, stamp_ns: int, joints: Any, imu: Any, cmd: BalanceCommand | None) -> None:
+    def _estimate(self, stamp_ns: int, joints: Any, imu: Any) -> Any | None:
+        """The state estimate for ``stamp_ns``, computed once per stamp; None if rejected."""
+        if self._estimate_for is not None and self._estimate_for[0] == stamp_ns:
+            return self._estimate_for[1]
         try:
             est = self.estimator.update(
                 stamp_ns * 1e-9,
@@ -276,21 +297,26 @@ class WbcNode(Node):
             ).state
         except ValueError as exc:
             self._reject("state", exc)
-            return
+            return None
+        self._estimate_for = (stamp_ns, est)
+        return est
+
+    def _tick(self, stamp_ns: int, est: Any, cmd: BalanceCommand | None) -> None:
         self._last_estimate = est
         self._last_state_ns = stamp_ns
         self._stale_reported = False
         out = self.controller.step(
-            Observation(est, cmd if cmd is not None else BalanceCommand()),
+            Observation(est, cmd if cmd is not None else BalanceCommand(), self._new_targets),
             self.config.control_period_s,
         )
+        self._new_targets = {}
         self._last_out = (out, cmd is None)
         self._effort_pub.publish(
             self._conv["effort"](stamp_ns, self.model.actuated_joint_names, out.tau)
         )
         self.outputs += 1
-        if out.theta is not None:  # the controller evaluated the model at this state
-            self._publish_com(stamp_ns, est, out.theta, out.theta_dot)
+        if out.theta is not None and self._com_published_ns != stamp_ns:
+            self._publish_com(stamp_ns, est, out.theta, out.theta_dot)  # the tick's own terms
         if self._last_diag_ns is None or stamp_ns - self._last_diag_ns >= self._diag_period_ns:
             self._last_diag_ns = stamp_ns
             self._publish_diagnostics(stamp_ns)

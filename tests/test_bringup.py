@@ -1,0 +1,275 @@
+"""bringup: scenario files, child parameters, the run's summary, and no orphans on any exit.
+
+The DDS runs here use the sim with the PD ``responder_node`` as low level (``--high-level none
+--low-level responder``): they pin bringup's process handling and metrics, independent of the
+controllers (the full stack is in ``test_stack*.py``).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+from wip_sim_bridge.scenario import (
+    ScenarioError,
+    load_scenario,
+    parse_scenario,
+    scenario_names,
+)
+from wip_sim_bridge.sim_node import PARAMETERS as SIM_PARAMETERS
+
+from wip_sim_bridge import bringup
+
+BRINGUP = [sys.executable, "-m", "wip_sim_bridge.bringup"]
+RESPONDER = ["--high-level", "none", "--low-level", "responder", "--progress", "lines"]
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    # a zombie still answers kill(0): look at its state
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().split(")")[-1].split()[0]
+    except FileNotFoundError:
+        return False
+    return state != "Z"
+
+
+def _wait_gone(pids, timeout_s: float = 15.0) -> list[int]:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        left = [p for p in pids if _alive(p)]
+        if not left:
+            return []
+        time.sleep(0.05)
+    return [p for p in pids if _alive(p)]
+
+
+def test_help_exits_zero_without_ros():
+    proc = subprocess.run([*BRINGUP, "--help"], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    for option in ("--scenario", "--robot", "--mode", "--high-level", "--low-level"):
+        assert option in proc.stdout
+    for option in ("--duration", "--record"):
+        assert option in proc.stdout
+    assert "reach" in proc.stdout  # the shipped scenarios are listed
+    # the ROS-free parts import without rclpy
+    code = (
+        "import sys, wip_sim_bridge.bringup, wip_sim_bridge.scenario; print('rclpy' in sys.modules)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert out.stdout.strip() == "False", out.stderr
+
+
+def test_every_shipped_scenario_loads_and_maps_to_sim_parameters():
+    found = scenario_names()
+    assert {"reach", "balance", "push", "drive", "tray_cup"} <= set(found)
+    for name in found:
+        sc = load_scenario(name)
+        assert sc.name == name
+        params = sc.sim_parameters()
+        assert set(params) <= set(SIM_PARAMETERS), name
+        if sc.pushes:
+            assert len(params["push_forces"]) == 3 * len(params["push_start_times"])
+
+
+@pytest.mark.parametrize(
+    "data, text",
+    [
+        ({"name": "x", "robots": "krang"}, "unknown keys"),
+        ({"name": "x", "robot": "atlas"}, "robot must be"),
+        ({"name": "x", "duration_s": -1}, "duration_s"),
+        (
+            {"name": "x", "hand_targets": [{"hand": "middle", "time_s": 0, "offset_m": [0, 0, 0]}]},
+            "hand",
+        ),
+        ({"name": "x", "hand_targets": [{"hand": "left", "time_s": 0, "offset_m": [0, 0]}]}, "3"),
+        ({"name": "x", "goals": [{"time_s": -1.0, "x": 1.0}]}, "time"),
+        (
+            {"name": "x", "robot": "krang_planar", "goals": [{"time_s": 0, "x": 1, "y": 1}]},
+            "planar",
+        ),
+        ({"description": "no name"}, "name"),
+    ],
+)
+def test_bad_scenarios_rejected(data, text):
+    with pytest.raises(ScenarioError, match=text):
+        parse_scenario(data)
+
+
+def test_child_parameters_follow_options(tmp_path):
+    opts = bringup.parse_options(
+        [
+            "--scenario",
+            "push",
+            "--mode",
+            "realtime",
+            "--high-level",
+            "mpc",
+            "--low-level",
+            "weighted_qp",
+            "--duration",
+            "1.5",
+            "--record",
+            str(tmp_path / "bag"),
+            "--sim-param",
+            "command_hold:=0.25",
+        ]
+    )
+    sc = bringup.resolve(opts)
+    assert sc.duration_s == 1.5 and sc.name == "push"
+    first, sim = bringup.child_specs(opts, sc, tmp_path)
+    roles = [c.name for c in first]
+    assert roles == ["planner", "mpc", "wbc", "recorder"]
+    assert sim.module == "wip_sim_bridge.sim_node"
+    modules = {c.name: c.module for c in first}
+    assert modules["mpc"] == "wip_tvlqr.mpc_node" and modules["wbc"] == "wip_wbc.wbc_node"
+
+    def override(role):
+        return yaml.safe_load((tmp_path / "params" / f"{role}.yaml").read_text())["/**"][
+            "ros__parameters"
+        ]
+
+    p = override("sim")
+    assert p["mode"] == "realtime" and p["command_hold"] == 0.25
+    assert p["push_start_times"] == [1.0] and p["push_forces"] == [40.0, 0.0, 0.0]
+    assert "use_sim_time" not in p  # the sim is the clock
+    w = override("wbc")
+    assert w["controller"] == "weighted_qp" and w["use_sim_time"] is True
+    assert w["control_period_s"] == sc.control_period_s
+    assert override("planner")["use_sim_time"] is True
+    # each child gets its config/ file first, then the override, and single-threaded BLAS
+    args = sim.args
+    assert args[0] == "--ros-args" and args[2].endswith("sim.yaml")
+    assert args[4].endswith("params/sim.yaml")
+    assert sim.env["OMP_NUM_THREADS"] == "1"
+    rec = next(c for c in first if c.name == "recorder")
+    assert rec.args[:2] == ("record", "--all")
+
+
+def test_expectations_checked_with_numbers():
+    m = bringup.Metrics(duration_s=1.0, falls=1, max_abs_theta_rad=0.1)
+    failed = bringup.check_expectations(m, {"falls": 0, "max_abs_theta_rad": 0.2})
+    assert failed == ["falls = 1 > 0"]
+    assert bringup.check_expectations(m, {"final_ee_error_m": 0.01}) == [
+        "final_ee_error_m = nan > 0.01"
+    ]
+
+
+def _run_bringup(tmp_path: Path, *args: str, timeout: float = 90.0) -> tuple[dict, str]:
+    log_dir = tmp_path / "run"
+    proc = subprocess.run(
+        [*BRINGUP, *RESPONDER, "--log-dir", str(log_dir), *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        env=dict(os.environ),
+    )
+    summary = json.loads((log_dir / "summary.json").read_text())
+    pids = json.loads((log_dir / "children.json").read_text())
+    assert _wait_gone(pids.values(), 5.0) == [], f"orphans after exit: {pids}"
+    return summary, proc.stdout + proc.stderr
+
+
+@pytest.mark.dds
+def test_lockstep_run_summary_and_clean_exit(tmp_path):
+    summary, out = _run_bringup(tmp_path, "--scenario", "balance", "--duration", "0.5")
+    assert "summary of balance" in out and "real-time factor" in out
+    assert summary["sim_time_s"] == pytest.approx(0.5)
+    assert summary["wall_time_s"] > 0 and summary["real_time_factor"] > 0
+    x, y = summary["final_position_m"]
+    assert math.isfinite(x) and math.isfinite(y)
+    assert summary["clamps"] > 0  # the PD stand-in saturates; the sim reports each clamp
+    assert math.isfinite(summary["sim_rtf_reported"])
+    # SIGINT stopped every child cleanly
+    assert summary["children_exit_codes"] == {"responder": 0, "sim": 0}, out
+    # the scenario expects no fall; the PD stand-in does not balance for long, but 0.5 s is fine
+    assert summary["falls"] == 0 and summary["exit_code"] == 0, out
+
+
+@pytest.mark.dds
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGKILL])
+def test_no_orphans_when_bringup_is_interrupted_or_killed(tmp_path, sig):
+    log_dir = tmp_path / "run"
+    out_file = tmp_path / "bringup.out"
+    with open(out_file, "w") as out_fh:
+        proc = subprocess.Popen(
+            [
+                *BRINGUP,
+                *RESPONDER,
+                "--log-dir",
+                str(log_dir),
+                "--duration",
+                "50",
+            ],
+            stdout=out_fh,
+            stderr=subprocess.STDOUT,
+            text=True,
+            env=dict(os.environ),
+        )
+    try:
+        deadline = time.monotonic() + 60
+        # running (lockstep, as fast as it goes): a progress line past t = 0 (one per 5 s)
+        while "t = 5.00 / 50.00" not in out_file.read_text():
+            assert proc.poll() is None and time.monotonic() < deadline, out_file.read_text()
+            time.sleep(0.05)
+        pids = json.loads((log_dir / "children.json").read_text())
+        assert set(pids) == {"responder", "sim"}
+        assert all(_alive(p) for p in pids.values())
+        proc.send_signal(sig)
+        proc.wait(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    out = out_file.read_text()
+    assert _wait_gone(pids.values()) == [], f"orphans: {pids}"
+    if sig == signal.SIGINT:
+        assert proc.returncode == 130, out
+        summary = json.loads((log_dir / "summary.json").read_text())
+        assert summary["children_exit_codes"] == {"responder": 0, "sim": 0}, out
+        assert "interrupted" in " ".join(summary["failed"])
+        assert 5.0 <= summary["sim_time_s"] < 50.0
+    else:
+        assert proc.returncode == -signal.SIGKILL
+
+
+def test_launch_file_is_valid_python_and_mirrors_bringup():
+    import ast
+
+    path = Path(bringup.__file__).resolve().parents[1] / "launch" / "bringup.launch.py"
+    tree = ast.parse(path.read_text())
+    functions = {n.name for n in ast.walk(tree) if isinstance(n, ast.FunctionDef)}
+    assert "generate_launch_description" in functions
+    text = path.read_text()
+    for arg in ("scenario", "mode", "high_level", "low_level", "duration", "record", "robot"):
+        assert f'"{arg}"' in text
+    assert "node_parameters" in text  # the same parameters as bringup
+
+
+def test_metrics_collector_counts_faults_from_diagnostics():
+    c = bringup.MetricsCollector(duration_s=1.0)
+    c.status(10, "wip_sim: fall detection", 0, "upright", {})
+    c.status(20, "wip_sim: effort clamp", 1, "2 joint(s) clamped", {"clamp_count": "5"})
+    c.status(30, "wbc: controller", 2, "qp failed", {"qp_status": "error"})
+    c.status(40, "wbc: controller", 0, "ok", {"qp_status": "ok"})
+    c.status(50, "wbc: controller", 2, "qp failed", {"qp_status": "error"})
+    c.status(60, "wip_sim: fall detection", 2, "fallen", {})
+    c.status(2_000_000_000, "wbc: controller", 2, "after the run", {"qp_status": "error"})
+    c.com_state(70, 0.5, -0.25)
+    c.com_state(2_000_000_000, 9.0, 9.0)  # after the duration: ignored
+    m = c.m
+    assert (m.falls, m.clamps, m.qp_failures, m.wbc_errors) == (1, 5, 2, 2)
+    assert (m.final_x_m, m.max_abs_theta_rad, m.com_states) == (0.5, 0.25, 1)
+    c.status(80, "wbc: controller", 0, "ok", {"qp_error_ticks": "7"})  # a counter wins
+    assert c.m.qp_failures == 7

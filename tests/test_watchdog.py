@@ -1,0 +1,249 @@
+"""Watchdogs across processes, tripped by pausing a process with SIGSTOP (resumed with SIGCONT).
+
+sim side (realtime mode): the effort commands stop (the low level is paused) -> the sim holds the
+last command (WARN) for ``command_hold`` sim seconds once it is older than ``command_timeout``,
+then applies zero effort and reports ERROR; when commands come back the watchdog clears.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import time
+
+import numpy as np
+import pytest
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.executors import SingleThreadedExecutor
+from sensor_msgs.msg import JointState
+from wip_msgs_py.diagnostics import DiagLevel, status_level, status_values
+from wip_msgs_py.paths import config_path
+from wip_msgs_py.qos import qos_for, state_qos
+from wip_msgs_py.sync_ros import spin_until
+from wip_sim_bridge.supervisor import ChildSpec, Supervisor
+
+from wip_msgs_py import conversions as cv
+from wip_msgs_py import names
+
+pytestmark = pytest.mark.dds
+
+TIMEOUT_S, HOLD_S = 0.05, 0.1
+ENV = {"OMP_NUM_THREADS": "1"}
+
+
+def _sim_spec(*params: str) -> ChildSpec:
+    args = ["--ros-args", "--params-file", str(config_path("sim.yaml"))]
+    for p in params:
+        args += ["-p", p]
+    return ChildSpec("sim", "wip_sim_bridge.sim_node", tuple(args), ENV)
+
+
+class Peer:
+    """Test node collecting /diagnostics (watchdog statuses) and /joint_states."""
+
+    def __init__(self) -> None:
+        self.ctx = rclpy.Context()
+        rclpy.init(context=self.ctx)
+        self.node = rclpy.create_node("watchdog_peer", context=self.ctx)
+        self.watchdog: list[tuple[int, DiagLevel, dict]] = []
+        self.states: list[JointState] = []
+        self.rtf: list[float] = []
+        self.node.create_subscription(
+            DiagnosticArray, names.DIAGNOSTICS, self._diag, state_qos(1000)
+        )
+        self.node.create_subscription(
+            JointState, names.JOINT_STATES, self.states.append, state_qos(1000)
+        )
+        self.ex = SingleThreadedExecutor(context=self.ctx)
+        self.ex.add_node(self.node)
+
+    def _diag(self, msg: DiagnosticArray) -> None:
+        t = cv.time_msg_to_ns(msg.header.stamp)
+        for st in msg.status:
+            if st.name == names.DIAG_SIM_WATCHDOG:
+                self.watchdog.append((t, status_level(st), status_values(st)))
+            elif st.name == names.DIAG_SIM_STEPPING:
+                self.rtf.append(float(status_values(st)["real_time_factor"]))
+
+    def levels(self) -> list[DiagLevel]:
+        return [lvl for _, lvl, _ in self.watchdog]
+
+    def spin(self, done, timeout_s: float) -> bool:
+        return spin_until(self.ex, done, timeout_s, poll_s=0.01)
+
+    def close(self) -> None:
+        self.ex.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.ctx)
+
+
+def test_sim_holds_then_zeroes_a_stale_command_and_recovers(tmp_path):
+    peer = Peer()
+    sim = _sim_spec(
+        "mode:=realtime",
+        f"command_timeout:={TIMEOUT_S}",
+        f"command_hold:={HOLD_S}",
+        "robot:=krang",
+    )
+    responder = ChildSpec(
+        "responder", "wip_sim_bridge.responder_node", ("--ros-args", "-p", "kp:=50.0"), ENV
+    )
+    try:
+        with Supervisor([responder, sim], log_dir=tmp_path) as sup:
+            # stepping with fresh commands
+            assert peer.spin(lambda: len(peer.states) > 50, 60.0), "no realtime stepping"
+            assert peer.spin(lambda: DiagLevel.OK in peer.levels(), 10.0)
+            assert DiagLevel.ERROR not in peer.levels()
+            # realtime: paced by the wall clock, the achieved real-time factor is reported
+            assert peer.spin(lambda: len([r for r in peer.rtf if r == r]) >= 3, 10.0)
+            rtf = [r for r in peer.rtf if r == r][-1]
+            assert 0.5 < rtf < 1.05, rtf
+            n_ok = len(peer.watchdog)
+            os.kill(sup.processes["responder"].pid, signal.SIGSTOP)
+            paused_wall = time.monotonic()
+            try:
+                assert peer.spin(lambda: DiagLevel.ERROR in peer.levels()[n_ok:], 10.0)
+                tripped_wall = time.monotonic() - paused_wall
+            finally:
+                os.kill(sup.processes["responder"].pid, signal.SIGCONT)
+            after = peer.watchdog[n_ok:]
+            # first WARN (holding), then ERROR (zero effort); the ages say why
+            levels = [lvl for _, lvl, _ in after]
+            i_warn, i_err = levels.index(DiagLevel.WARN), levels.index(DiagLevel.ERROR)
+            assert i_warn < i_err, levels
+            t_warn, _, v_warn = after[i_warn]
+            t_err, _, v_err = after[i_err]
+            assert v_warn["state"] == "hold" and v_err["state"] == "zero"
+            assert TIMEOUT_S < float(v_warn["command_age_s"]) <= TIMEOUT_S + 0.0100001
+            assert (
+                TIMEOUT_S + HOLD_S < float(v_err["command_age_s"]) <= TIMEOUT_S + HOLD_S + 0.0100001
+            )
+            assert (t_err - t_warn) == pytest.approx(HOLD_S * 1e9, abs=0.0100001e9)
+            assert tripped_wall < 5.0
+            # the applied efforts (JointState.effort): held constant, then exactly zero
+            by_stamp = {cv.time_msg_to_ns(m.header.stamp): np.array(m.effort) for m in peer.states}
+            held = [e for t, e in sorted(by_stamp.items()) if t_warn < t <= t_err - 1]
+            assert held and all(np.array_equal(e, held[0]) for e in held)
+            assert np.any(held[0] != 0.0)
+            zero = [e for t, e in sorted(by_stamp.items()) if t > t_err]
+            assert peer.spin(
+                lambda: any(cv.time_msg_to_ns(m.header.stamp) > t_err for m in peer.states), 5.0
+            )
+            zero = [
+                np.array(m.effort) for m in peer.states if cv.time_msg_to_ns(m.header.stamp) > t_err
+            ]
+            assert zero and all(np.all(e == 0.0) for e in zero[:5])
+            # resumed: fresh commands clear the watchdog
+            n_err = len(peer.watchdog)
+            assert peer.spin(lambda: DiagLevel.OK in peer.levels()[n_err:], 10.0)
+            # the backlog the responder answers first is stale: zero effort until a fresh one
+            recovery = peer.levels()[n_err:]
+            assert DiagLevel.WARN not in recovery[: recovery.index(DiagLevel.OK)], recovery
+            codes = sup.stop()
+    finally:
+        peer.close()
+    assert codes == {"responder": 0, "sim": 0}
+    log = (tmp_path / "sim.log").read_text()
+    assert "holding it for at most" in log and "applying zero effort" in log
+    assert "watchdog cleared" in log
+
+
+WBC_MODULE = os.environ.get("WIP_TEST_WBC_MODULE", "wip_wbc.wbc_node")
+
+
+@pytest.mark.slow
+def test_paused_wbc_trips_both_watchdogs_and_recovers(tmp_path):
+    """Full stack in realtime mode; the wbc process is paused for 0.35 s (SIGSTOP/SIGCONT).
+
+    sim: the commands go stale -> hold (WARN) -> zero effort (ERROR) -> OK again.
+    wbc: on resuming it finds the states it missed older than ``stale_timeout_s`` -> it does
+    not answer them (no effort command for a stale state) and reports ERROR, then answers the
+    fresh ones again.  50 Hz control and 0.1 s timeouts, so that a loaded 2-core machine keeps
+    up in realtime.
+    """
+    import json
+    import subprocess
+    import sys
+
+    run_dir = tmp_path / "run"
+    proc = subprocess.Popen(
+        [
+            *(sys.executable, "-m", "wip_sim_bridge.bringup", "--progress", "off"),
+            *("--scenario", "balance", "--mode", "realtime", "--duration", "6.0"),
+            *("--log-dir", str(run_dir), "--node-module", f"wbc={WBC_MODULE}"),
+            # 50 Hz and 0.1 s timeouts: a shared 2-core machine keeps up in realtime
+            *("--control-period", "0.02", "--wbc-param", "stale_timeout_s:=0.1"),
+            *("--sim-param", "command_timeout:=0.1", "--sim-param", "command_hold:=0.1"),
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        env=dict(os.environ),
+    )
+    peer = Peer()
+    wbc_status: list[tuple[int, DiagLevel, str]] = []
+    efforts: list[tuple[int, float]] = []  # (stamp, wall time received)
+    clock = {"t": -1}
+
+    def on_diag(msg: DiagnosticArray) -> None:
+        for st in msg.status:
+            if st.name.startswith("wbc"):
+                wbc_status.append(
+                    (cv.time_msg_to_ns(msg.header.stamp), status_level(st), st.message)
+                )
+
+    from rosgraph_msgs.msg import Clock as ClockMsg
+
+    peer.node.create_subscription(DiagnosticArray, names.DIAGNOSTICS, on_diag, state_qos(1000))
+    peer.node.create_subscription(
+        JointState,
+        names.EFFORT_COMMAND,
+        lambda m: efforts.append((cv.time_msg_to_ns(m.header.stamp), clock["t"])),
+        state_qos(1000),
+    )
+    peer.node.create_subscription(
+        ClockMsg,
+        names.CLOCK,
+        lambda m: clock.update(t=cv.time_msg_to_ns(m.clock)),
+        qos_for(names.CLOCK),
+    )
+    try:
+        assert peer.spin(lambda: clock["t"] >= 1_000_000_000, 90.0), "stack not running"
+        # keeping up: the sim's watchdog reports OK (last status), the wbc has been answering
+        assert peer.spin(lambda: peer.levels()[-1:] == [DiagLevel.OK], 10.0), peer.levels()
+        n_sim, n_wbc, n_eff = len(peer.watchdog), len(wbc_status), len(efforts)
+        wbc_pid = json.loads((run_dir / "children.json").read_text())["wbc"]
+        os.kill(wbc_pid, signal.SIGSTOP)
+        paused_at = clock["t"]
+        try:
+            peer.spin(lambda: clock["t"] >= paused_at + 350_000_000, 5.0)
+        finally:
+            os.kill(wbc_pid, signal.SIGCONT)
+        resumed_at = clock["t"]
+        assert resumed_at - paused_at >= 300_000_000, "sim did not keep stepping"
+        assert peer.spin(lambda: DiagLevel.OK in peer.levels()[n_sim + 2 :], 10.0)
+        sim_levels = peer.levels()[n_sim:]
+        assert DiagLevel.WARN in sim_levels and DiagLevel.ERROR in sim_levels, sim_levels
+        assert sim_levels.index(DiagLevel.WARN) < sim_levels.index(DiagLevel.ERROR)
+        # wbc: ERROR for the stale states, and none of them answered
+        assert peer.spin(
+            lambda: any(lvl == DiagLevel.ERROR for _, lvl, _ in wbc_status[n_wbc:]), 5.0
+        ), wbc_status[n_wbc:]
+        texts = [text for _, lvl, text in wbc_status[n_wbc:] if lvl == DiagLevel.ERROR]
+        assert any("stale" in t for t in texts), texts
+        assert peer.spin(lambda: any(s > resumed_at for s, _ in efforts[n_eff:]), 5.0)
+        # the states stamped while it was paused reached it only after SIGCONT, older than
+        # stale_timeout_s (0.05 s): none of them may be answered
+        window = (paused_at + 40_000_000, resumed_at - 120_000_000)  # > stale_timeout old
+        missed = [s for s, _ in efforts[n_eff:] if window[0] < s < window[1]]
+        print(f"paused {paused_at * 1e-9:.2f} .. {resumed_at * 1e-9:.2f} s; answered: {missed}")
+        assert not missed, f"{len(missed)} stale states answered: {missed[:5]}"
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(timeout=30) == 130
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        peer.close()
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert all(c == 0 for c in summary["children_exit_codes"].values()), summary

@@ -1,0 +1,175 @@
+"""Publish goal poses on ``/goal_pose`` during a run, as RViz's "2D Goal Pose" tool does.
+
+Each goal is a geometry_msgs/PoseStamped in ``frame_id`` (default ``odom``) with z = 0 and a
+yaw-only orientation, stamped with the **wall clock** (RViz does not use sim time).  Goal ``k``
+(``goal_x[k]``, ``goal_y[k]``, ``goal_yaw[k]``) is sent once the sim clock (``/clock``) reaches
+``at_sim_times[k]`` seconds, and only after a subscriber (the planner) is matched, so none is
+lost.  With ``exit_when_done`` the node exits after the last goal was acknowledged.
+
+Short form: ``goal_publisher_node --x 1.0 --y 0.5 --yaw 0.3`` sends one goal as soon as the
+planner is there, and exits (like ``ros2 topic pub --once``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+
+import rclpy
+from geometry_msgs.msg import PoseStamped
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.clock import Clock, ClockType
+from rclpy.duration import Duration
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.utilities import remove_ros_args
+from rosgraph_msgs.msg import Clock as ClockMsg
+from wip_msgs_py.qos import qos_for
+from wip_msgs_py.sync_ros import spin_until
+
+from wip_msgs_py import conversions as cv
+from wip_msgs_py import names
+
+GOAL_PUBLISHER_NODE = "wip_goal_publisher"
+
+PARAMETERS: dict[str, tuple[object, str]] = {
+    "goal_x": (Parameter.Type.DOUBLE_ARRAY, "goal x in frame_id [m], one per goal"),
+    "goal_y": (Parameter.Type.DOUBLE_ARRAY, "goal y [m], one per goal"),
+    "goal_yaw": (Parameter.Type.DOUBLE_ARRAY, "goal heading [rad], one per goal"),
+    "at_sim_times": (
+        Parameter.Type.DOUBLE_ARRAY,
+        "sim time [s] (from /clock) at which each goal is sent; unset: all at once",
+    ),
+    "frame_id": (names.ODOM_FRAME, "frame of the goals"),
+    "exit_when_done": (False, "exit after the last goal was sent and acknowledged"),
+}
+
+
+def goal_pose_msg(x: float, y: float, yaw: float, stamp_ns: int, frame_id: str) -> PoseStamped:
+    """A 2D goal pose (z = 0, rotation about z only)."""
+    msg = PoseStamped()
+    msg.header = cv.make_header(stamp_ns, frame_id)
+    msg.pose.position.x = float(x)
+    msg.pose.position.y = float(y)
+    msg.pose.orientation = cv.wxyz_to_quaternion_msg(
+        [math.cos(yaw / 2.0), 0.0, 0.0, math.sin(yaw / 2.0)]
+    )
+    return msg
+
+
+class GoalPublisherNode(Node):
+    """See the module docstring."""
+
+    def __init__(self, **node_kwargs: object) -> None:
+        """``node_kwargs`` go to :class:`rclpy.node.Node` (``context``, ``parameter_overrides``)."""
+        super().__init__(GOAL_PUBLISHER_NODE, **node_kwargs)
+        p = {}
+        for k, (d, text) in PARAMETERS.items():
+            self.declare_parameter(k, d, ParameterDescriptor(description=text))
+            value = self.get_parameter(k).value
+            p[k] = value
+        xs = list(p["goal_x"] or [])
+        ys = list(p["goal_y"] or [0.0] * len(xs))
+        yaws = list(p["goal_yaw"] or [0.0] * len(xs))
+        times = list(p["at_sim_times"] or [0.0] * len(xs))
+        if not (len(xs) == len(ys) == len(yaws) == len(times)):
+            raise ValueError(
+                f"goal_x, goal_y, goal_yaw, at_sim_times differ in length: "
+                f"{len(xs)}, {len(ys)}, {len(yaws)}, {len(times)}"
+            )
+        if not all(math.isfinite(v) for v in (*xs, *ys, *yaws, *times)):
+            raise ValueError("goal parameters must be finite")
+        self.pending = sorted(zip(times, xs, ys, yaws, strict=True))
+        self.sent = 0
+        self.frame_id = str(p["frame_id"])
+        self.exit_when_done = bool(p["exit_when_done"])
+        self.sim_time_ns = -1
+        self._wall = Clock(clock_type=ClockType.SYSTEM_TIME)
+        self.pub = self.create_publisher(PoseStamped, names.GOAL_POSE, qos_for(names.GOAL_POSE))
+        self.create_subscription(ClockMsg, names.CLOCK, self._on_clock, qos_for(names.CLOCK))
+        self.create_timer(0.05, self._tick)
+        self.get_logger().info(f"{len(self.pending)} goal(s) to send on {names.GOAL_POSE}")
+
+    @property
+    def done(self) -> bool:
+        """Every goal was sent."""
+        return not self.pending
+
+    def _on_clock(self, msg: ClockMsg) -> None:
+        self.sim_time_ns = max(self.sim_time_ns, cv.time_msg_to_ns(msg.clock))
+
+    def _tick(self) -> None:
+        if not self.pending or self.pub.get_subscription_count() < 1:
+            return
+        while self.pending:
+            t_s, x, y, yaw = self.pending[0]
+            if t_s > 0.0 and self.sim_time_ns < round(t_s * 1e9):
+                return
+            self.pending.pop(0)
+            stamp = self._wall.now().nanoseconds
+            self.pub.publish(goal_pose_msg(x, y, yaw, stamp, self.frame_id))
+            self.sent += 1
+            self.get_logger().info(
+                f"goal {self.sent}: ({x:.3f}, {y:.3f}) yaw {yaw:.3f} in {self.frame_id} "
+                f"at sim time {max(self.sim_time_ns, 0) * 1e-9:.3f} s"
+            )
+
+
+def _parse_cli(argv: list[str]) -> argparse.Namespace:
+    lines = [
+        f"  {k} (default {'unset' if isinstance(d, Parameter.Type) else repr(d)}): {text}"
+        for k, (d, text) in PARAMETERS.items()
+    ]
+    parser = argparse.ArgumentParser(
+        prog="goal_publisher_node",
+        description=__doc__.split("\n\n")[0],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="ROS parameters (--ros-args -p name:=value):\n" + "\n".join(lines),
+    )
+    parser.add_argument("--x", type=float, help="one goal: x [m] (then exit)")
+    parser.add_argument("--y", type=float, default=0.0, help="one goal: y [m]")
+    parser.add_argument("--yaw", type=float, default=0.0, help="one goal: heading [rad]")
+    return parser.parse_args(argv[1:])
+
+
+def main(args: list[str] | None = None) -> None:
+    """Run until every goal is sent (``exit_when_done``) or SIGINT / SIGTERM."""
+    ns = _parse_cli(remove_ros_args(args=sys.argv if args is None else args))
+    rclpy.init(args=args)
+    node = None
+    try:
+        try:
+            overrides = []
+            if ns.x is not None:
+                overrides = [
+                    Parameter("goal_x", value=[ns.x]),
+                    Parameter("goal_y", value=[ns.y]),
+                    Parameter("goal_yaw", value=[ns.yaw]),
+                    Parameter("exit_when_done", value=True),
+                ]
+            node = GoalPublisherNode(parameter_overrides=overrides)
+            executor = SingleThreadedExecutor()
+            executor.add_node(node)
+            exit_when_done = node.exit_when_done
+            spin_until(executor, lambda: exit_when_done and node.done, None, poll_s=0.1)
+            if exit_when_done and node.done:
+                node.pub.wait_for_all_acked(Duration(seconds=2.0))
+        except RuntimeError:
+            # SIGINT shuts the context down; a take racing with it raises RuntimeError
+            if rclpy.ok():
+                raise
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass  # also a KeyboardInterrupt delivered while handling the RuntimeError
+    finally:
+        try:
+            if node is not None:
+                node.destroy_node()
+            rclpy.try_shutdown()
+        except KeyboardInterrupt:  # a second Ctrl-C while cleaning up
+            pass
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,462 @@
+"""bringup's own node: waits for the stack, delivers the scenario's events, collects the metrics.
+
+Subscribes ``/clock``, ``/odom``, ``/wip/com_state``, ``/diagnostics`` and latched ``/wip/plan``;
+publishes the scenario's goals on ``/goal_pose`` (``odom``, yaw only) and hand targets on
+``/wbc/<hand>/target``.  Used by :mod:`wip_sim_bridge.bringup`; not a standalone executable.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import Odometry
+from rclpy.duration import Duration
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.serialization import deserialize_message
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import Imu, JointState
+from trajectory_msgs.msg import JointTrajectory
+from wip_msgs_py.diagnostics import status_level, status_values
+from wip_msgs_py.qos import qos_for, state_qos
+from wip_msgs_py.sync import StampJoiner
+from wip_msgs_py.sync_ros import spin_until
+
+from wip_msgs_py import conversions as cv
+from wip_msgs_py import names
+from wip_sim_bridge.bringup import HandErrorMeter, MetricsCollector, Options
+from wip_sim_bridge.scenario import Goal, HandTarget, Scenario
+from wip_sim_bridge.supervisor import ChildFailedError, Supervisor
+
+READY_TIMEOUT_S = 90.0
+"""Wall seconds the controllers may take to appear (each imports numpy/Pinocchio/MuJoCo)."""
+PLAN_TIMEOUT_S = 120.0
+"""Wall seconds the planner may take for a t = 0 goal."""
+MATCH_SETTLE_S = 0.3
+"""Wall seconds every needed endpoint must stay matched before the t = 0 events are sent."""
+GOAL_ATTEMPTS = 4
+"""The t = 0 goal is re-sent (at most this many times in all) when no plan follows it."""
+PLAN_SETTLE_S = 0.5
+"""Wall seconds given to the high level after the plan appeared (its gains), before the sim,
+when its log cannot be watched."""
+PLAN_INSTALLED_TEXT = "plan received:"
+"""What ``tvlqr_node`` / ``mpc_node`` log once a new plan's policy is in place."""
+
+# role -> (topic, "sub" | "pub") that shows the role's node is up
+READY_TOPICS = {
+    "planner": (names.GOAL_POSE, "sub"),
+    "tvlqr": (names.PLAN, "sub"),
+    "mpc": (names.PLAN, "sub"),
+    "wbc": (names.BALANCE_COMMAND, "sub"),
+    "responder": (names.JOINT_STATES, "sub"),
+}
+METER_PERIOD_NS = 100_000_000
+"""Sim-time period of the end-effector error measurement (every 0.1 s state)."""
+MONITOR_DEPTH = 2000
+"""Keep-last depth of the monitor's state subscriptions: DDS acknowledges into this cache, so a
+busy monitor never loses a sample of a run (20 s at 100 Hz)."""
+HAND_TOPICS = {"left": names.LEFT_HAND_TARGET, "right": names.RIGHT_HAND_TARGET}
+
+
+def goal_msg(goal: Goal, stamp_ns: int, frame_id: str = names.ODOM_FRAME) -> PoseStamped:
+    """A 2D-goal-pose message (RViz style: position in the plane, yaw only)."""
+    msg = PoseStamped()
+    msg.header = cv.make_header(stamp_ns, frame_id)
+    msg.pose.position.x = float(goal.x)
+    msg.pose.position.y = float(goal.y)
+    msg.pose.orientation = cv.wxyz_to_quaternion_msg(
+        [math.cos(goal.yaw / 2), 0.0, 0.0, math.sin(goal.yaw / 2)]
+    )
+    return msg
+
+
+def _read(path: Path) -> str:
+    try:
+        return path.read_text(errors="replace")
+    except FileNotFoundError:
+        return ""
+
+
+def cdr_header_stamp_ns(data: bytes) -> int | None:
+    """``header.stamp`` [ns] of a serialised message that starts with a std_msgs/Header (little
+    endian CDR: 4 bytes of encapsulation, int32 sec, uint32 nanosec); None if not little endian."""
+    if len(data) < 12 or data[1] != 1:
+        return None
+    sec = int.from_bytes(data[4:8], "little", signed=True)
+    return sec * 1_000_000_000 + int.from_bytes(data[8:12], "little")
+
+
+def _yaw_pitch(q_wxyz: Sequence[float]) -> tuple[float, float]:
+    w, x, y, z = q_wxyz
+    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
+    return yaw, pitch
+
+
+class StackMonitor(Node):
+    """See the module docstring."""
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        collector: MetricsCollector,
+        hand_target_msg: Callable[[HandTarget, int], PoseStamped] | None = None,
+        hand_meter: HandErrorMeter | None = None,
+        **node_kwargs: Any,
+    ) -> None:
+        """``hand_target_msg(target, stamp_ns)`` builds a hand target message (None: targets
+        are not delivered); ``hand_meter`` measures the end-effector errors from /joint_states
+        and /imu/data every ``METER_PERIOD_NS``; ``node_kwargs`` go to
+        :class:`rclpy.node.Node`."""
+        super().__init__("wip_bringup", **node_kwargs)
+        self.sc = scenario
+        self.collector = collector
+        self._hand_target_msg = hand_target_msg
+        self.sim_time_ns = -1  # newest /clock or /odom stamp
+        self.odom_time_ns = -1  # newest /odom stamp
+        self.callbacks = 0
+        self.plan_count = 0
+        self.last_wait_text = ""
+        self._last_com_ns = -1
+        self._pending_goals = [g for g in scenario.goals if g.time_s > 0]
+        self._pending_targets = [t for t in scenario.hand_targets if t.time_s > 0]
+        self._ex = SingleThreadedExecutor(context=self.context)
+        self._ex.add_node(self)
+        self.create_subscription(Clock, names.CLOCK, self._on_clock, qos_for(names.CLOCK))
+        deep = state_qos(MONITOR_DEPTH)
+        # the high-rate state topics come raw: the stamp is read from the CDR bytes and only
+        # every METER_PERIOD_NS sample (and the last one) is deserialised
+        self.create_subscription(Odometry, names.ODOM, self._on_odom_raw, deep, raw=True)
+        self._last_odom: tuple[int, bytes] | None = None
+        self.create_subscription(JointState, names.COM_STATE, self._on_com_state, deep)
+        self.create_subscription(DiagnosticArray, names.DIAGNOSTICS, self._on_diag, deep)
+        self.create_subscription(JointTrajectory, names.PLAN, self._on_plan, qos_for(names.PLAN))
+        self.create_subscription(
+            PoseStamped, names.GOAL_POSE, self._on_goal, qos_for(names.GOAL_POSE)
+        )
+        self._meter = hand_meter
+        self._joiner = StampJoiner(("joints", "imu"), capacity=256)
+        # always subscribed: the sim waits for this node on all of its state topics
+        self.create_subscription(
+            JointState, names.JOINT_STATES, self._raw(JointState, self._on_joints), deep, raw=True
+        )
+        self.create_subscription(Imu, names.IMU, self._raw(Imu, self._on_imu), deep, raw=True)
+        self.goal_pub = self.create_publisher(
+            PoseStamped, names.GOAL_POSE, qos_for(names.GOAL_POSE)
+        )
+        self.hand_pubs = {
+            hand: self.create_publisher(PoseStamped, topic, qos_for(topic))
+            for hand, topic in HAND_TOPICS.items()
+        }
+
+    def set_hand_tools(
+        self,
+        hand_target_msg: Callable[[HandTarget, int], PoseStamped] | None,
+        hand_meter: HandErrorMeter | None,
+    ) -> None:
+        """Set (before the sim starts) the hand target builder and the error meter."""
+        self._hand_target_msg = hand_target_msg
+        self._meter = hand_meter
+
+    # --- callbacks ---------------------------------------------------------------------------
+    def _on_clock(self, msg: Clock) -> None:
+        self.callbacks += 1
+        self.sim_time_ns = max(self.sim_time_ns, cv.time_msg_to_ns(msg.clock))
+
+    def _raw(self, msg_type: type, callback: Callable[[Any], None]) -> Callable[[bytes], None]:
+        def on_raw(data: bytes) -> None:
+            self.callbacks += 1
+            t = cdr_header_stamp_ns(data)
+            if t is None or (self._meter is not None and t % METER_PERIOD_NS == 0):
+                callback(deserialize_message(data, msg_type))
+
+        return on_raw
+
+    def _on_odom_raw(self, data: bytes) -> None:
+        self.callbacks += 1
+        t = cdr_header_stamp_ns(data)
+        if t is None or t % METER_PERIOD_NS == 0:
+            self._on_odom(deserialize_message(data, Odometry))
+            return
+        self.sim_time_ns = max(self.sim_time_ns, t)
+        self.odom_time_ns = max(self.odom_time_ns, t)
+        if self.collector.within(t):
+            self._last_odom = (t, data)
+
+    def finish_odom(self) -> None:
+        """Deserialise the last in-run odometry sample (final position and heading)."""
+        if self._last_odom is not None:
+            self._on_odom(deserialize_message(self._last_odom[1], Odometry))
+            self._last_odom = None
+
+    def _on_odom(self, msg: Odometry) -> None:
+        t = cv.time_msg_to_ns(msg.header.stamp)
+        self.sim_time_ns = max(self.sim_time_ns, t)
+        self.odom_time_ns = max(self.odom_time_ns, t)
+        if self._last_odom is not None and self._last_odom[0] < t:
+            self._last_odom = None
+        q = msg.pose.pose.orientation
+        yaw, pitch = _yaw_pitch([q.w, q.x, q.y, q.z])
+        p = msg.pose.pose.position
+        self.collector.odom(t, p.x, p.y, yaw, pitch)
+
+    def _on_com_state(self, msg: JointState) -> None:
+        self.callbacks += 1
+        t = cv.time_msg_to_ns(msg.header.stamp)
+        self._last_com_ns = max(self._last_com_ns, t)
+        try:
+            x = msg.position[list(msg.name).index(names.X)]
+            theta = msg.position[list(msg.name).index(names.THETA)]
+        except (ValueError, IndexError):
+            return
+        self.collector.com_state(t, float(x), float(theta))
+
+    def _on_joints(self, msg: JointState) -> None:
+        t = cv.time_msg_to_ns(msg.header.stamp)
+        if self._meter is not None and t % METER_PERIOD_NS == 0:
+            self._measure(self._joiner.push("joints", t, msg))
+
+    def _on_imu(self, msg: Imu) -> None:
+        t = cv.time_msg_to_ns(msg.header.stamp)
+        if self._meter is not None and t % METER_PERIOD_NS == 0:
+            self._measure(self._joiner.push("imu", t, msg))
+
+    def _measure(self, joined: dict | None) -> None:
+        if joined is None or self._meter is None:
+            return
+        js, imu = joined["joints"], joined["imu"]
+        t = cv.time_msg_to_ns(js.header.stamp)
+        q = imu.orientation
+        w = imu.angular_velocity
+        errors = self._meter.measure(
+            t, js.name, js.position, js.velocity, [q.w, q.x, q.y, q.z], [w.x, w.y, w.z]
+        )
+        self.collector.hand_errors(t, errors)
+
+    def _on_diag(self, msg: DiagnosticArray) -> None:
+        self.callbacks += 1
+        t = cv.time_msg_to_ns(msg.header.stamp)
+        for st in msg.status:
+            self.collector.status(t, st.name, int(status_level(st)), st.message, status_values(st))
+
+    def _on_goal(self, msg: PoseStamped) -> None:
+        self.callbacks += 1
+        q = msg.pose.orientation
+        yaw, _ = _yaw_pitch([q.w, q.x, q.y, q.z])
+        self.collector.goal(msg.pose.position.x, msg.pose.position.y, yaw)
+
+    def _on_plan(self, msg: JointTrajectory) -> None:
+        self.plan_count += 1
+
+    # --- stages ------------------------------------------------------------------------------
+    def _spin_until(
+        self,
+        done: Callable[[], bool],
+        timeout_s: float,
+        interrupted: Callable[[], bool],
+        sups: Sequence[Supervisor],
+    ) -> bool:
+        deadline = time.monotonic() + timeout_s
+        next_check = 0.0
+        while not done():
+            if interrupted() or time.monotonic() > deadline:
+                return False
+            now = time.monotonic()
+            if now >= next_check:
+                for sup in sups:
+                    sup.check_alive()
+                next_check = now + 0.25
+            spin_until(self._ex, done, 0.05, poll_s=0.05)
+        return True
+
+    def _role_up(self, role: str) -> bool:
+        if role == "recorder":
+            return "wip_bag_recorder" in self.get_node_names()
+        topic, kind = READY_TOPICS[role]
+        infos = (
+            self.get_subscriptions_info_by_topic(topic)
+            if kind == "sub"
+            else self.get_publishers_info_by_topic(topic)
+        )
+        return any(i.node_name != self.get_name() for i in infos)
+
+    def wait_ready(
+        self,
+        roles: Sequence[str],
+        opts: Options,
+        interrupted: Callable[[], bool],
+        sup: Supervisor,
+    ) -> bool:
+        """Spin until every role's node is discovered (and our event publishers are matched)."""
+
+        # the consumer, and the recorder too when recording (so the events are in the bag)
+        need = 1 + int("recorder" in roles)
+
+        def ready() -> bool:
+            missing = [r for r in roles if not self._role_up(r)]
+            if (
+                self.sc.goals
+                and "planner" in roles
+                and self.goal_pub.get_subscription_count() < need
+            ):
+                missing.append("goal subscribers")
+            if self.sc.hand_targets and self._hand_target_msg is not None:
+                missing += [
+                    f"{t.hand} hand target subscribers"
+                    for t in self.sc.hand_targets
+                    if self.hand_pubs[t.hand].get_subscription_count() < need
+                ]
+            self.last_wait_text = f"waiting for {missing}"
+            return not missing
+
+        # matched for MATCH_SETTLE_S in a row: a writer sees a reader matched before the reader
+        # has matched the writer, and a volatile reader drops what comes before its side
+        since: list[float] = []
+
+        def settled() -> bool:
+            if not ready():
+                since.clear()
+                return False
+            since[:1] = since[:1] or [time.monotonic()]
+            return time.monotonic() - since[0] >= MATCH_SETTLE_S
+
+        return self._spin_until(settled, READY_TIMEOUT_S, interrupted, [sup])
+
+    def deliver_initial_events(
+        self,
+        interrupted: Callable[[], bool],
+        sup: Supervisor,
+        high_level_log: Path | None = None,
+    ) -> None:
+        """Publish the t = 0 goal and hand targets, before the sim starts.
+
+        After the goal: wait for its ``/wip/plan``, then until the high level has installed it
+        -- its log (``high_level_log``, the child's output) says "plan received" once the policy
+        is in place (computing TVLQR gains takes a while on a busy machine) -- so that the com
+        state stamped 0 is answered along the plan in every run.  Without a log: a fixed settle
+        time of ``PLAN_SETTLE_S``.
+        """
+        goals = [g for g in self.sc.goals if g.time_s == 0.0]
+        if goals and self.get_subscriptions_info_by_topic(names.GOAL_POSE):
+            before = self.plan_count
+            ok = False
+            for _attempt in range(GOAL_ATTEMPTS):  # a goal lost to a late match is sent again
+                self.goal_pub.publish(goal_msg(goals[-1], 0))
+                ok = self._spin_until(
+                    lambda: self.plan_count > before,
+                    PLAN_TIMEOUT_S / GOAL_ATTEMPTS,
+                    interrupted,
+                    [sup],
+                )
+                if ok or interrupted():
+                    break
+            if not ok and not interrupted():
+                raise ChildFailedError(f"no /wip/plan within {PLAN_TIMEOUT_S} s of the t=0 goal")
+            if high_level_log is not None:
+                ok = self._spin_until(
+                    lambda: PLAN_INSTALLED_TEXT in _read(high_level_log),
+                    PLAN_TIMEOUT_S,
+                    interrupted,
+                    [sup],
+                )
+                if not ok and not interrupted():
+                    raise ChildFailedError(
+                        f"the high level did not install the t=0 plan within {PLAN_TIMEOUT_S} s"
+                    )
+            else:
+                end = time.monotonic() + PLAN_SETTLE_S
+                self._spin_until(
+                    lambda: time.monotonic() > end, 2 * PLAN_SETTLE_S, interrupted, [sup]
+                )
+        if self._hand_target_msg is not None:
+            for target in (t for t in self.sc.hand_targets if t.time_s == 0.0):
+                pub = self.hand_pubs[target.hand]
+                pub.publish(self._hand_target_msg(target, 0))
+                pub.wait_for_all_acked(Duration(seconds=2.0))
+
+    def _publish_due_events(self) -> None:
+        t = self.sim_time_ns
+        while self._pending_goals and round(self._pending_goals[0].time_s * 1e9) <= t:
+            g = self._pending_goals.pop(0)
+            self.goal_pub.publish(goal_msg(g, t))
+            self.get_logger().info(f"goal ({g.x}, {g.y}, yaw {g.yaw}) at t = {t * 1e-9:.3f} s")
+        while self._pending_targets and round(self._pending_targets[0].time_s * 1e9) <= t:
+            target = self._pending_targets.pop(0)
+            if self._hand_target_msg is not None:
+                self.hand_pubs[target.hand].publish(self._hand_target_msg(target, t))
+
+    def _drain(self, max_callbacks: int = 500) -> None:
+        """Wait up to 50 ms for a callback, then run every callback already ready."""
+        self._ex.spin_once(timeout_sec=0.05)
+        for _ in range(max_callbacks):
+            before = self.callbacks
+            self._ex.spin_once(timeout_sec=0.0)
+            if self.callbacks == before:
+                break
+
+    def run_until_done(
+        self,
+        opts: Options,
+        progress: Any,
+        interrupted: Callable[[], int],
+        sups: Sequence[Supervisor],
+    ) -> tuple[int, str]:
+        """Spin until the sim clock reaches the duration; return (code, error text)."""
+        m = self.collector.m
+        end_ns = round(self.sc.duration_s * 1e9)
+        wall0 = time.monotonic()
+        first: tuple[float, int] | None = None  # (wall, sim ns) at the first step seen
+        last_t, last_change = self.sim_time_ns, wall0
+        next_check = 0.0
+        code, error = 0, ""
+        while True:
+            self._drain()
+            now = time.monotonic()
+            t = self.odom_time_ns
+            if t > 0 and first is None:
+                first = (now, t)
+            if t != last_t:
+                last_t, last_change = t, now
+                self._publish_due_events()
+                rtf = (
+                    (t - first[1]) * 1e-9 / (now - first[0])
+                    if first is not None and now > first[0]
+                    else math.nan
+                )
+                progress.update(t * 1e-9, f"rtf {rtf:.2f}, |theta| max {m.max_abs_theta_rad:.3f}")
+            if t >= end_ns:
+                break
+            if interrupted():
+                code, error = 130, "interrupted"
+                break
+            if now >= next_check:
+                next_check = now + 0.25
+                try:
+                    for sup in sups:
+                        sup.check_alive()
+                except ChildFailedError as exc:
+                    code, error = 1, str(exc)
+                    break
+            if now - last_change > opts.stall_timeout_s:
+                code = 1
+                error = f"sim time stalled at {t * 1e-9:.3f} s for {opts.stall_timeout_s} s"
+                break
+            if opts.timeout_s is not None and now - wall0 > opts.timeout_s:
+                code, error = 1, f"wall-clock timeout {opts.timeout_s} s at t = {t * 1e-9:.3f} s"
+                break
+        wall_end = time.monotonic()
+        if first is not None and wall_end > first[0]:
+            m.wall_time_s = wall_end - first[0]
+            m.real_time_factor = (min(self.odom_time_ns, end_ns) - first[1]) * 1e-9 / m.wall_time_s
+        # the last com state / diagnostics of the run are a step behind /odom: collect them
+        if self._last_com_ns >= 0:
+            spin_until(self._ex, lambda: self._last_com_ns >= end_ns, 1.0, poll_s=0.02)
+        spin_until(self._ex, lambda: False, 0.2, poll_s=0.02)
+        self.finish_odom()
+        return code, error

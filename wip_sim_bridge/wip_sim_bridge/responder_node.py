@@ -1,0 +1,125 @@
+"""Stand-in low level for transport tests and benchmarks: answers every ``/joint_states``.
+
+Each state stamped ``t`` is answered with one ``/wbc/effort_command`` stamped ``t``: a PD law
+holding every actuated body joint at its first measured position (``kp``, ``kd``; the wheels get
+zero), so the sim's lockstep loop closes without the whole-body controller.  ``work_us`` spins
+the CPU that long per answer (a stand-in for controller work).  It does not balance the robot;
+it exercises the sim's stepping, watchdogs and determinism over DDS.  A state stamp that was
+already answered is not answered again (the sim re-publishes its initial state while waiting).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+import numpy as np
+import rclpy
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.utilities import remove_ros_args
+from sensor_msgs.msg import JointState
+from wip_msgs_py.qos import qos_for
+from wip_msgs_py.sync_ros import spin_forever
+
+from wip_msgs_py import conversions as cv
+from wip_msgs_py import names
+
+WHEELS = ("JLWheel", "JRWheel")
+RESPONDER_NODE = "wip_responder"
+
+PARAMETERS: dict[str, tuple[object, str]] = {
+    "kp": (200.0, "PD stiffness on the body joints [N m / rad]"),
+    "kd": (20.0, "PD damping on the body joints [N m s / rad]"),
+    "work_us": (0, "busy CPU time per answer [us] (controller stand-in)"),
+    "joints": (
+        ["*"],
+        "joints to command: ['*'] = every joint of /joint_states that is not a wheel "
+        "and the two wheels (zero)",
+    ),
+}
+
+
+class ResponderNode(Node):
+    """See the module docstring."""
+
+    def __init__(self, **node_kwargs: object) -> None:
+        """``node_kwargs`` go to :class:`rclpy.node.Node` (``context``, ``parameter_overrides``)."""
+        super().__init__(RESPONDER_NODE, **node_kwargs)
+        p = {k: self.declare_parameter(k, d).value for k, (d, _) in PARAMETERS.items()}
+        self._kp, self._kd = float(p["kp"]), float(p["kd"])
+        self._work_s = int(p["work_us"]) * 1e-6
+        self._joints = list(p["joints"])
+        self._hold: np.ndarray | None = None
+        self._names: list[str] = []
+        self._last_stamp: int | None = None
+        self.answered = 0
+        self._pub = self.create_publisher(
+            JointState, names.EFFORT_COMMAND, qos_for(names.EFFORT_COMMAND)
+        )
+        self.create_subscription(
+            JointState, names.JOINT_STATES, self._on_state, qos_for(names.JOINT_STATES)
+        )
+
+    def _on_state(self, msg: JointState) -> None:
+        stamp = cv.time_msg_to_ns(msg.header.stamp)
+        if self._last_stamp is not None and stamp <= self._last_stamp:
+            return
+        self._last_stamp = stamp
+        if self._hold is None:
+            self._names = list(msg.name) if self._joints == ["*"] else self._joints
+            index = {n: i for i, n in enumerate(msg.name)}
+            self._idx = np.array([index[n] for n in self._names])
+            self._body = np.array([n not in WHEELS for n in self._names], dtype=float)
+            self._hold = np.asarray(msg.position, dtype=float)[self._idx]
+        q = np.asarray(msg.position, dtype=float)[self._idx]
+        v = np.asarray(msg.velocity, dtype=float)[self._idx]
+        effort = self._body * (self._kp * (self._hold - q) - self._kd * v)
+        if self._work_s > 0:
+            end = time.perf_counter() + self._work_s
+            while time.perf_counter() < end:
+                pass
+        self._pub.publish(cv.effort_command_msg(stamp, self._names, effort))
+        self.answered += 1
+
+
+def _parse_cli(argv: list[str]) -> argparse.Namespace:
+    lines = [f"  {k} (default {d!r}): {text}" for k, (d, text) in PARAMETERS.items()]
+    parser = argparse.ArgumentParser(
+        prog="responder_node",
+        description=__doc__.split("\n\n")[0],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="ROS parameters (--ros-args -p name:=value):\n" + "\n".join(lines),
+    )
+    return parser.parse_args(argv[1:])
+
+
+def main(args: list[str] | None = None) -> None:
+    """Run the responder until SIGINT / SIGTERM."""
+    _parse_cli(remove_ros_args(args=sys.argv if args is None else args))
+    rclpy.init(args=args)
+    node = None
+    try:
+        try:
+            node = ResponderNode()
+            executor = SingleThreadedExecutor()
+            executor.add_node(node)
+            spin_forever(executor)
+        except RuntimeError:
+            # SIGINT shuts the context down; a take racing with it raises RuntimeError
+            if rclpy.ok():
+                raise
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass  # also a KeyboardInterrupt delivered while handling the RuntimeError
+    finally:
+        try:
+            if node is not None:
+                node.destroy_node()
+            rclpy.try_shutdown()
+        except KeyboardInterrupt:  # a second Ctrl-C while cleaning up
+            pass
+
+
+if __name__ == "__main__":
+    main()
