@@ -2,7 +2,7 @@
 
 import numpy as np
 import pytest
-from wip_wbc.clf import TaskClf, normal_form
+from wip_wbc.clf import StackClf, TaskClf, normal_form
 
 
 @pytest.mark.parametrize(
@@ -90,3 +90,28 @@ def test_invalid_parameters_raise():
         TaskClf(2, 3, 1.0)
     with pytest.raises(ValueError):
         TaskClf(2, 2, np.ones((3, 3)))
+
+
+def test_mu_independent_rows_are_the_numerically_zero_lgv_ones():
+    """L_G V at the round-off of its evaluation (eta in the kernel of G^T P_eps) marks the row
+    mu-independent, and its scalar condition holds (the CLF property: L_F V + c V < 0 there);
+    a uniformly tiny eta (exact, well-scaled L_G V) and a generic eta do not."""
+    clf = TaskClf(3, 2, [4.0, 1.0], epsilon=0.2)
+    stack = StackClf([clf])
+    rng = np.random.default_rng(3)
+    # kernel of G^T P_eps: e_dot = -(P_eps[vel, vel])^-1 P_eps[vel, pos] e
+    P = clf.P_eps
+    e = rng.normal(size=3)
+    e_dot = -np.linalg.solve(P[3:, 3:], P[3:, :3] @ e)
+    cases = {
+        "kernel": (e, e_dot),
+        "tiny": (1e-16 * e, 1e-16 * rng.normal(size=3)),
+        "generic": (e, rng.normal(size=3)),
+    }
+    for name, (err, err_dot) in cases.items():
+        ev = stack.evaluate(err, err_dot, np.zeros(3))
+        norms = np.array([np.linalg.norm(ev.LgV)])
+        assert stack.mu_independent(ev, norms)[0] == (name == "kernel"), name
+        if name == "kernel":
+            assert ev.V[0] > 1e-3 and norms[0] < 1e-13
+            assert stack.scalar_holds(ev, ev.upper_bounds())[0]

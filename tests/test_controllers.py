@@ -2,6 +2,7 @@
 (section V), safe output, weighted QP of [8]."""
 
 import ast
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -297,3 +298,46 @@ def test_pseudo_inverse_cholesky_and_rank_deficient_fallback(model):
     np.testing.assert_allclose(c._pseudo_inverse(J), np.linalg.pinv(J), atol=1e-12)
     J[4] = J[2]  # two identical task rows
     np.testing.assert_allclose(c._pseudo_inverse(J), np.linalg.pinv(J, rcond=1e-10), atol=1e-12)
+
+
+def _with_tiny_lgv(tick, task, ub, lgv=1e-17):
+    """``tick`` with task ``task``'s L_G V set to ``lgv`` (eta near the kernel of G^T P_eps, V
+    unchanged), a = 0 and L_F V such that the row of eq. (28) reads ``~0 mu <= ub``."""
+    cs = tick.clf_stack
+    sel = cs.task_of_mu == task
+    LgV, a, LfV = cs.LgV.copy(), cs.a.copy(), cs.LfV.copy()
+    LgV[sel] = lgv * np.linspace(1.0, -2.9, sel.sum())
+    a[sel] = 0.0
+    LfV[task] = -cs.rate[task] * cs.V[task] - ub
+    return dataclasses.replace(tick, clf_stack=dataclasses.replace(cs, LgV=LgV, LfV=LfV, a=a))
+
+
+@pytest.mark.parametrize(("lgv", "ub"), [(1e-17, 1e-31), (1e-17, 0.0), (1e-17, -1e-31), (0.0, 0.0)])
+def test_mu_independent_clf_row_that_holds_is_dropped(model, lgv, ub):
+    """|L_G V| = 1e-17 (or 0) at V ~ 10: the row does not depend on mu and its scalar condition
+    holds (up to round-off).  Sent to proxsuite as a row of norm ~1e-8 it gave PRIMAL_INFEASIBLE
+    on this feasible problem; it is dropped and the other tasks keep their min-norm mu."""
+    c = _latched(model, "res_clf_qp", epsilon=0.05, torque_limit_scale=1e4)
+    tick = _with_tiny_lgv(c.prepare(_disturbed_observation(model)), 1, ub, lgv)
+    problem = c.build_problem(tick)
+    assert not problem.C[1].any() and problem.u[1] >= 1e20
+    out = c._control(tick, 0.001, 0.0)
+    assert out.status is WbcStatus.OK and c.last_violated_rows == ()
+    expected = np.concatenate(
+        [clf.min_norm_mu(ev) for clf, ev in zip(c.clfs, tick.clf, strict=True)]
+    )
+    expected[tick.clf_stack.task_of_mu == 1] = 0.0
+    np.testing.assert_allclose(out.mu, expected, atol=1e-6)
+
+
+def test_mu_independent_clf_row_that_fails_goes_to_the_relaxation_ladder(model):
+    """The same row with ``0 <= ub`` violated is an infeasibility of the strict QP: a relaxable
+    task is relaxed (its slack covers -ub), the balance task gives the ERROR safe output."""
+    c = _latched(model, "res_clf_qp", epsilon=0.05, torque_limit_scale=1e4)
+    tick = c.prepare(_disturbed_observation(model))
+    name = c.stack.names[1]
+    out = c._control(_with_tiny_lgv(tick, 1, -1e-3), 0.001, 0.0)
+    assert out.status is WbcStatus.RELAXED and c.last_violated_rows == (name,)
+    assert out.slack[name] >= 1e-3 * (1 - 1e-6)
+    out = c._control(_with_tiny_lgv(tick, 0, -1e-3), 0.001, 0.0)
+    assert out.status is WbcStatus.ERROR and "balance CLF infeasible" in out.message

@@ -15,10 +15,18 @@ with L_F V = eta^T (F^T P_eps + P_eps F) eta and L_G V = 2 eta^T P_eps G (eq. 26
 pre-control of eq. (20) the task acceleration is e_ddot = a + mu, where a = z_ddot^des - z_ddot^d
 is the (optional) PD part of eq. (16) and mu the auxiliary input; :meth:`TaskClf.constraint`
 returns the row of eq. (28) that is linear in mu.  eps = 1 recovers the plain CLF of eq. (27).
+
+Where ``L_G V`` vanishes (eta in the kernel of G^T P_eps) the row of eq. (28) does not depend on
+mu.  :meth:`StackClf.mu_independent` decides that numerically: ``|L_G V|`` at or below the
+round-off bound of its own evaluation, ``gamma_k |eta| |2 P_eps G| <= gamma_k |2 P_eps G| *
+sqrt(V / lambda_min(P_eps))`` (``gamma_k = k u / (1 - k u)``, k = len(eta), u the unit
+round-off), is indistinguishable from zero and its direction is noise.  Such a row is a scalar
+condition ``0 <= ub`` (:meth:`StackClf.scalar_holds`), never a QP row.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -115,6 +123,12 @@ class TaskClf:
         self.rate = float(q_eigs[0] / np.linalg.eigvalsh(self.P)[-1] / self.epsilon)
         self._LF = F.T @ self.P_eps + self.P_eps @ F
         self._PG2 = 2.0 * self.P_eps @ G
+        # round-off bounds (module docstring) per sqrt(V) and per V: |eta| <= sqrt(V / lam_min)
+        u = np.finfo(float).eps / 2.0
+        self.gamma_k = k * u / (1.0 - k * u)
+        lam_min = float(np.linalg.eigvalsh(self.P_eps)[0])
+        self.lgv_noise = self.gamma_k * float(np.linalg.norm(self._PG2, 2)) / math.sqrt(lam_min)
+        self.ub_noise = self.gamma_k * (self.rate + float(np.linalg.norm(self._LF, 2)) / lam_min)
 
     def evaluate(self, eta: FloatArray, a: FloatArray) -> ClfEvaluation:
         """V, L_F V, L_G V (eqs. 25-26) at eta; ``a`` is the PD part of e_ddot."""
@@ -214,6 +228,9 @@ class StackClf:
         self.task_of_mu = np.array(task_of_mu, dtype=np.intp)
         self.eta_index = np.array(eta_index, dtype=np.intp)
         self.rates = np.array([c.rate for c in clfs])
+        self.lgv_noise = np.array([c.lgv_noise for c in clfs])
+        self.ub_noise = np.array([c.ub_noise for c in clfs])
+        self.gamma_k = np.array([c.gamma_k for c in clfs])
         self.n_tasks = len(clfs)
         self._P_LF = np.vstack((self.P, self.LF))
         self._task_of_eta2 = np.concatenate((self.task_of_eta, self.task_of_eta + self.n_tasks))
@@ -231,3 +248,15 @@ class StackClf:
         return StackClfEvaluation(
             both[:n], both[n:], eta @ self.PG2, self.rates, a, self.task_of_mu
         )
+
+    def mu_independent(self, ev: StackClfEvaluation, lgv_norms: FloatArray) -> NDArray[np.bool_]:
+        """Per task: is ``|L_G V|`` (``lgv_norms``) within the round-off of its evaluation, so
+        that the row of eq. (28) does not depend on mu (module docstring)?  ``L_G V = 0`` always
+        is (V rounded to <= 0 included)."""
+        return lgv_norms <= self.lgv_noise * np.sqrt(np.maximum(ev.V, 0.0))
+
+    def scalar_holds(self, ev: StackClfEvaluation, ub: FloatArray) -> NDArray[np.bool_]:
+        """Per task: does ``0 <= ub`` hold up to the round-off of ``ub = -c V - L_F V - L_G V a``
+        (the decay condition of a mu-independent row)?"""
+        lga = np.bincount(ev.task_of_mu, np.abs(ev.LgV * ev.a), minlength=self.n_tasks)
+        return ub >= -(self.ub_noise * ev.V + self.gamma_k * lga)

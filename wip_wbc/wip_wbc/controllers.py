@@ -528,6 +528,7 @@ class ResClfQpController(WholeBodyController):
             bool, tuple[FloatArray, FloatArray, tuple[str, ...], tuple[str, ...]]
         ] = {}
         self.last_row_scale = np.ones(len(self.stack))
+        self.last_violated_rows: tuple[str, ...] = ()
         self._mu_columns = np.arange(m)
         self._relaxed_rows = np.array([names.index(n) for n in self.relaxed_tasks], dtype=np.intp)
 
@@ -535,7 +536,11 @@ class ResClfQpController(WholeBodyController):
         """QP of eq. (28) (``relaxed=False``) or its section-V relaxation (``relaxed=True``).
 
         Rows: one CLF decay row per task, scaled to unit norm (same feasible set; slacks are
-        then in units of mu [m/s^2]), then ``|tau| <= u_m`` per actuator.
+        then in units of mu [m/s^2]), then ``|tau| <= u_m`` per actuator.  A row whose ``L_G V``
+        is numerically zero (:meth:`StackClf.mu_independent`) does not depend on mu: it is
+        checked as the scalar condition ``0 <= ub`` instead; satisfied, it is dropped (a free
+        row); violated, its task is listed in ``last_violated_rows`` (the strict QP is then
+        infeasible; in the relaxed QP the row is ``-delta <= ub`` on its slack, in V_dot units).
         """
         st = tick.stack
         m = st.dim
@@ -562,11 +567,27 @@ class ResClfQpController(WholeBodyController):
         cs = tick.clf_stack
         lg, task_of_mu = cs.LgV, cs.task_of_mu
         norms = np.sqrt(np.bincount(task_of_mu, lg * lg, minlength=n_tasks))
-        row_scale = 1.0 / np.maximum(norms, 1e-9)
+        ub = cs.upper_bounds()
+        free = self.stack_clf.mu_independent(cs, norms)
+        any_free = free.any()
+        if any_free:
+            row_scale = np.ones(n_tasks)
+            np.divide(1.0, norms, out=row_scale, where=~free)
+        else:
+            row_scale = 1.0 / norms
         self.last_row_scale = row_scale
         C[task_of_mu, self._mu_columns] = lg * row_scale[task_of_mu]
         lo[:n_tasks] = -INF
-        np.multiply(cs.upper_bounds(), row_scale, out=u[:n_tasks])
+        np.multiply(ub, row_scale, out=u[:n_tasks])
+        self.last_violated_rows = ()
+        if any_free:  # scalar conditions: satisfied rows dropped, violated ones reported
+            on_free = free[task_of_mu]
+            C[task_of_mu[on_free], self._mu_columns[on_free]] = 0.0
+            holds = self.stack_clf.scalar_holds(cs, ub)
+            u[:n_tasks][free & holds] = INF
+            self.last_violated_rows = tuple(
+                st.names[i] for i in np.flatnonzero(free & ~holds).tolist()
+            )
         if relaxed:
             C[self._relaxed_rows, m + np.arange(n_slack)] = -1.0
         H, g, rows, var_labels = self._cost_and_labels(relaxed, limits)
@@ -606,6 +627,10 @@ class ResClfQpController(WholeBodyController):
         """
         limits = self._limits(tick.terms)
         i = self.stack.names.index(BALANCE_TASK)
+        cs = tick.clf_stack
+        norms = np.sqrt(np.bincount(cs.task_of_mu, cs.LgV * cs.LgV, minlength=len(self.stack)))
+        if self.stack_clf.mu_independent(cs, norms)[i]:  # no Gamma changes the row
+            return bool(self.stack_clf.scalar_holds(cs, cs.upper_bounds())[i])
         tt, ev = tick.stack.tasks[i], tick.clf[i]
         row, ub = ev.constraint()
         W = np.linalg.solve(tick.terms.Mq.T, tt.jacobian.T @ row)  # c = row J Mq^-1
@@ -620,6 +645,12 @@ class ResClfQpController(WholeBodyController):
         m = tick.stack.dim
         problem = self.build_problem(tick, relaxed=False)
         try:
+            if self.last_violated_rows:
+                raise NoSolutionFound(
+                    f"mu-independent CLF rows violated: {', '.join(self.last_violated_rows)}",
+                    problem,
+                    "MU_INDEPENDENT_ROW_VIOLATED",
+                )
             sol = self.workspace.solve(problem)
             status, slack, message = WbcStatus.OK, {}, ""
         except NoSolutionFound as strict_exc:

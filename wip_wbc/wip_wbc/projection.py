@@ -121,11 +121,6 @@ class Projection:
         self._S_ext = np.zeros((lay.nv_full, lay.nv + 1))
         self._S_ext[:, :-1] = S
         self._St = np.ascontiguousarray(S.T)
-        # eq. (4) row combination: x row * R + q1 row (and the psi row) of [M | H]
-        self._combine = np.zeros((lay.n_base, lay.n_base + 1))
-        self._combine[0, 0], self._combine[0, lay.n_base] = lay.wheel_radius, 1.0
-        if not lay.planar:
-            self._combine[1, 1] = 1.0
 
     def s_dot_nu(self, nu: FloatArray, out: FloatArray) -> FloatArray:
         """``S_dot nu`` into ``out`` [m/s^2]: ``x_dot psi_dot`` in the y0 row (psi = 0)."""
@@ -155,15 +150,21 @@ class Projection:
         ``a_b = map q_ddot + offset`` (``map = -A^-1 C``, ``offset = -A^-1 h``), which substituted
         into the q rows gives ``Mq q_ddot + kappa_h = Gamma`` (``kappa_h`` includes tau0).
         """
-        nb = self.layout.n_base
-        rows = self._combine @ block[: nb + 1]  # [A | C | h]
+        nb, R = self.layout.n_base, self.layout.wheel_radius
         if nb == 1:
-            solved = rows[:, 1:] / -rows[0, 0]
+            row = R * block[0] + block[1]  # [A | C | h]: x row * R + q1 row
+            solved = row[None, 1:] / -row[0]
         else:
-            rows[1, -1] -= tau0
-            (a, b), (c, d) = rows[:, :2].tolist()
+            # rows [A | C | h] = combine @ block[:3] with combine = [[R, 0, 1], [0, 1, 0]] (x row
+            # * R + q1 row; psi row); A in floats, solved = -A^-1 combine @ block[:3, 2:]
+            (m00, m01), (m10, m11), (m20, m21) = block[:3, :2].tolist()
+            a, b, c, d = R * m00 + m20, R * m01 + m21, m10, m11
             inv = 1.0 / (a * d - b * c)
-            solved = np.array(((-d * inv, b * inv), (c * inv, -a * inv))) @ rows[:, 2:]
+            W = ((-d * inv * R, b * inv, -d * inv), (c * inv * R, -a * inv, c * inv))
+            solved = np.array(W) @ block[:3, 2:]
+            if tau0 != 0.0:  # the psi row minus tau0: + A^-1 [0, tau0]
+                solved[0, -1] -= b * inv * tau0
+                solved[1, -1] += a * inv * tau0
         reduced = block[nb:, nb:] + block[nb:, :nb] @ solved  # [Mq | kappa_h]
         return WheelElimination(
             Mq=reduced[:, :-1],

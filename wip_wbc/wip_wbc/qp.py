@@ -225,6 +225,7 @@ class QpWorkspace:
         self.solves = 0
         self.cold_retries = 0
         self._last_H: FloatArray | None = None
+        self._last_g: FloatArray | None = None
 
     def reset(self) -> None:
         """Forget the warm start (next solve is cold)."""
@@ -242,8 +243,9 @@ class QpWorkspace:
                 qp.settings.initial_guess = self._guess = self._warm
             last = self._last_H
             same_H = p.H is last or (last is not None and np.array_equal(p.H, last))
-            qp.update(H=None if same_H else p.H, g=p.g, C=p.C, l=p.l, u=p.u)
-        self._last_H = p.H
+            same_g = p.g is self._last_g and not p.g.flags.writeable  # the constant cost
+            qp.update(H=None if same_H else p.H, g=None if same_g else p.g, C=p.C, l=p.l, u=p.u)
+        self._last_H, self._last_g = p.H, p.g
         qp.solve()
         r = qp.results
         info = r.info
