@@ -134,6 +134,7 @@ SIMPLIFIED_CONTROL_PLANAR: Final[tuple[str, ...]] = ("theta_ddot",)
 
 # --- Node names --------------------------------------------------------------------------------
 SIM_NODE: Final = "wip_sim"
+RECORDER_NODE: Final = "wip_bag_recorder"
 PLANNER_NODE: Final = "wip_planner"
 TVLQR_NODE: Final = "wip_tvlqr"
 WBC_NODE: Final = "wip_wbc"

@@ -38,6 +38,7 @@ from typing import Any
 
 import yaml
 
+from wip_msgs_py import names
 from wip_sim_bridge.scenario import Scenario, ScenarioError, load_scenario, scenario_names
 from wip_sim_bridge.supervisor import ChildFailedError, ChildSpec, Supervisor
 
@@ -126,7 +127,7 @@ def high_level_period_s(high_level: str) -> float:
 def node_parameters(opts: Options, sc: Scenario) -> dict[str, dict[str, Any]]:
     """Per role, the parameters bringup sets on top of the role's ``config/`` file."""
     # the sim publishes its first state once bringup's monitor (and the recorder) subscribe
-    observers = ["wip_bringup"] + (["wip_bag_recorder"] if opts.record_dir is not None else [])
+    observers = ["wip_bringup"] + ([names.RECORDER_NODE] if opts.record_dir is not None else [])
     sim = {
         **sc.sim_parameters(),
         "mode": opts.mode,

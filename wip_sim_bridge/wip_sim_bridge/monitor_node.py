@@ -62,6 +62,15 @@ MONITOR_DEPTH = 2000
 """Keep-last depth of the monitor's state subscriptions: DDS acknowledges into this cache, so a
 busy monitor never loses a sample of a run (20 s at 100 Hz)."""
 HAND_TOPICS = {"left": names.LEFT_HAND_TARGET, "right": names.RIGHT_HAND_TARGET}
+ROLE_OUTPUTS = {
+    "planner": (names.PLAN,),
+    "tvlqr": (names.BALANCE_COMMAND,),
+    "mpc": (names.BALANCE_COMMAND,),
+    "wbc": (names.EFFORT_COMMAND, names.COM_STATE),
+    "responder": (names.EFFORT_COMMAND,),
+}
+"""Topics each controller role publishes: the recorder must be subscribed to every one of them
+before the sim starts, or a bag misses the first commands of a run (seen under load)."""
 
 
 def goal_msg(goal: Goal, stamp_ns: int, frame_id: str = names.ODOM_FRAME) -> PoseStamped:
@@ -275,9 +284,14 @@ class StackMonitor(Node):
             spin_until(self._ex, done, 0.05, poll_s=0.05)
         return True
 
-    def _role_up(self, role: str) -> bool:
+    def _role_up(self, role: str, roles: Sequence[str] = ()) -> bool:
         if role == "recorder":
-            return "wip_bag_recorder" in self.get_node_names()
+            recorder = names.RECORDER_NODE
+            return recorder in self.get_node_names() and all(
+                any(i.node_name == recorder for i in self.get_subscriptions_info_by_topic(t))
+                for r in roles
+                for t in ROLE_OUTPUTS.get(r, ())
+            )
         topic, kind = READY_TOPICS[role]
         infos = (
             self.get_subscriptions_info_by_topic(topic)
@@ -299,7 +313,7 @@ class StackMonitor(Node):
         need = 1 + int("recorder" in roles)
 
         def ready() -> bool:
-            missing = [r for r in roles if not self._role_up(r)]
+            missing = [r for r in roles if not self._role_up(r, roles)]
             if (
                 self.sc.goals
                 and "planner" in roles

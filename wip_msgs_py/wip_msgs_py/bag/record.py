@@ -35,6 +35,8 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
+from wip_msgs_py import names
+
 from .rosglue import message_class, qos_to_dict, type_hash_string
 from .writer import BagWriter, default_bag_name
 
@@ -58,7 +60,7 @@ class Recorder(Node):
         depth: int = 1000,
         use_sim_time: bool = False,
         discovery_period_s: float = 0.1,
-        node_name: str = "wip_bag_recorder",
+        node_name: str = names.RECORDER_NODE,
     ) -> None:
         super().__init__(
             node_name,
