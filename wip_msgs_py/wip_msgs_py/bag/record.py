@@ -29,6 +29,7 @@ from pathlib import Path
 from typing import Any
 
 import rclpy
+from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -77,7 +78,11 @@ class Recorder(Node):
         self._warned: set[str] = set()
         self.received = 0
         self._clock = self.get_clock()
-        self.create_timer(discovery_period_s, self._tick)
+        # Graph discovery runs on the steady clock: on sim time it would wait for a /clock
+        # that it can only subscribe to once discovery has run.
+        self.create_timer(
+            discovery_period_s, self._tick, clock=Clock(clock_type=ClockType.STEADY_TIME)
+        )
         self._discover()
 
     # --- discovery --------------------------------------------------------------------------
