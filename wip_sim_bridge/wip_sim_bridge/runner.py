@@ -1,0 +1,624 @@
+"""In-process scenario runner: MuJoCo simulator + whole-body controller + high level (TVLQR or
+MPC along a DDP plan), in lockstep, deterministic, no ROS.
+
+It composes the same cores the nodes wrap, with the nodes' conventions:
+
+* planner (``wip_planner_node``): a DDP plan of the simplified model from the start state to the
+  scenario's goal (no goal: a plan that holds the start position), with ``planner.yaml``'s
+  settings and the plan's final time of the experiment;
+* high level (``tvlqr_node`` / ``mpc_node``): ``BalanceTracker`` with the TVLQR policy of
+  eq. (36) or [8]'s MPC, answering the simplified state at the first tick of each of its periods
+  (TVLQR 0.1 s, MPC 0.01 s) with (theta, theta_dot) of that state and theta_ddot = u; within the
+  period the runner propagates the reference with the held theta_ddot (the wbc node's
+  zero-order hold), so theta_ddot_ref is the second derivative of theta_ref;
+* low level (``wbc_node``): ``make_controller`` (RES-CLF-QP or weighted QP), fed the estimator's
+  state (or the ground truth), hand targets = initial hand pose + the scenario's offsets
+  (frame 0);
+* simulator (``sim_node``): ``Simulator`` with the scenario's robot, tray, cup and initial pose;
+  the efforts answer the state of the same tick, then the physics advances one control period.
+
+Each tick logs the ground truth (simplified state, end-effector errors, COM, cup pose, torques,
+statuses, timings) in a :class:`RunLog`; ``metrics.compute_metrics`` turns it into numbers.
+
+``wip_wbc.closed_loop.ClosedLoop`` is the same loop for the wbc tests; it does not take
+``SimOptions`` (tray, cup, initial pose) and does not log the ground truth needed here, hence
+this runner.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+from numpy.typing import NDArray
+from wip_msgs_py.paths import config_path
+from wip_msgs_py.state import FullState
+
+from wip_sim_bridge.scenario import Scenario, load_scenario
+from wip_sim_bridge.simulator import SimOptions, Simulator
+
+FloatArray = NDArray[np.float64]
+
+HIGH_LEVELS = ("tvlqr", "mpc")
+LOW_LEVELS = ("res_clf_qp", "weighted_qp")
+STATUS_CODES = {"ok": 0, "relaxed": 1, "error": 2}
+PAYLOAD_BODIES = {"none": (), "tray": ("tray",), "tray_and_cup": ("tray", "cup")}
+"""``payload_model`` choices: the scene bodies the controllers' model carries in the hand."""
+PLANAR_AXLE_TRACK_M = 0.715
+"""Axle track given to the planar robot's simplified model (unused by its planar dynamics)."""
+
+
+# --------------------------------------------------------------------------- configuration
+@dataclass(frozen=True)
+class ExperimentSpec:
+    """One experiment (a scenario plus its run settings), from ``config/experiments.yaml``.
+
+    Attributes:
+        name: experiment name (``planar_move``, ...).
+        scenario: the parsed scenario file.
+        plan_final_time_s: DDP final time t_f [s].
+        duration_s: simulated time of a run [s].
+        success: pass thresholds (see ``metrics.judge``).
+        payload_model: what the controllers' model carries in the tray hand (``PAYLOAD_BODIES``).
+    """
+
+    name: str
+    scenario: Scenario
+    plan_final_time_s: float
+    duration_s: float
+    success: dict[str, float] = field(default_factory=dict)
+    payload_model: str = "none"
+
+
+@dataclass(frozen=True)
+class ExperimentsConfig:
+    """``config/experiments.yaml`` parsed (see that file for the meaning of each key)."""
+
+    output_dir: str
+    workers: int
+    physics_dt_s: float
+    state_source: str
+    fall_pitch_rad: float
+    high_levels: tuple[str, ...]
+    low_levels: tuple[str, ...]
+    parameter_files: dict[str, str]
+    simplified_model: str
+    snapshots: int
+    experiments: dict[str, ExperimentSpec]
+    short: dict[str, dict[str, float]]
+    weighted_qp_tuning: dict[str, Any] = field(default_factory=dict)
+
+    def shortened(self) -> ExperimentsConfig:
+        """The short versions of the experiments (the ``short`` section)."""
+        exps = {
+            n: replace(e, **{k: float(v) for k, v in self.short.get(n, {}).items()})
+            for n, e in self.experiments.items()
+        }
+        return replace(self, experiments=exps)
+
+
+def load_experiments_config(path: str | Path | None = None) -> ExperimentsConfig:
+    """Read ``config/experiments.yaml`` (or ``path``) and the scenario files it names."""
+    p = Path(path) if path is not None else config_path("experiments.yaml")
+    data = yaml.safe_load(p.read_text())
+    exps = {}
+    for name, e in (data.get("experiments") or {}).items():
+        sc = load_scenario(e.get("scenario", name))
+        exps[name] = ExperimentSpec(
+            name=name,
+            scenario=sc,
+            plan_final_time_s=float(e.get("plan_final_time_s", sc.duration_s)),
+            duration_s=float(e.get("duration_s", sc.duration_s)),
+            success={k: float(v) for k, v in (e.get("success") or {}).items()},
+            payload_model=str(e.get("payload_model", "none")),
+        )
+        if exps[name].payload_model not in PAYLOAD_BODIES:
+            raise ValueError(f"{name}: payload_model must be one of {tuple(PAYLOAD_BODIES)}")
+    cfg = ExperimentsConfig(
+        output_dir=str(data.get("output_dir", "runs/experiments")),
+        workers=int(data.get("workers", 1)),
+        physics_dt_s=float(data.get("physics_dt_s", 0.001)),
+        state_source=str(data.get("state_source", "estimator")),
+        fall_pitch_rad=float(data.get("fall_pitch_rad", 1.0)),
+        high_levels=tuple(data.get("high_levels", HIGH_LEVELS)),
+        low_levels=tuple(data.get("low_levels", LOW_LEVELS)),
+        parameter_files=dict(data.get("parameter_files") or {}),
+        simplified_model=str(data.get("simplified_model", "lumped")),
+        snapshots=int(data.get("snapshots", 6)),
+        experiments=exps,
+        short={k: dict(v) for k, v in (data.get("short") or {}).items()},
+        weighted_qp_tuning=dict(data.get("weighted_qp_tuning") or {}),
+    )
+    if cfg.state_source not in ("estimator", "truth"):
+        raise ValueError(f"state_source must be estimator | truth, got {cfg.state_source!r}")
+    for h in cfg.high_levels:
+        if h not in HIGH_LEVELS:
+            raise ValueError(f"unknown high level {h!r}; expected one of {HIGH_LEVELS}")
+    for low in cfg.low_levels:
+        if low not in LOW_LEVELS:
+            raise ValueError(f"unknown low level {low!r}; expected one of {LOW_LEVELS}")
+    return cfg
+
+
+def _ros_section(file: str, node: str) -> dict[str, Any]:
+    """``node: ros__parameters`` of a config file, its ``model_file`` resolved (``wip.*``)."""
+    from wip_planner.params import load_yaml_section
+
+    return load_yaml_section(config_path(file), node)
+
+
+@dataclass(frozen=True)
+class ControllerParameters:
+    """The parameter sets of one run, as loaded from the node files (never per run)."""
+
+    wbc: Any  # WbcConfig (controller field set per run)
+    wip_file_params: Any  # WipParameters of planner.yaml
+    planner: Any  # PlannerSettings
+    tvlqr: Any  # TvlqrSettings
+    tvlqr_period_s: float
+    mpc: Any  # MpcSettings
+    mpc_period_s: float
+
+    @classmethod
+    def load(cls, files: Mapping[str, str]) -> ControllerParameters:
+        """Load ``wbc.yaml``, ``planner.yaml``, ``tvlqr.yaml`` and ``mpc.yaml`` (or ``files``)."""
+        from wip_planner.params import WipParameters
+        from wip_planner.planner import PlannerSettings
+        from wip_tvlqr.mpc import MpcSettings
+        from wip_tvlqr.tvlqr import TvlqrSettings
+        from wip_wbc.config import WbcConfig
+
+        wbc = WbcConfig.from_yaml(config_path(files.get("wbc", "wbc.yaml")))
+        pl = _ros_section(files.get("planner", "planner.yaml"), "wip_planner")
+        tv = _ros_section(files.get("tvlqr", "tvlqr.yaml"), "wip_tvlqr")
+        mp = _ros_section(files.get("mpc", "mpc.yaml"), "wip_mpc")
+        return cls(
+            wbc=wbc,
+            wip_file_params=WipParameters.from_dict(pl.get("wip", {})),
+            planner=PlannerSettings.from_dict(pl.get("ddp", {})),
+            tvlqr=TvlqrSettings.from_dict(tv.get("tvlqr", {})),
+            tvlqr_period_s=float(tv.get("control_period_s", 0.1)),
+            mpc=MpcSettings.from_dict(mp.get("mpc", {})),
+            mpc_period_s=float(mp.get("control_period_s", 0.01)),
+        )
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """Everything one run needs (picklable: sent to worker processes)."""
+
+    experiment: ExperimentSpec
+    high: str
+    low: str
+    physics_dt_s: float = 0.001
+    state_source: str = "estimator"
+    fall_pitch_rad: float = 1.0
+    simplified_model: str = "lumped"
+    parameter_files: dict[str, str] = field(default_factory=dict)
+    wbc_weights: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def label(self) -> str:
+        """``<high>-<low>``: the run's directory name."""
+        return f"{self.high}-{self.low}"
+
+
+# --------------------------------------------------------------------------- the log
+@dataclass
+class RunLog:
+    """Per-tick record of a run (ground truth unless noted), plus run facts.
+
+    Arrays have one row per control tick (the state the tick answered).  ``arrays`` keys:
+    ``t``; simplified state of the truth ``x, psi, theta, x_dot, psi_dot, theta_dot, x0, y0``;
+    plan reference at t ``ref_x, ref_theta, ref_x_dot, ref_theta_dot, ref_theta_ddot, ref_x0,
+    ref_y0, ref_psi``; high-level command ``cmd_theta, cmd_theta_dot, cmd_theta_ddot, cmd_tau0``;
+    ``tau`` (T, n_act) commanded; ``status`` (codes of ``STATUS_CODES``); ``clf_ok`` (1 when
+    every predicted CLF margin <= 0); ``wbc_tick_s``, ``high_tick_s`` (0 when not run);
+    ``ee_pos_err_<ee>``, ``ee_rot_err_<ee>`` (frame 0); ``com`` (T, 3) frame 0; ``q`` (T, n);
+    ``cup_rel`` (T, 3) cup centre in the tray-top frame minus its initial value (tray runs).
+    """
+
+    meta: dict[str, Any]
+    arrays: dict[str, FloatArray]
+
+    def save(self, directory: Path) -> None:
+        """Write ``log.npz`` and ``log_meta.json`` into ``directory``."""
+        directory.mkdir(parents=True, exist_ok=True)
+        np.savez_compressed(directory / "log.npz", **self.arrays)
+        (directory / "log_meta.json").write_text(json.dumps(self.meta, indent=2, default=float))
+
+    @classmethod
+    def load(cls, directory: Path) -> RunLog:
+        """Read a log written by :meth:`save`."""
+        with np.load(directory / "log.npz") as z:
+            arrays = {k: z[k] for k in z.files}
+        return cls(json.loads((directory / "log_meta.json").read_text()), arrays)
+
+
+def wbc_parameter_set(config: Any) -> dict[str, Any]:
+    """The low-level parameters of a run, without the controller's name: the same dict for every
+    run of one low level (and of both, since they share one file)."""
+    d = asdict(config)
+    d.pop("controller", None)
+    return d
+
+
+def wbc_parameter_hash(config: Any) -> str:
+    """SHA-1 of :func:`wbc_parameter_set` (canonical JSON): equal hashes, equal parameters."""
+    import hashlib
+
+    text = json.dumps(wbc_parameter_set(config), sort_keys=True, default=float)
+    return hashlib.sha1(text.encode()).hexdigest()
+
+
+def attach_payload(model: Any, sim: Simulator, bodies: tuple[str, ...], hand: str) -> float:
+    """Add the scene bodies ``bodies`` (their mass, COM and inertia at the simulator's current
+    state, rigidly) to the Pinocchio model's ``hand`` frame, so that the controllers' model
+    (eqs. 1-5, the lumped body of the simplified model) carries the payload.  The cup is a free
+    body in the simulation; here it counts as fixed where it rests.  Returns the added mass."""
+    import mujoco
+    import pinocchio as pin
+
+    if not bodies:
+        return 0.0
+    m, d = sim.model, sim.data
+    mujoco.mj_kinematics(m, d)
+    mujoco.mj_comPos(m, d)
+    h = m.body(hand).id
+    R_h, p_h = d.xmat[h].reshape(3, 3), d.xpos[h]
+    total = pin.Inertia.Zero()
+    for name in bodies:
+        b = m.body(name).id
+        R_i = d.ximat[b].reshape(3, 3)  # principal inertia frame in the world
+        I_world = R_i @ np.diag(m.body_inertia[b]) @ R_i.T
+        com_h = R_h.T @ (d.xipos[b] - p_h)
+        total += pin.Inertia(float(m.body_mass[b]), com_h, R_h.T @ I_world @ R_h)
+    pm = model.pin_model
+    frame = pm.frames[pm.getFrameId(hand)]
+    joint = frame.parentJoint
+    pm.inertias[joint] = pm.inertias[joint] + frame.placement.act(total)
+    return float(total.mass)
+
+
+def rotation_angle(R: FloatArray) -> float:
+    """Angle [rad] of a rotation matrix."""
+    c = 0.5 * (float(np.trace(R)) - 1.0)
+    return float(math.acos(min(1.0, max(-1.0, c))))
+
+
+def _hand_frame(model: Any, hand: str) -> str:
+    """Scenario hand name -> model end effector (the planar robot's one hand is "left")."""
+    return "hand" if model.planar else f"{hand}_hand"
+
+
+# --------------------------------------------------------------------------- the run
+class Runner:
+    """One lockstep run of a :class:`RunSpec` (build with the spec, call :meth:`run`)."""
+
+    def __init__(self, spec: RunSpec, params: ControllerParameters | None = None) -> None:
+        from wip_planner.model import WipModel
+        from wip_planner.params import WipParameters
+        from wip_planner.planner import DdpPlanner
+        from wip_tvlqr.mpc import MpcController
+        from wip_tvlqr.tvlqr import BalanceTracker, hold_point, tvlqr_along_plan
+        from wip_wbc.controllers import make_controller
+        from wip_wbc.estimator import StateEstimator
+        from wip_wbc.model import FullBodyModel
+
+        self.spec = spec
+        sc = spec.experiment.scenario
+        self.params = params or ControllerParameters.load(spec.parameter_files)
+        p = self.params
+        self.sim = Simulator(
+            SimOptions(
+                robot=sc.robot,
+                physics_dt=spec.physics_dt_s,
+                tray=sc.tray or sc.cup,
+                cup=sc.cup,
+                initial_body_joints=dict(sc.initial_joints) or None,
+                initial_base_pitch=sc.initial_base_pitch,
+            )
+        )
+        self.model = FullBodyModel.load(sc.robot)
+        self.planar = self.model.planar
+        payload = PAYLOAD_BODIES[spec.experiment.payload_model] if (sc.tray or sc.cup) else ()
+        payload = tuple(b for b in payload if b != "cup" or sc.cup)
+        self.payload_kg = attach_payload(
+            self.model, self.sim, payload, "hand" if self.planar else "left_hand"
+        )
+        self.payload_bodies = payload
+        self._data = self.model.create_data()
+        self._data_est = self.model.create_data()
+        if tuple(self.sim.actuated_joint_names) != tuple(self.model.actuated_joint_names):
+            raise RuntimeError("simulator and model disagree on the actuated joints")
+        self.dt = sc.control_period_s
+        self.substeps = round(self.dt / spec.physics_dt_s)
+        if self.substeps < 1 or abs(self.substeps * spec.physics_dt_s - self.dt) > 1e-9:
+            raise ValueError("control period must be a multiple of physics_dt")
+        self.wbc_config = replace(
+            p.wbc,
+            controller=spec.low,
+            control_period_s=self.dt,
+            weights={**p.wbc.weights, **{k: float(v) for k, v in spec.wbc_weights.items()}},
+        )
+        self.controller = make_controller(self.model, self.wbc_config)
+        self.estimator = StateEstimator.for_model(self.model)
+        truth = self.sim.full_state()
+        self.estimator.reset(truth.x, truth.x0, truth.y0)
+
+        # simplified model, plan, high level
+        if spec.simplified_model == "lumped":
+            lb = self.model.lumped_body(truth)
+            if lb.axle_track <= 0.0:  # planar robot: no track; the planar model does not use it
+                lb = replace(lb, axle_track=PLANAR_AXLE_TRACK_M)
+            self.wip_params, _ = WipParameters.from_lumped(lb)
+        else:
+            self.wip_params = p.wip_file_params
+        planner_settings = replace(p.planner, final_time_s=spec.experiment.plan_final_time_s)
+        planner = DdpPlanner(self.wip_params, planner_settings, planar=self.planar)
+        self.wip = planner.model
+        X0 = self._simplified(truth)
+        if sc.goals:
+            g = sc.goals[0]
+            goal = planner.goal_state(g.x, g.y, g.yaw)
+            if not self.planar:
+                goal[0] = X0[0] + math.hypot(g.x - truth.x0, g.y - truth.y0)
+        else:
+            goal = hold_point(self.wip, X0)
+        t0 = time.perf_counter()
+        self.plan = planner.plan(X0, goal)
+        self.plan_time_s = time.perf_counter() - t0
+        self.goal = goal
+        Q, _, R = p.tvlqr.weights_for(self.wip)
+        self.tracker = BalanceTracker(
+            WipModel(self.wip_params, self.planar), Q, R, p.tvlqr.u_max_for(self.wip)
+        )
+        if spec.high == "tvlqr":
+            gains = tvlqr_along_plan(self.wip, self.plan, p.tvlqr)
+            policy = gains.control
+            self.high_period_s = p.tvlqr_period_s
+            self.mpc = None
+        elif spec.high == "mpc":
+            self.mpc = MpcController(self.wip, self.plan, p.mpc)
+            policy = self.mpc.control
+            self.high_period_s = p.mpc_period_s
+        else:
+            raise ValueError(f"unknown high level {spec.high!r}")
+        self.tracker.set_policy(policy, float(self.plan.times_s[-1]), self.plan.X[-1])
+        self.high_every = max(round(self.high_period_s / self.dt), 1)
+        self._cup_ref: FloatArray | None = None
+        self._base_id = self.sim.model.body("base_link").id
+        self._tray_site = self.sim.model.site("tray_top").id if (sc.tray or sc.cup) else None
+
+    # ----------------------------------------------------------------- helpers
+    def _theta(self, data: Any, state: FullState, tau0: float = 0.0) -> tuple[Any, float, float]:
+        terms = self.model.compute(data, state, tau0)
+        return terms, terms.theta, float(terms.theta_jacobian @ state.q_dot)
+
+    def _simplified(self, state: FullState) -> FloatArray:
+        _, th, thd = self._theta(self._data_est, state)
+        if self.planar:
+            return np.array([state.x, th, state.x_dot, thd])
+        return np.array(
+            [state.x, state.psi, th, state.x_dot, state.psi_dot, thd, state.x0, state.y0]
+        )
+
+    def observe(self) -> FullState:
+        """The state fed to the controllers: the estimator's, or the ground truth."""
+        if self.spec.state_source == "truth":
+            return self.sim.full_state()
+        r = self.sim.read_sensors()
+        return self.estimator.update(
+            r.time_s,
+            r.joint_names,
+            r.joint_positions,
+            r.joint_velocities,
+            r.imu_orientation_wxyz,
+            r.imu_angular_velocity,
+        ).state
+
+    def _cup_relative(self) -> FloatArray:
+        """Cup centre in the tray-top site frame [m] (absolute)."""
+        m, d = self.sim.model, self.sim.data
+        site = m.site("tray_top").id
+        R = d.site_xmat[site].reshape(3, 3)
+        return R.T @ (d.xpos[m.body("cup").id] - d.site_xpos[site])
+
+    def _hand_targets(self, t: float, initial: Mapping[str, FloatArray]) -> dict[str, FloatArray]:
+        """Targets of the scenario's hand events due at tick time t (frame 0)."""
+        out = {}
+        for ev in self.spec.experiment.scenario.hand_targets:
+            if abs(ev.time_s - t) < 0.5 * self.dt or (t == 0.0 and ev.time_s < 0.5 * self.dt):
+                ee = _hand_frame(self.model, ev.hand)
+                T = initial[ee].copy()
+                T[:3, 3] += np.asarray(ev.offset_m)
+                out[ee] = T
+        return out
+
+    # ----------------------------------------------------------------- loop
+    def run(self) -> RunLog:
+        """Run ``duration_s`` of simulated time (stops at a fall); return the log."""
+        from wip_wbc.controllers import BalanceCommand, Observation
+
+        spec, sim, model = self.spec, self.sim, self.model
+        n_ticks = round(spec.experiment.duration_s / self.dt)
+        ees = model.end_effectors
+        rows: dict[str, list[Any]] = {}
+
+        def put(key: str, value: Any) -> None:
+            rows.setdefault(key, []).append(value)
+
+        truth0 = sim.full_state()
+        terms0 = model.compute(self._data, truth0)
+        initial_pose = {ee: terms0.frames[ee].pose_in_frame0.copy() for ee in ees}
+        if spec.experiment.scenario.cup:
+            self._cup_ref = self._cup_relative()
+        hl_t = 0.0
+        hl_theta = hl_theta_dot = 0.0
+        u = np.zeros(self.wip.nu)
+        fell_at = None
+        for k in range(n_ticks):
+            t = k * self.dt
+            state = self.observe()
+            high_s = 0.0
+            if k % self.high_every == 0:
+                X = self._simplified(state)
+                h0 = time.perf_counter()
+                u, _mode = self.tracker.control(t, X)
+                high_s = time.perf_counter() - h0
+                hl_t = t
+                hl_theta, hl_theta_dot = (
+                    float(X[self.wip.index("theta")]),
+                    float(X[self.wip.index("theta_dot")]),
+                )
+            h = t - hl_t
+            tau0 = 0.0 if self.planar else float(u[1])
+            cmd = BalanceCommand(
+                theta=hl_theta + hl_theta_dot * h + 0.5 * float(u[0]) * h * h,
+                theta_dot=hl_theta_dot + float(u[0]) * h,
+                theta_ddot=float(u[0]),
+                tau0=tau0,
+            )
+            targets = self._hand_targets(t, initial_pose)
+            out = self.controller.step(Observation(state, cmd, targets), self.dt)
+
+            # ground truth of this tick
+            truth = sim.full_state()
+            terms, th, thd = self._theta(self._data, truth, tau0)
+            Xt = (
+                [truth.x, 0.0, th, truth.x_dot, 0.0, thd, truth.x0, 0.0]
+                if self.planar
+                else [truth.x, truth.psi, th, truth.x_dot, truth.psi_dot, thd, truth.x0, truth.y0]
+            )
+            for key, v in zip(
+                ("x", "psi", "theta", "x_dot", "psi_dot", "theta_dot", "x0", "y0"), Xt, strict=True
+            ):
+                put(key, v)
+            Xr, ur = self.plan.sample(t)
+            put("ref_x", Xr[self.wip.index("x")])
+            put("ref_theta", Xr[self.wip.index("theta")])
+            put("ref_x_dot", Xr[self.wip.index("x_dot")])
+            put("ref_theta_dot", Xr[self.wip.index("theta_dot")])
+            put("ref_theta_ddot", ur[0])
+            put("ref_psi", 0.0 if self.planar else Xr[self.wip.index("psi")])
+            put("ref_x0", Xr[self.wip.index("x")] if self.planar else Xr[self.wip.index("x0")])
+            put("ref_y0", 0.0 if self.planar else Xr[self.wip.index("y0")])
+            put("cmd_theta", cmd.theta)
+            put("cmd_theta_dot", cmd.theta_dot)
+            put("cmd_theta_ddot", cmd.theta_ddot)
+            put("cmd_tau0", cmd.tau0)
+            put("t", t)
+            put("tau", np.asarray(out.tau, dtype=float))
+            put("status", STATUS_CODES[out.status.value])
+            put(
+                "clf_ok",
+                float(
+                    out.status.value != "error"
+                    and bool(out.clf_margin)
+                    and all(
+                        m <= 1e-6 * max(1.0, out.clf_V.get(n, 0.0))
+                        for n, m in out.clf_margin.items()
+                    )
+                ),
+            )
+            put("wbc_tick_s", out.tick_time_s)
+            put("high_tick_s", high_s)
+            for ee in ees:
+                T = terms.frames[ee].pose_in_frame0
+                Tt = self.controller.hand_target(ee)
+                put(f"ee_pos_err_{ee}", float(np.linalg.norm(T[:3, 3] - Tt[:3, 3])))
+                put(f"ee_rot_err_{ee}", rotation_angle(Tt[:3, :3].T @ T[:3, :3]))
+                put(f"ee_pos_{ee}", T[:3, 3].copy())
+            put("com", np.asarray(terms.com_in_frame0, dtype=float).copy())
+            put("q", truth.q.copy())
+            put("base_pos", sim.data.xpos[self._base_id].copy())
+            put("mj_qpos", sim.data.qpos.copy())
+            if self._tray_site is not None:
+                put("tray_pos", sim.data.site_xpos[self._tray_site].copy())
+                put("tray_xaxis", sim.data.site_xmat[self._tray_site].reshape(3, 3)[:, 0].copy())
+            if self._cup_ref is not None:
+                put("cup_rel", self._cup_relative() - self._cup_ref)
+                put("cup_pos", sim.data.xpos[sim.model.body("cup").id].copy())
+
+            sim.apply_effort(out.tau)
+            sim.step(self.substeps)
+            if sim.fallen(spec.fall_pitch_rad):
+                fell_at = t + self.dt
+                break
+
+        arrays = {k: np.asarray(v, dtype=float) for k, v in rows.items()}
+        sc = spec.experiment.scenario
+        reach = [_hand_frame(model, ev.hand) for ev in sc.hand_targets]
+        meta = {
+            "experiment": spec.experiment.name,
+            "scenario": sc.name,
+            "scenario_file": sc.source,
+            "robot": sc.robot,
+            "high": spec.high,
+            "low": spec.low,
+            "control_period_s": self.dt,
+            "high_period_s": self.high_period_s,
+            "physics_dt_s": spec.physics_dt_s,
+            "state_source": spec.state_source,
+            "duration_s": spec.experiment.duration_s,
+            "plan_final_time_s": spec.experiment.plan_final_time_s,
+            "planned_ticks": n_ticks,
+            "fell": fell_at is not None,
+            "fell_at_s": fell_at,
+            "clamp_count": int(sim.clamp_count),
+            "effort_limits": [float(v) for v in model.effort_limits],
+            "actuated_joints": list(model.actuated_joint_names),
+            "end_effectors": list(ees),
+            "reaching_end_effectors": reach,
+            "goal": [float(v) for v in self.goal],
+            "goal_xy": [float(sc.goals[0].x), float(sc.goals[0].y)] if sc.goals else None,
+            "planar": self.planar,
+            "tray": bool(sc.tray or sc.cup),
+            "cup": bool(sc.cup),
+            "plan_iterations": int(self.plan.iterations),
+            "plan_solve_s": float(self.plan_time_s),
+            "plan_times_s": [float(v) for v in self.plan.times_s],
+            "plan_X": self.plan.X.tolist(),
+            "plan_U": self.plan.U.tolist(),
+            "plan_state_names": list(self.wip.state_names),
+            "wip_params": self.wip_params.as_dict(),
+            "mpc_failures": int(self.mpc.info.failures) if self.mpc is not None else None,
+            "payload_model": spec.experiment.payload_model,
+            "payload_bodies": list(self.payload_bodies),
+            "payload_kg": self.payload_kg,
+            "success_thresholds": dict(spec.experiment.success),
+            "wbc_parameters": wbc_parameter_set(self.wbc_config),
+            "wbc_parameters_sha1": wbc_parameter_hash(self.wbc_config),
+            "high_level_parameters": {
+                "tvlqr": asdict(self.params.tvlqr),
+                "tvlqr_period_s": self.params.tvlqr_period_s,
+                "mpc": asdict(self.params.mpc),
+                "mpc_period_s": self.params.mpc_period_s,
+                "planner": asdict(self.params.planner),
+            },
+        }
+        return RunLog(meta, arrays)
+
+
+def execute(spec: RunSpec, output_dir: str | Path | None = None) -> dict[str, Any]:
+    """Run ``spec``; with ``output_dir`` write ``<dir>/<experiment>/<label>/{log.npz,
+    log_meta.json, metrics.json}``.  Returns the metrics (``metrics.compute_metrics``)."""
+    from wip_sim_bridge.metrics import compute_metrics
+
+    wall0 = time.perf_counter()
+    runner = Runner(spec)
+    log = runner.run()
+    log.meta["wall_time_s"] = time.perf_counter() - wall0
+    metrics = compute_metrics(log)
+    if output_dir is not None:
+        d = Path(output_dir) / spec.experiment.name / spec.label
+        log.save(d)
+        (d / "metrics.json").write_text(json.dumps(metrics, indent=2, default=float) + "\n")
+    return metrics
