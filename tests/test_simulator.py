@@ -176,6 +176,11 @@ def test_tray_level_and_cup_rests_on_it():
     assert tuple(sorted((tray_geom, cup_geom))) in pairs
     cup_height = d.xpos[m.body("cup").id][2] - d.site_xpos[m.site("tray_top").id][2]
     assert cup_height == pytest.approx(m.geom_size[cup_geom, 1], abs=2e-3)
+    # the tray is the cup's only contact: it does not start inside the gripper
+    cup_pairs = {p for p in pairs if cup_geom in p}
+    assert cup_pairs == {tuple(sorted((tray_geom, cup_geom)))}, [
+        m.geom(g).name for p in cup_pairs for g in p
+    ]
 
 
 def test_scene_contents():

@@ -92,7 +92,9 @@ class TrayParams:
 
     size: tuple[float, float, float] = (0.30, 0.30, 0.01)  # full extents [m]
     mass: float = 0.5  # [kg]
-    offset_along_hand_z: float = 0.15  # [m] tray centre ahead of the flange, along the gripper
+    # [m] tray centre ahead of the flange, along the gripper: the gripper box reaches 0.127 m,
+    # so a cup of radius 0.04 at the centre starts 3.3 cm clear of it (at 0.15 it overlapped)
+    offset_along_hand_z: float = 0.20
     friction: float = 0.8
 
 
