@@ -11,7 +11,7 @@ import time
 from collections.abc import Callable
 
 import rclpy
-from rclpy.executors import Executor
+from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 
@@ -48,6 +48,43 @@ def spin_forever(executor: Executor, poll_s: float = 0.1) -> None:
     """``spin_once`` until the executor's context shuts down (SIGINT / SIGTERM / try_shutdown)."""
     while rclpy.ok(context=executor.context):
         executor.spin_once(timeout_sec=poll_s)
+
+
+def run_node(
+    factory: Callable[[], Node],
+    args: list[str] | None = None,
+    spin: Callable[[Executor, Node], None] | None = None,
+) -> None:
+    """The ros2-demos ``main`` body of every node: ``rclpy.init``, spin, clean shutdown.
+
+    ``spin(executor, node)`` defaults to :func:`spin_forever`.  SIGINT shuts the context down;
+    a ``take`` racing with it raises ``RuntimeError`` (swallowed only when the context is already
+    down), and a ``KeyboardInterrupt`` can land in that handler or in the clean-up: each case
+    exits cleanly (code 0) instead of with a traceback.
+    """
+    rclpy.init(args=args)
+    node = None
+    try:
+        try:
+            node = factory()
+            executor = SingleThreadedExecutor()
+            executor.add_node(node)
+            if spin is None:
+                spin_forever(executor)
+            else:
+                spin(executor, node)
+        except RuntimeError:
+            if rclpy.ok():
+                raise
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        try:
+            if node is not None:
+                node.destroy_node()
+            rclpy.try_shutdown()
+        except KeyboardInterrupt:  # a second Ctrl-C while cleaning up
+            pass
 
 
 def header_stamp_ns(msg: object) -> int:

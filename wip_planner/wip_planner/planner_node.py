@@ -31,12 +31,10 @@ from dataclasses import fields
 from typing import Any
 
 import numpy as np
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Pose, PoseStamped
 from nav_msgs.msg import Path
 from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.utilities import remove_ros_args
 from sensor_msgs.msg import JointState
@@ -44,7 +42,7 @@ from std_msgs.msg import Header
 from trajectory_msgs.msg import JointTrajectory
 from wip_msgs_py.diagnostics import DiagLevel, make_array, make_status
 from wip_msgs_py.qos import qos_for
-from wip_msgs_py.sync_ros import spin_forever
+from wip_msgs_py.sync_ros import run_node
 from wip_msgs_py.validation import InvalidInputError
 from wip_msgs_py.values import ComState, WipPlan
 
@@ -302,19 +300,7 @@ def _parse_cli(argv: list[str]) -> argparse.Namespace:
 def main(args: list[str] | None = None) -> None:
     """Run the planner node until SIGINT / SIGTERM."""
     _parse_cli(remove_ros_args(args=sys.argv if args is None else args))
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = PlannerNode()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        spin_forever(executor)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    run_node(PlannerNode, args)
 
 
 if __name__ == "__main__":

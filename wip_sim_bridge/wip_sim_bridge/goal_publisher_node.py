@@ -16,18 +16,17 @@ import argparse
 import math
 import sys
 
-import rclpy
 from geometry_msgs.msg import PoseStamped
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import Executor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.utilities import remove_ros_args
 from rosgraph_msgs.msg import Clock as ClockMsg
 from wip_msgs_py.qos import qos_for
-from wip_msgs_py.sync_ros import spin_until
+from wip_msgs_py.sync_ros import run_node, spin_until
 
 from wip_msgs_py import conversions as cv
 from wip_msgs_py import names
@@ -137,38 +136,24 @@ def _parse_cli(argv: list[str]) -> argparse.Namespace:
 def main(args: list[str] | None = None) -> None:
     """Run until every goal is sent (``exit_when_done``) or SIGINT / SIGTERM."""
     ns = _parse_cli(remove_ros_args(args=sys.argv if args is None else args))
-    rclpy.init(args=args)
-    node = None
-    try:
-        try:
-            overrides = []
-            if ns.x is not None:
-                overrides = [
-                    Parameter("goal_x", value=[ns.x]),
-                    Parameter("goal_y", value=[ns.y]),
-                    Parameter("goal_yaw", value=[ns.yaw]),
-                    Parameter("exit_when_done", value=True),
-                ]
-            node = GoalPublisherNode(parameter_overrides=overrides)
-            executor = SingleThreadedExecutor()
-            executor.add_node(node)
-            exit_when_done = node.exit_when_done
-            spin_until(executor, lambda: exit_when_done and node.done, None, poll_s=0.1)
-            if exit_when_done and node.done:
-                node.pub.wait_for_all_acked(Duration(seconds=2.0))
-        except RuntimeError:
-            # SIGINT shuts the context down; a take racing with it raises RuntimeError
-            if rclpy.ok():
-                raise
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass  # also a KeyboardInterrupt delivered while handling the RuntimeError
-    finally:
-        try:
-            if node is not None:
-                node.destroy_node()
-            rclpy.try_shutdown()
-        except KeyboardInterrupt:  # a second Ctrl-C while cleaning up
-            pass
+    overrides = []
+    if ns.x is not None:
+        overrides = [
+            Parameter("goal_x", value=[ns.x]),
+            Parameter("goal_y", value=[ns.y]),
+            Parameter("goal_yaw", value=[ns.yaw]),
+            Parameter("exit_when_done", value=True),
+        ]
+
+    def spin(executor: Executor, node: GoalPublisherNode) -> None:
+        def done() -> bool:
+            return node.exit_when_done and node.done
+
+        spin_until(executor, done, None, poll_s=0.1)
+        if done():
+            node.pub.wait_for_all_acked(Duration(seconds=2.0))
+
+    run_node(lambda: GoalPublisherNode(parameter_overrides=overrides), args, spin)
 
 
 if __name__ == "__main__":

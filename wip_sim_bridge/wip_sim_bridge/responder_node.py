@@ -15,13 +15,11 @@ import sys
 import time
 
 import numpy as np
-import rclpy
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.utilities import remove_ros_args
 from sensor_msgs.msg import JointState
 from wip_msgs_py.qos import qos_for
-from wip_msgs_py.sync_ros import spin_forever
+from wip_msgs_py.sync_ros import run_node
 
 from wip_msgs_py import conversions as cv
 from wip_msgs_py import names
@@ -98,27 +96,7 @@ def _parse_cli(argv: list[str]) -> argparse.Namespace:
 def main(args: list[str] | None = None) -> None:
     """Run the responder until SIGINT / SIGTERM."""
     _parse_cli(remove_ros_args(args=sys.argv if args is None else args))
-    rclpy.init(args=args)
-    node = None
-    try:
-        try:
-            node = ResponderNode()
-            executor = SingleThreadedExecutor()
-            executor.add_node(node)
-            spin_forever(executor)
-        except RuntimeError:
-            # SIGINT shuts the context down; a take racing with it raises RuntimeError
-            if rclpy.ok():
-                raise
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass  # also a KeyboardInterrupt delivered while handling the RuntimeError
-    finally:
-        try:
-            if node is not None:
-                node.destroy_node()
-            rclpy.try_shutdown()
-        except KeyboardInterrupt:  # a second Ctrl-C while cleaning up
-            pass
+    run_node(ResponderNode, args)
 
 
 if __name__ == "__main__":

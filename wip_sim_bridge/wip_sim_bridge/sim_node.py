@@ -39,13 +39,11 @@ from collections.abc import Mapping
 from typing import TYPE_CHECKING
 
 import numpy as np
-import rclpy
 from diagnostic_msgs.msg import DiagnosticStatus
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.clock import Clock
 from rclpy.clock_type import ClockType
 from rclpy.exceptions import ParameterUninitializedException
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile
@@ -55,7 +53,7 @@ from wip_msgs_py.diagnostics import BurstLimiter, DiagLevel, make_array, make_st
 from wip_msgs_py.qos import topic_specs
 from wip_msgs_py.simtime import NS_PER_S, ns_to_seconds, seconds_to_ns
 from wip_msgs_py.sync import StampBuffer
-from wip_msgs_py.sync_ros import spin_forever
+from wip_msgs_py.sync_ros import run_node
 from wip_msgs_py.validation import FloatArray, InvalidInputError, NamedArrays, validate_command
 from wip_msgs_py.values import ImuReading, OdometryState
 
@@ -692,27 +690,7 @@ def _parse_cli(argv: list[str]) -> argparse.Namespace:
 def main(args: list[str] | None = None) -> None:
     """Run the sim node until SIGINT / SIGTERM."""
     _parse_cli(remove_ros_args(args=sys.argv if args is None else args))
-    rclpy.init(args=args)
-    node = None
-    try:
-        try:
-            node = SimNode()
-            executor = SingleThreadedExecutor()
-            executor.add_node(node)
-            spin_forever(executor)
-        except RuntimeError:
-            # SIGINT shuts the context down; a take racing with it raises RuntimeError
-            if rclpy.ok():
-                raise
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass  # also a KeyboardInterrupt delivered while handling the RuntimeError
-    finally:
-        try:
-            if node is not None:
-                node.destroy_node()
-            rclpy.try_shutdown()
-        except KeyboardInterrupt:  # a second Ctrl-C while cleaning up
-            pass
+    run_node(SimNode, args)
 
 
 if __name__ == "__main__":

@@ -13,11 +13,12 @@ import sys
 from typing import Any
 
 from rclpy.utilities import remove_ros_args
+from wip_msgs_py.sync_ros import run_node
 from wip_planner.planner import Plan
 from wip_planner.planner_node import declare_dataclass
 
 from wip_tvlqr.mpc import MpcController, MpcSettings
-from wip_tvlqr.tvlqr_node import BalanceCommandNode, Policy, parse_cli, run_node
+from wip_tvlqr.tvlqr_node import BalanceCommandNode, Policy, parse_cli
 
 MPC_NODE = "wip_mpc"
 

@@ -41,10 +41,8 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Point
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.utilities import remove_ros_args
 from sensor_msgs.msg import JointState
@@ -53,7 +51,7 @@ from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import Marker, MarkerArray
 from wip_msgs_py.diagnostics import BurstLimiter, DiagLevel, make_array, make_status
 from wip_msgs_py.qos import qos_for
-from wip_msgs_py.sync_ros import spin_forever
+from wip_msgs_py.sync_ros import run_node
 from wip_msgs_py.validation import InvalidInputError
 from wip_msgs_py.values import BalanceCommand
 from wip_planner.model import WipModel
@@ -512,23 +510,6 @@ def parse_cli(prog: str, doc: str, yaml_name: str, argv: list[str]) -> argparse.
         f"mpc.* for mpc_node); load them with --ros-args --params-file config/{yaml_name}",
     )
     return parser.parse_args(argv[1:])
-
-
-def run_node(factory: Callable[[], Node], args: list[str] | None) -> None:
-    """rclpy.init, spin the node (spin_once loop), clean shutdown."""
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = factory()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        spin_forever(executor)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
 
 
 def main(args: list[str] | None = None) -> None:

@@ -26,15 +26,13 @@ import time
 from typing import Any
 
 import numpy as np
-import rclpy
 from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.utilities import remove_ros_args
 from wip_msgs_py.diagnostics import BurstLimiter, DiagLevel, make_array, make_status
 from wip_msgs_py.qos import topic_specs
 from wip_msgs_py.sync import StampBuffer, StampJoiner
-from wip_msgs_py.sync_ros import spin_forever
+from wip_msgs_py.sync_ros import run_node
 from wip_msgs_py.validation import InvalidInputError
 
 from wip_msgs_py import names
@@ -401,19 +399,7 @@ class WbcNode(Node):
 def main(args: list[str] | None = None) -> None:
     """Run the WBC node until SIGINT / SIGTERM."""
     _parse_cli(remove_ros_args(args=sys.argv if args is None else args))
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = WbcNode()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        spin_forever(executor)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    run_node(WbcNode, args)
 
 
 if __name__ == "__main__":
