@@ -121,15 +121,16 @@ def test_sim_holds_then_zeroes_a_stale_command_and_recovers(tmp_path):
             )
             assert (t_err - t_warn) == pytest.approx(HOLD_S * 1e9, abs=0.0100001e9)
             assert tripped_wall < 5.0
-            # the applied efforts (JointState.effort): held constant, then exactly zero
+            # the applied efforts (JointState.effort): held constant, then exactly zero.  The
+            # executor may take /diagnostics ahead of queued /joint_states: first receive a
+            # state past t_err (in-order on its topic, so every earlier state is in too).
+            assert peer.spin(
+                lambda: any(cv.time_msg_to_ns(m.header.stamp) > t_err for m in peer.states), 5.0
+            )
             by_stamp = {cv.time_msg_to_ns(m.header.stamp): np.array(m.effort) for m in peer.states}
             held = [e for t, e in sorted(by_stamp.items()) if t_warn < t <= t_err - 1]
             assert held and all(np.array_equal(e, held[0]) for e in held)
             assert np.any(held[0] != 0.0)
-            zero = [e for t, e in sorted(by_stamp.items()) if t > t_err]
-            assert peer.spin(
-                lambda: any(cv.time_msg_to_ns(m.header.stamp) > t_err for m in peer.states), 5.0
-            )
             zero = [
                 np.array(m.effort) for m in peer.states if cv.time_msg_to_ns(m.header.stamp) > t_err
             ]
