@@ -188,6 +188,28 @@ def test_lumped_body_matches_com(model):
     assert lumped.wheel_spin_inertia > 0.0
 
 
+def test_attached_payload_moves_mass_and_com():
+    """A 2 kg point-like payload 0.1 m along a hand's z: the lumped body gains exactly its mass,
+    and its COM moves to the mass-weighted mean with the payload's position in frame 0."""
+    model = FullBodyModel.load("krang")  # a fresh model: attach_payload changes it
+    state = _state(model, 7)
+    before = model.lumped_body(state)
+    hand = model.compute(model.create_data(), state).frames["left_hand"].pose_in_frame0
+    com_in_hand, mass = np.array([0.0, 0.0, 0.1]), 2.0
+    model.attach_payload("left_hand", mass, com_in_hand, 1e-4 * np.eye(3))
+    after = model.lumped_body(state)
+    assert after.body_mass == pytest.approx(before.body_mass + mass, abs=1e-12)
+    payload_in_frame0 = hand[:3, :3] @ com_in_hand + hand[:3, 3]
+    expected = (before.body_mass * before.com_in_frame0 + mass * payload_in_frame0) / (
+        before.body_mass + mass
+    )
+    np.testing.assert_allclose(after.com_in_frame0, expected, atol=1e-12)
+    with pytest.raises(ValueError):
+        model.attach_payload("no_such_frame", 1.0, np.zeros(3), np.eye(3))
+    with pytest.raises(ValueError):
+        model.attach_payload("left_hand", float("nan"), np.zeros(3), np.eye(3))
+
+
 def test_wrong_state_rejected(model):
     nb = model.layout.n_base
     bad = FullState(x=0, psi=0, x0=0, y0=0, q=np.zeros(3), nu=np.zeros(3 + nb), planar=model.planar)

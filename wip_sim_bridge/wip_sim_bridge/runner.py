@@ -259,10 +259,11 @@ def wbc_parameter_hash(config: Any) -> str:
 
 
 def attach_payload(model: Any, sim: Simulator, bodies: tuple[str, ...], hand: str) -> float:
-    """Add the scene bodies ``bodies`` (their mass, COM and inertia at the simulator's current
-    state, rigidly) to the Pinocchio model's ``hand`` frame, so that the controllers' model
-    (eqs. 1-5, the lumped body of the simplified model) carries the payload.  The cup is a free
-    body in the simulation; here it counts as fixed where it rests.  Returns the added mass."""
+    """Measure the scene bodies ``bodies`` (mass, COM and inertia at the simulator's current
+    state) in the ``hand`` frame and attach them rigidly to the controllers' model
+    (:meth:`FullBodyModel.attach_payload`), so eqs. 1-5 and the simplified model's lumped body
+    carry the payload.  The cup is a free body in the simulation; here it counts as fixed where
+    it rests.  Returns the added mass."""
     import mujoco
     import pinocchio as pin
 
@@ -280,10 +281,7 @@ def attach_payload(model: Any, sim: Simulator, bodies: tuple[str, ...], hand: st
         I_world = R_i @ np.diag(m.body_inertia[b]) @ R_i.T
         com_h = R_h.T @ (d.xipos[b] - p_h)
         total += pin.Inertia(float(m.body_mass[b]), com_h, R_h.T @ I_world @ R_h)
-    pm = model.pin_model
-    frame = pm.frames[pm.getFrameId(hand)]
-    joint = frame.parentJoint
-    pm.inertias[joint] = pm.inertias[joint] + frame.placement.act(total)
+    model.attach_payload(hand, float(total.mass), total.lever, total.inertia)
     return float(total.mass)
 
 

@@ -215,6 +215,30 @@ class FullBodyModel:
             raise ValueError(f"unknown robot {robot!r}; expected one of {tuple(END_EFFECTORS)}")
         return cls(robot, str(config_path("robots", f"{robot}.urdf")))
 
+    def attach_payload(
+        self,
+        frame: str,
+        mass_kg: float,
+        com_in_frame_m: FloatArray,
+        inertia_about_com_in_frame_kgm2: FloatArray,
+    ) -> None:
+        """Add a rigid payload (a tray carried in a hand, a tool) to the body carrying ``frame``.
+
+        ``com_in_frame_m`` and the 3x3 ``inertia_about_com_in_frame_kgm2`` are expressed in
+        ``frame``.  Every term of :meth:`compute` (eqs. 1-5) and :meth:`lumped_body` then
+        includes it.  Data from :meth:`create_data` stays valid (inertias live in the model).
+        """
+        com = np.asarray(com_in_frame_m, dtype=float).reshape(3)
+        inertia = np.asarray(inertia_about_com_in_frame_kgm2, dtype=float).reshape(3, 3)
+        if not (mass_kg > 0.0 and np.all(np.isfinite(com)) and np.all(np.isfinite(inertia))):
+            raise ValueError(f"payload on {frame!r}: need a positive mass and finite values")
+        pm = self.pin_model
+        if not pm.existFrame(frame):
+            raise ValueError(f"unknown frame {frame!r}")
+        f = pm.frames[pm.getFrameId(frame)]
+        payload = pin.Inertia(float(mass_kg), com, inertia)
+        pm.inertias[f.parentJoint] = pm.inertias[f.parentJoint] + f.placement.act(payload)
+
     def create_data(self) -> FullBodyData:
         """Buffers for :meth:`compute`."""
         return FullBodyData(self)
