@@ -412,15 +412,7 @@ class Runner:
         """The state fed to the controllers: the estimator's, or the ground truth."""
         if self.spec.state_source == "truth":
             return self.sim.full_state()
-        r = self.sim.read_sensors()
-        return self.estimator.update(
-            r.time_s,
-            r.joint_names,
-            r.joint_positions,
-            r.joint_velocities,
-            r.imu_orientation_wxyz,
-            r.imu_angular_velocity,
-        ).state
+        return self.estimator.update_from_readings(self.sim.read_sensors()).state
 
     def _cup_relative(self) -> FloatArray:
         """Cup centre in the tray-top site frame [m] (absolute)."""

@@ -220,15 +220,7 @@ class ClosedLoop:
         """State fed to the controller: estimate from the sensors, or the ground truth."""
         if not self.use_estimator:
             return self.sim.full_state()
-        r = self.sim.read_sensors()
-        return self.estimator.update(
-            r.time_s,
-            r.joint_names,
-            r.joint_positions,
-            r.joint_velocities,
-            r.imu_orientation_wxyz,
-            r.imu_angular_velocity,
-        ).state
+        return self.estimator.update_from_readings(self.sim.read_sensors()).state
 
     def com_angle(self, state: object, tau0: float = 0.0) -> tuple[float, float]:
         """(theta, theta_dot) of eq. (5) at ``state``."""

@@ -23,6 +23,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -146,6 +147,20 @@ class StateEstimator:
             )
         self._names_seen = names
         return self._index
+
+    def update_from_readings(self, readings: Any) -> EstimatorOutput:
+        """:meth:`update` from an object with the sensor fields of ``SensorReadings``
+        (``time_s``, ``joint_names``, ``joint_positions``, ``joint_velocities``,
+        ``imu_orientation_wxyz``, ``imu_angular_velocity``), e.g. the simulator's."""
+        r = readings
+        return self.update(
+            r.time_s,
+            r.joint_names,
+            r.joint_positions,
+            r.joint_velocities,
+            r.imu_orientation_wxyz,
+            r.imu_angular_velocity,
+        )
 
     def update(
         self,
