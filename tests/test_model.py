@@ -171,6 +171,18 @@ def test_theta_jacobian_and_drift_match_finite_differences(model):
     assert base.theta_jdot_qdot == pytest.approx(drift, abs=1e-5 * (1 + abs(drift)))
 
 
+def test_com_angle_matches_computes_theta_and_theta_dot(model):
+    data = model.create_data()
+    for seed in range(5):
+        state = _state(model, 20 + seed)
+        terms = model.compute(data, state)
+        theta, theta_dot = model.com_angle(model.create_data(), state)
+        assert theta == pytest.approx(terms.theta, abs=1e-12)
+        assert theta_dot == pytest.approx(
+            float(terms.theta_jacobian @ state.q_dot), abs=1e-12 * (1 + abs(theta_dot))
+        )
+
+
 def test_lumped_body_matches_com(model):
     state = _state(model, 6)
     terms = model.compute(model.create_data(), state)

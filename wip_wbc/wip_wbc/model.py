@@ -314,6 +314,18 @@ class FullBodyModel:
             planar=self.planar,
         )
 
+    def com_angle(self, data: FullBodyData, state: FullState) -> tuple[float, float]:
+        """``(theta [rad], theta_dot [rad/s])`` of eq. (5) at ``state``: the high level's input.
+
+        The same values as :meth:`compute`'s ``theta`` and ``theta_jacobian @ q_dot``, from one
+        centre-of-mass pass (position and velocity) instead of every model term.
+        """
+        self._fill(data, state)
+        pd = data.pin_data
+        pin.centerOfMass(self.pin_model, pd, data.q_full, data.v_rel, False)
+        (cx, _, cz), (vx, _, vz) = pd.com[0].tolist(), pd.vcom[0].tolist()
+        return math.atan2(cx, cz), (cz * vx - cx * vz) / (cx * cx + cz * cz)
+
     def lumped_body(self, state: FullState) -> LumpedBody:
         """Section II-B two-body model: body (all but the wheels) and wheels, at ``state``."""
         data = self.create_data()
