@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -219,8 +220,10 @@ def test_no_orphans_when_bringup_is_interrupted_or_killed(tmp_path, sig):
         )
     try:
         deadline = time.monotonic() + 60
-        # running (lockstep, as fast as it goes): a progress line past t = 0 (one per 5 s)
-        while "t = 5.00 / 50.00" not in out_file.read_text():
+        # running (lockstep, as fast as it goes): a progress line at t >= 5 s (one per 5 s)
+        while not any(
+            float(t) >= 5.0 for t in re.findall(r"t = (\d+\.\d+) / 50\.00", out_file.read_text())
+        ):
             assert proc.poll() is None and time.monotonic() < deadline, out_file.read_text()
             time.sleep(0.05)
         pids = json.loads((log_dir / "children.json").read_text())

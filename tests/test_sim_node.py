@@ -14,12 +14,14 @@ import numpy as np
 import pytest
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
+from nav_msgs.msg import Odometry
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import String
 from wip_msgs_py.diagnostics import DiagLevel, status_level, status_values
-from wip_msgs_py.qos import latched_qos, state_qos
+from wip_msgs_py.qos import clock_qos, latched_qos, state_qos
 from wip_msgs_py.sync_ros import spin_until
 from wip_sim_bridge.sim_node import SimNode
 
@@ -204,6 +206,35 @@ def test_lockstep_one_control_period_per_command(harness):
     assert h.sim.step_count == n
 
 
+def test_clock_and_odom_throttled_to_their_periods(harness):
+    """At a 2 ms control period with clock_period = odom_period = 10 ms, /joint_states and
+    /imu/data go out every step, /clock and /odom only with the states at multiples of 10 ms."""
+    h = harness(control_period=0.002, clock_period=0.01, odom_period=0.01)
+    clocks: list[int] = []
+    odoms: list[int] = []
+    h.node.create_subscription(
+        Clock, names.CLOCK, lambda m: clocks.append(cv.time_msg_to_ns(m.clock)), clock_qos()
+    )
+    h.node.create_subscription(
+        Odometry,
+        names.ODOM,
+        lambda m: odoms.append(cv.time_msg_to_ns(m.header.stamp)),
+        state_qos(),
+    )
+    time.sleep(0.2)  # let the new subscriptions match
+    h.answer = True
+    h.send(0, h.answer_effort)
+    assert h.spin(lambda: h.sim.step_count >= 25)
+    h.answer = False
+    n = h.sim.step_count
+    assert h.spin(lambda: max(h.stamps()) >= n * 2_000_000, 5.0)
+    h.spin(lambda: False, 0.2)
+    assert sorted(set(h.stamps())) == [k * 2_000_000 for k in range(n + 1)]
+    expected = [t for t in range(2_000_000, n * 2_000_000 + 1, 2_000_000) if t % 10_000_000 == 0]
+    assert expected and sorted(set(clocks) - {0}) == expected
+    assert sorted(set(odoms) - {0}) == expected
+
+
 def test_lockstep_republishes_initial_state_until_first_command(harness):
     h = harness()
     assert h.spin(lambda: len(h.states) >= 3, 5.0)
@@ -350,6 +381,8 @@ def test_bad_parameters_rejected():
             {"mode": "fast"},
             {"control_period": 0.0125},
             {"push_start_times": [1.0], "push_forces": [1.0, 2.0], "push_durations": [0.1]},
+            {"clock_period": -0.01},
+            {"odom_period": -1.0},
         ):
             with pytest.raises(ValueError):
                 SimNode(

@@ -41,7 +41,12 @@ class Harness:
         rclpy.init(context=self.ctx)
         overrides = [
             Parameter(k, value=v)
-            for k, v in {"robot": "krang_planar", "use_sim_time": True, **params}.items()
+            for k, v in {
+                "robot": "krang_planar",
+                "use_sim_time": True,
+                "com_state_period_s": 0.0,  # a com state for every state
+                **params,
+            }.items()
         ]
         self.wbc = WbcNode(context=self.ctx, parameter_overrides=overrides)
         self.node = rclpy.create_node("wbc_test_peer", context=self.ctx)
@@ -155,6 +160,25 @@ def test_effort_answers_each_state_and_rejects_bad_targets(harness):
     h.publish_state(t_ns)
     assert h.spin(lambda: len(h.efforts) > 3)
     assert h.wbc.controller.hand_target("hand")[0, 3] == 0.5
+
+
+@pytest.mark.dds
+def test_com_state_throttled_to_its_period():
+    """With com_state_period_s = 10 ms and states every 2 ms, only the states at multiples of
+    10 ms get a com state; every state still gets its effort command."""
+    h = Harness(com_state_period_s=0.01)
+    try:
+        stamps = [1_000_000_000 + k * 2_000_000 for k in range(11)]
+        for k, t_ns in enumerate(stamps):
+            h.clock(t_ns)
+            h.publish_state(t_ns)
+            assert h.spin(lambda n=k: len(h.efforts) > n)
+        assert h.spin(lambda: len(h.coms) >= 3, 2.0)
+        h.spin(lambda: False, 0.2)  # nothing more arrives
+        assert [cv.time_msg_to_ns(m.header.stamp) for m in h.coms] == stamps[::5]
+        assert [cv.time_msg_to_ns(m.header.stamp) for m in h.efforts] == stamps
+    finally:
+        h.close()
 
 
 @pytest.mark.dds

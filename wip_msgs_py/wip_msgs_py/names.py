@@ -135,6 +135,9 @@ SIMPLIFIED_CONTROL_PLANAR: Final[tuple[str, ...]] = ("theta_ddot",)
 # --- Node names --------------------------------------------------------------------------------
 SIM_NODE: Final = "wip_sim"
 RECORDER_NODE: Final = "wip_bag_recorder"
+MONITOR_NODE: Final = "wip_bringup"
+MONITOR_STATE_NODE: Final = "wip_bringup_state"
+"""bringup's sampler of the control-rate state topics (subscribed, drained in batches)."""
 PLANNER_NODE: Final = "wip_planner"
 TVLQR_NODE: Final = "wip_tvlqr"
 WBC_NODE: Final = "wip_wbc"

@@ -3,21 +3,44 @@
 Message side.  Spinning uses ``executor.spin_once`` in a loop: measured here, a ``spin_once``
 loop is as fast as any executor's ``spin`` and, unlike ``EventsExecutor.spin()``, always honours
 shutdown.  No background thread (a spin thread plus ``Event.wait`` halved lockstep throughput).
+
+The executor is rclpy's ``EventsExecutor`` (:func:`make_executor`): it dispatches a message in
+tens of microseconds where ``SingleThreadedExecutor`` rebuilds its wait set on every
+``spin_once`` (about 100 us and more per message, growing with the node's entities); measured on
+the 1 kHz lockstep stack it is the larger part of the transport cost.  ``WIP_ROS_EXECUTOR=single``
+selects ``SingleThreadedExecutor`` instead (the EventsExecutor is marked experimental in Jazzy).
 """
 
 from __future__ import annotations
 
+import os
 import time
 from collections.abc import Callable
 
 import rclpy
+from rclpy.context import Context
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
+from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 
 from wip_msgs_py.conversions import time_msg_to_ns
 from wip_msgs_py.sync import StampBuffer
 from wip_msgs_py.validation import InvalidInputError
+
+EXECUTOR_ENV = "WIP_ROS_EXECUTOR"
+"""Environment variable choosing the executor of every node: ``events`` (default) or ``single``."""
+EXECUTORS = ("events", "single")
+
+
+def make_executor(context: Context | None = None) -> Executor:
+    """The executor every node and tool of the stack spins (see the module docstring)."""
+    kind = os.environ.get(EXECUTOR_ENV, "events")
+    if kind not in EXECUTORS:
+        raise ValueError(f"{EXECUTOR_ENV}={kind!r}: expected one of {EXECUTORS}")
+    if kind == "single":
+        return SingleThreadedExecutor(context=context)
+    return EventsExecutor(context=context)
 
 
 def spin_until(
@@ -67,7 +90,7 @@ def run_node(
     try:
         try:
             node = factory()
-            executor = SingleThreadedExecutor()
+            executor = make_executor()
             executor.add_node(node)
             if spin is None:
                 spin_forever(executor)

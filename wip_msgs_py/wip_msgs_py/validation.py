@@ -64,7 +64,7 @@ def finite_array(what: str, values: ArrayLike, shape: tuple[int, ...] | None = N
         raise LengthMismatchError(f"{what}: not a numeric array ({exc})") from exc
     if shape is not None and arr.shape != shape:
         raise LengthMismatchError(f"{what}: expected shape {shape}, got {arr.shape}")
-    if not np.all(np.isfinite(arr)):
+    if not np.isfinite(arr).all():
         bad = np.flatnonzero(~np.isfinite(arr.ravel()))
         raise NonFiniteValueError(f"{what}: non-finite value(s) at flat index {bad.tolist()}")
     return arr

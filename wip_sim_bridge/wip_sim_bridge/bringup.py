@@ -127,7 +127,9 @@ def high_level_period_s(high_level: str) -> float:
 def node_parameters(opts: Options, sc: Scenario) -> dict[str, dict[str, Any]]:
     """Per role, the parameters bringup sets on top of the role's ``config/`` file."""
     # the sim publishes its first state once bringup's monitor (and the recorder) subscribe
-    observers = ["wip_bringup"] + ([names.RECORDER_NODE] if opts.record_dir is not None else [])
+    observers = [names.MONITOR_STATE_NODE] + (
+        [names.RECORDER_NODE] if opts.record_dir is not None else []
+    )
     sim = {
         **sc.sim_parameters(),
         "mode": opts.mode,

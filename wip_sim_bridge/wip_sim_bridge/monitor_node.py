@@ -1,8 +1,16 @@
 """bringup's own node: waits for the stack, delivers the scenario's events, collects the metrics.
 
-Subscribes ``/clock``, ``/odom``, ``/wip/com_state``, ``/diagnostics`` and latched ``/wip/plan``;
-publishes the scenario's goals on ``/goal_pose`` (``odom``, yaw only) and hand targets on
+Subscribes ``/clock``, ``/wip/com_state``, ``/diagnostics`` and latched ``/wip/plan``; publishes
+the scenario's goals on ``/goal_pose`` (``odom``, yaw only) and hand targets on
 ``/wbc/<hand>/target``.  Used by :mod:`wip_sim_bridge.bringup`; not a standalone executable.
+
+The sim's state topics (``/joint_states``, ``/imu/data``, ``/odom``: up to the control rate) are
+sampled, not dispatched: their subscriptions belong to a second node,
+``names.MONITOR_STATE_NODE``, that no executor spins, and a wall timer takes what they queued
+every ``STATE_SAMPLE_PERIOD_S``, raw, deserialising only the samples a metric uses.  A
+per-message callback would wake this process a few thousand times per second at 1 kHz control,
+on a machine whose cores the lockstep loop needs (measured: the sim's state publication took
+twice as long with it).
 """
 
 from __future__ import annotations
@@ -16,6 +24,8 @@ from typing import Any
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
+from rclpy.clock import Clock as RosClock
+from rclpy.clock import ClockType
 from rclpy.duration import Duration
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
@@ -60,7 +70,10 @@ METER_PERIOD_NS = 100_000_000
 """Sim-time period of the end-effector error measurement (every 0.1 s state)."""
 MONITOR_DEPTH = 2000
 """Keep-last depth of the monitor's state subscriptions: DDS acknowledges into this cache, so a
-busy monitor never loses a sample of a run (20 s at 100 Hz)."""
+busy monitor never loses a sample of a run (20 s at 100 Hz, 2 s at 1 kHz: far more than
+``STATE_SAMPLE_PERIOD_S``)."""
+STATE_SAMPLE_PERIOD_S = 0.01
+"""Wall period of taking the queued state samples [s]."""
 HAND_TOPICS = {"left": names.LEFT_HAND_TARGET, "right": names.RIGHT_HAND_TARGET}
 ROLE_OUTPUTS = {
     "planner": (names.PLAN,),
@@ -101,6 +114,10 @@ def cdr_header_stamp_ns(data: bytes) -> int | None:
     return sec * 1_000_000_000 + int.from_bytes(data[8:12], "little")
 
 
+def _unused(_msg: object) -> None:
+    """Callback of the sampler node's subscriptions, which no executor dispatches."""
+
+
 def _yaw_pitch(q_wxyz: Sequence[float]) -> tuple[float, float]:
     w, x, y, z = q_wxyz
     yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
@@ -123,7 +140,7 @@ class StackMonitor(Node):
         are not delivered); ``hand_meter`` measures the end-effector errors from /joint_states
         and /imu/data every ``METER_PERIOD_NS``; ``node_kwargs`` go to
         :class:`rclpy.node.Node`."""
-        super().__init__("wip_bringup", **node_kwargs)
+        super().__init__(names.MONITOR_NODE, **node_kwargs)
         self.sc = scenario
         self.collector = collector
         self._hand_target_msg = hand_target_msg
@@ -135,13 +152,13 @@ class StackMonitor(Node):
         self._last_com_ns = -1
         self._pending_goals = [g for g in scenario.goals if g.time_s > 0]
         self._pending_targets = [t for t in scenario.hand_targets if t.time_s > 0]
+        # not make_executor(): bringup may run inside a host process whose stderr has no file
+        # descriptor (rclpy's EventsExecutor enables faulthandler on it), and with the state
+        # topics sampled this node's traffic is light
         self._ex = SingleThreadedExecutor(context=self.context)
         self._ex.add_node(self)
         self.create_subscription(Clock, names.CLOCK, self._on_clock, qos_for(names.CLOCK))
         deep = state_qos(MONITOR_DEPTH)
-        # the high-rate state topics come raw: the stamp is read from the CDR bytes and only
-        # every METER_PERIOD_NS sample (and the last one) is deserialised
-        self.create_subscription(Odometry, names.ODOM, self._on_odom_raw, deep, raw=True)
         self._last_odom: tuple[int, bytes] | None = None
         self.create_subscription(JointState, names.COM_STATE, self._on_com_state, deep)
         self.create_subscription(DiagnosticArray, names.DIAGNOSTICS, self._on_diag, deep)
@@ -151,11 +168,23 @@ class StackMonitor(Node):
         )
         self._meter = hand_meter
         self._joiner = StampJoiner(("joints", "imu"), capacity=256)
-        # always subscribed: the sim waits for this node on all of its state topics
-        self.create_subscription(
-            JointState, names.JOINT_STATES, self._raw(JointState, self._on_joints), deep, raw=True
+        # the state topics, raw (module docstring): the stamp is read from the CDR bytes and
+        # only every METER_PERIOD_NS sample (and the last odometry) is deserialised; always
+        # subscribed, as the sim waits for the sampler node on each of them
+        self._state_node = Node(names.MONITOR_STATE_NODE, **node_kwargs)
+        self._state_subs = [
+            (self._state_node.create_subscription(t, topic, _unused, deep, raw=True), on_raw)
+            for t, topic, on_raw in (
+                (Odometry, names.ODOM, self._on_odom_raw),
+                (JointState, names.JOINT_STATES, self._raw(JointState, self._on_joints)),
+                (Imu, names.IMU, self._raw(Imu, self._on_imu)),
+            )
+        ]
+        self.create_timer(
+            STATE_SAMPLE_PERIOD_S,
+            self.sample_state,
+            clock=RosClock(clock_type=ClockType.STEADY_TIME),
         )
-        self.create_subscription(Imu, names.IMU, self._raw(Imu, self._on_imu), deep, raw=True)
         self.goal_pub = self.create_publisher(
             PoseStamped, names.GOAL_POSE, qos_for(names.GOAL_POSE)
         )
@@ -198,8 +227,21 @@ class StackMonitor(Node):
         if self.collector.within(t):
             self._last_odom = (t, data)
 
+    def sample_state(self) -> None:
+        """Take every state sample queued on the sampler node's subscriptions (raw)."""
+        for sub, on_raw in self._state_subs:
+            with sub.handle:
+                while (taken := sub.handle.take_message(sub.msg_type, True)) is not None:
+                    on_raw(taken[0])
+
+    def destroy_node(self) -> None:
+        """Destroy the sampler node too."""
+        self._state_node.destroy_node()
+        super().destroy_node()
+
     def finish_odom(self) -> None:
         """Deserialise the last in-run odometry sample (final position and heading)."""
+        self.sample_state()
         if self._last_odom is not None:
             self._on_odom(deserialize_message(self._last_odom[1], Odometry))
             self._last_odom = None

@@ -18,6 +18,12 @@ Stepping modes (parameter ``mode``):
   held (WARN) for at most ``command_hold`` more sim seconds; after that zero effort is applied and
   the watchdog reports ERROR, until a fresh command arrives (OK again).
 
+``/joint_states`` and ``/imu/data`` go out with every state.  ``/clock`` and the ground-truth
+``/odom`` go out with the states whose time is a multiple of ``clock_period`` / ``odom_period``
+(0: every state; the first state always): at 1 kHz control each extra message per step costs
+every subscriber a dispatch, and nothing in the stack needs the clock or the ground truth at the
+control rate (outputs are stamped with the state they answer).
+
 Both modes report the achieved real-time factor (sim seconds per wall second, over the last
 ``rtf_window`` wall seconds and since the first command) on ``/diagnostics``; in realtime mode
 the stepping status turns WARN when it falls below ``min_real_time_factor``.
@@ -92,6 +98,14 @@ PARAMETERS: dict[str, tuple[object, str]] = {
     ),
     "republish_period": (0.5, "lockstep: wall period re-publishing the initial state [s]"),
     "diagnostics_period": (0.1, "sim-time period of /diagnostics [s]"),
+    "clock_period": (
+        0.01,
+        "/clock goes out with the states at multiples of this sim time [s]; 0 = every state",
+    ),
+    "odom_period": (
+        0.01,
+        "/odom goes out with the states at multiples of this sim time [s]; 0 = every state",
+    ),
     "log_quiet_period": (1.0, "wall seconds without events that end a burst of log lines [s]"),
     "tray": (False, "add the tray to the left hand"),
     "cup": (False, "add a cup on the tray"),
@@ -136,6 +150,13 @@ def _substeps(control_period_s: float, physics_dt_s: float) -> int:
             f"control_period {control_period_s} is not a multiple of physics_dt {physics_dt_s}"
         )
     return n
+
+
+def _throttle_period_ns(pname: str, period_s: float) -> int:
+    """A throttle parameter in integer ns (1 = every state); rejects negative values."""
+    if not period_s >= 0.0:
+        raise ValueError(f"{pname} must be >= 0, got {period_s}")
+    return max(1, seconds_to_ns(period_s))
 
 
 def _parse_pushes(
@@ -193,6 +214,8 @@ class SimNode(Node):
         self._rtf_window_ns = max(1, seconds_to_ns(float(p["rtf_window"])))
         self._min_rtf = float(p["min_real_time_factor"])
         self._diag_period_ns = max(1, seconds_to_ns(p["diagnostics_period"]))
+        self._clock_period_ns = _throttle_period_ns("clock_period", p["clock_period"])
+        self._odom_period_ns = _throttle_period_ns("odom_period", p["odom_period"])
         self._end_ns = seconds_to_ns(float(p["end_time"]))
         self._finished = False
 
@@ -553,9 +576,11 @@ class SimNode(Node):
             return
         # /joint_states last: a consumer triggered by it has usually seen the same-stamp IMU
         # already (DDS does not promise cross-topic order: join by stamp, see sync.StampJoiner).
-        self._pub_clock.publish(cv.clock_msg(t_ns))
+        if t_ns % self._clock_period_ns == 0:
+            self._pub_clock.publish(cv.clock_msg(t_ns))
         self._pub_imu.publish(cv.imu_to_msg(imu))
-        self._pub_odom.publish(cv.odometry_to_msg(odom))
+        if t_ns % self._odom_period_ns == 0:
+            self._pub_odom.publish(cv.odometry_to_msg(odom))
         self._pub_joints.publish(cv.named_to_joint_state(joints))
 
     def diagnostics_statuses(self) -> list[DiagnosticStatus]:

@@ -4,7 +4,8 @@ effort command out.
 Subscribes ``/joint_states`` and ``/imu/data`` (joined by exact stamp), ``/wip/balance_command``,
 ``/wbc/left_hand/target`` and ``/wbc/right_hand/target`` (PoseStamped in ``odom`` or in frame 0,
 ``frame0_id``; the planar robot's one hand listens on the left topic).  For every joined state it
-estimates the full state, publishes ``/wip/com_state`` (stamped with the state), picks the balance
+estimates the full state, publishes ``/wip/com_state`` (stamped with the state; for the states
+at multiples of ``com_state_period_s`` and at high-level boundaries), picks the balance
 command (the one with that stamp; at a ``balance_period_s`` boundary it waits up to
 ``balance_wait_s`` wall seconds for it, otherwise the newest before the stamp, propagated to it
 with theta_ddot held: ``BalanceCommand.propagate``), runs the
@@ -46,6 +47,11 @@ NODE_PARAMETERS: dict[str, tuple[Any, str]] = {
     "balance_period_s": (0.0, "high-level period; 0 = never wait for the balance command [s]"),
     "balance_wait_s": (0.5, "wall time to wait for the balance command at a boundary [s]"),
     "diagnostics_period_s": (0.1, "/diagnostics period (state stamps) [s]"),
+    "com_state_period_s": (
+        0.01,
+        "/wip/com_state goes out for the states at multiples of this period (and at every "
+        "balance_period_s boundary); 0 = every state [s]",
+    ),
     "frame0_id": ("frame0", "frame id meaning the controller's frame 0 for hand targets"),
     "log_quiet_period_s": (1.0, "one log line per burst of rejected inputs [wall s]"),
 }
@@ -118,6 +124,10 @@ class WbcNode(Node):
         self._balance_period_ns = int(float(p["balance_period_s"]) * 1e9)
         self._balance_wait_s = float(p["balance_wait_s"])
         self._diag_period_ns = int(float(p["diagnostics_period_s"]) * 1e9)
+        com_period_s = float(p["com_state_period_s"])
+        if not com_period_s >= 0.0:
+            raise ValueError(f"com_state_period_s must be >= 0, got {com_period_s}")
+        self._com_period_ns = max(1, round(com_period_s * 1e9))
         self._frame0 = str(p["frame0_id"])
         self._limiter = BurstLimiter(float(p["log_quiet_period_s"]))
         self._joiner = StampJoiner(("joints", "imu"))
@@ -271,9 +281,8 @@ class WbcNode(Node):
                 # The high level answers /wip/com_state at its period boundary: publish it now
                 # (once per boundary), or it would wait for us while we wait for it.
                 if self._com_published_ns != stamp_ns:
-                    terms = self.controller.model.compute(self.controller.data, est, 0.0)
-                    theta_dot = float(terms.theta_jacobian @ est.q_dot)
-                    self._publish_com(stamp_ns, est, terms.theta, theta_dot)
+                    theta, theta_dot = self.model.com_angle(self.controller.data, est)
+                    self._publish_com(stamp_ns, est, theta, theta_dot)
                     self._com_published_ns = stamp_ns
                 return
             self._pending.pop(0)
@@ -313,7 +322,11 @@ class WbcNode(Node):
             self._conv["effort"](stamp_ns, self.model.actuated_joint_names, out.tau)
         )
         self.outputs += 1
-        if out.theta is not None and self._com_published_ns != stamp_ns:
+        if (
+            out.theta is not None
+            and self._com_published_ns != stamp_ns
+            and stamp_ns % self._com_period_ns == 0
+        ):
             self._publish_com(stamp_ns, est, out.theta, out.theta_dot)  # the tick's own terms
         if self._last_diag_ns is None or stamp_ns - self._last_diag_ns >= self._diag_period_ns:
             self._last_diag_ns = stamp_ns

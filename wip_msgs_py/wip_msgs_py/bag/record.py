@@ -220,6 +220,9 @@ def run(ns: argparse.Namespace) -> int:
             depth=ns.depth,
             use_sim_time=ns.use_sim_time,
         )
+        # not make_executor(): rclpy Jazzy's EventsExecutor fails ("null argument to internal
+        # routine") on callbacks taking the message info, which give the log time here; the
+        # callback drains its queue itself, so the wait set is rebuilt once per burst only.
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         print(f"recording to {output} (Ctrl-C to stop)", flush=True)
