@@ -114,6 +114,22 @@ def test_imu_round_trip_and_frame():
         cv.imu_from_msg(bad)
 
 
+def test_filling_a_reused_message_equals_building_one():
+    """``out=``: a message filled over a previous one is the message built from scratch."""
+    r1 = ImuReading(5, "base_link", [0.0, 1.0, 0.0, 0.0], [0.1, 0.2, 0.3], [0.0, 0.0, 9.81])
+    r2 = ImuReading(3_000_000_007, "base_link", [0.6, 0.0, 0.8, 0.0], [1.0, 2.0, 3.0], [4, 5, 6])
+    reused = cv.imu_to_msg(r1)
+    assert cv.imu_to_msg(r2, out=reused) is reused and reused == cv.imu_to_msg(r2)
+    a = NamedArrays(("a", "b"), [1.0, 2.0], [3.0, 4.0], [5.0, 6.0], stamp_ns=9, frame_id="f")
+    b = NamedArrays(("c",), [7.0], stamp_ns=2_000_000_001)
+    js = cv.named_to_joint_state(a)
+    assert cv.named_to_joint_state(b, out=js) is js and js == cv.named_to_joint_state(b)
+    eff = cv.effort_command_msg(1, ("a", "b"), [1.0, 2.0])
+    assert cv.effort_command_msg(4, ("c",), [3.0], out=eff) == cv.effort_command_msg(
+        4, ("c",), [3.0]
+    )
+
+
 def test_odometry_round_trip_and_frames():
     o = OdometryState(
         7, "odom", "base_link", [1.0, 2.0, 0.3], [1.0, 0, 0, 0], [0.5, 0, 0], [0, 0, 0.1]

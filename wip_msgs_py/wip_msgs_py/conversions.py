@@ -3,8 +3,12 @@
 Every ``*_from_msg`` validates and raises a subclass of
 :class:`wip_msgs_py.validation.InvalidInputError` on bad input; every ``*_to_msg`` takes an already
 validated typed value, so no non-finite number is ever published.  Stamps are integer
-nanoseconds of sim time.  Quaternion order: ROS ``(x, y, z, w)`` <-> cores ``(w, x, y, z)`` is
-converted only in :func:`quaternion_msg_to_wxyz` and :func:`wxyz_to_quaternion_msg`.
+nanoseconds of sim time.  The converters of the control-rate streams (``named_to_joint_state``,
+``effort_command_msg``, ``imu_to_msg``) fill a given message (``out``) instead of building one:
+a publisher may reuse its message, as ``publish`` serialises it before returning (building an
+Imu costs 7.5 us here, filling one 1 us).  Quaternion order: ROS ``(x, y, z, w)`` <-> cores
+``(w, x, y, z)`` is converted only in :func:`quaternion_msg_to_wxyz` and ``_fill_quaternion``
+(behind :func:`wxyz_to_quaternion_msg` and :func:`imu_to_msg`).
 """
 
 from __future__ import annotations
@@ -100,13 +104,25 @@ def quaternion_msg_to_wxyz(msg: Quaternion) -> FloatArray:
 
 def wxyz_to_quaternion_msg(q_wxyz: ArrayLike) -> Quaternion:
     """Unit ``(w, x, y, z)`` -> ROS ``Quaternion(x, y, z, w)``."""
-    w, x, y, z = (float(v) for v in normalized_wxyz(q_wxyz))
-    return Quaternion(x=x, y=y, z=z, w=w)
+    msg = Quaternion()
+    _fill_quaternion(msg, normalized_wxyz(q_wxyz))
+    return msg
+
+
+def _fill_quaternion(msg: Quaternion, unit_wxyz: FloatArray) -> None:
+    """Set ``msg`` (x, y, z, w) from an already validated unit ``(w, x, y, z)`` array."""
+    msg.w, msg.x, msg.y, msg.z = unit_wxyz.tolist()
+
+
+def _fill_vector3(msg: Vector3, v: FloatArray) -> None:
+    """Set ``msg`` from an already validated finite 3-vector."""
+    msg.x, msg.y, msg.z = v.tolist()
 
 
 def _vector3(v: ArrayLike) -> Vector3:
-    x, y, z = (float(c) for c in finite_array("vector", v, (3,)))
-    return Vector3(x=x, y=y, z=z)
+    msg = Vector3()
+    _fill_vector3(msg, finite_array("vector", v, (3,)))
+    return msg
 
 
 def _xyz(msg: Vector3 | Point) -> list[float]:
@@ -128,10 +144,18 @@ def joint_state_to_named(msg: JointState) -> NamedArrays:
     )
 
 
-def named_to_joint_state(named: NamedArrays, stamp_ns: int | None = None) -> JointState:
-    """:class:`NamedArrays` -> JointState, stamped ``stamp_ns`` (default ``named.stamp_ns``)."""
-    msg = JointState()
-    msg.header = make_header(named.stamp_ns if stamp_ns is None else stamp_ns, named.frame_id)
+def _stamp(header: Header, stamp_ns: int, frame_id: str) -> None:
+    header.stamp.sec, header.stamp.nanosec = split_ns(stamp_ns)
+    header.frame_id = frame_id
+
+
+def named_to_joint_state(
+    named: NamedArrays, stamp_ns: int | None = None, out: JointState | None = None
+) -> JointState:
+    """:class:`NamedArrays` -> JointState, stamped ``stamp_ns`` (default ``named.stamp_ns``);
+    filled into ``out`` when given."""
+    msg = JointState() if out is None else out
+    _stamp(msg.header, named.stamp_ns if stamp_ns is None else stamp_ns, named.frame_id)
     msg.name = list(named.names)
     msg.position = named.position.tolist()
     msg.velocity = named.velocity.tolist()
@@ -139,21 +163,28 @@ def named_to_joint_state(named: NamedArrays, stamp_ns: int | None = None) -> Joi
     return msg
 
 
-def effort_command_msg(stamp_ns: int, joint_names: Sequence[str], effort: ArrayLike) -> JointState:
-    """``/wbc/effort_command``: names + effort [N m or N], stamped with the state it answers."""
-    return named_to_joint_state(NamedArrays(tuple(joint_names), effort=effort), stamp_ns)
+def effort_command_msg(
+    stamp_ns: int,
+    joint_names: Sequence[str],
+    effort: ArrayLike,
+    out: JointState | None = None,
+) -> JointState:
+    """``/wbc/effort_command``: names + effort [N m or N], stamped with the state it answers
+    (filled into ``out`` when given)."""
+    return named_to_joint_state(NamedArrays(tuple(joint_names), effort=effort), stamp_ns, out)
 
 
 # --- Imu ------------------------------------------------------------------------------------------
 
 
-def imu_to_msg(reading: ImuReading) -> Imu:
-    """:class:`ImuReading` -> sensor_msgs/Imu (covariances zero: ground-truth sim sensor)."""
-    msg = Imu()
-    msg.header = make_header(reading.stamp_ns, reading.frame_id)
-    msg.orientation = wxyz_to_quaternion_msg(reading.orientation_wxyz)
-    msg.angular_velocity = _vector3(reading.angular_velocity_rad_s)
-    msg.linear_acceleration = _vector3(reading.linear_acceleration_m_s2)
+def imu_to_msg(reading: ImuReading, out: Imu | None = None) -> Imu:
+    """:class:`ImuReading` -> sensor_msgs/Imu (covariances zero: ground-truth sim sensor);
+    filled into ``out`` (whose covariances must be zero) when given."""
+    msg = Imu() if out is None else out
+    _stamp(msg.header, reading.stamp_ns, reading.frame_id)
+    _fill_quaternion(msg.orientation, reading.orientation_wxyz)
+    _fill_vector3(msg.angular_velocity, reading.angular_velocity_rad_s)
+    _fill_vector3(msg.linear_acceleration, reading.linear_acceleration_m_s2)
     return msg
 
 

@@ -7,6 +7,8 @@ messages use ``(x, y, z, w)``; the one place that converts between the two is
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -21,7 +23,8 @@ UNIT_NORM_TOLERANCE = 1e-2
 def normalized_wxyz(q_wxyz: ArrayLike, tolerance: float = UNIT_NORM_TOLERANCE) -> FloatArray:
     """Return the unit quaternion ``(w, x, y, z)``; reject non-finite, zero, far-from-unit ones."""
     q = finite_array("quaternion", q_wxyz, (4,))
-    norm = float(np.linalg.norm(q))
+    w, x, y, z = q.tolist()
+    norm = math.sqrt(w * w + x * x + y * y + z * z)
     if abs(norm - 1.0) > tolerance:
         raise InvalidQuaternionError(f"quaternion norm {norm:.6g} is not 1 (wxyz={q.tolist()})")
     return q / norm

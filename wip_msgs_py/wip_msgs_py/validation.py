@@ -7,6 +7,7 @@ running.  Joint data are looked up by joint name, never by position in an array.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Collection, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Literal
@@ -87,14 +88,28 @@ def require_frame(what: str, frame_id: str, expected: str) -> None:
         raise WrongFrameError(f"{what}: frame_id {frame_id!r}, expected {expected!r}")
 
 
+_CHECKED_NAMES: dict[tuple[str, ...], None] = {}
+"""Name tuples already found valid (a stream repeats the same names in every message)."""
+_CHECKED_NAMES_MAX = 256
+
+
 def check_names(what: str, names: Iterable[str]) -> tuple[str, ...]:
     """Return names as a tuple; raise on empty or duplicate names."""
-    out = tuple(str(n) for n in names)
+    out = names if type(names) is tuple else tuple(names)
+    try:
+        if out in _CHECKED_NAMES:
+            return out
+    except TypeError:  # an unhashable entry: not a name, rejected or converted below
+        pass
+    out = tuple(str(n) for n in out)
     if any(not n for n in out):
         raise UnknownJointError(f"{what}: empty joint name in {list(out)}")
     if len(set(out)) != len(out):
         dups = sorted({n for n in out if out.count(n) > 1})
         raise DuplicateJointError(f"{what}: duplicate joint name(s) {dups}")
+    if len(_CHECKED_NAMES) >= _CHECKED_NAMES_MAX:
+        _CHECKED_NAMES.clear()
+    _CHECKED_NAMES[out] = None
     return out
 
 
@@ -153,7 +168,11 @@ class NamedArrays:
             arr.setflags(write=False)
             object.__setattr__(self, fname, arr)
         object.__setattr__(self, "stamp_ns", int(self.stamp_ns))
-        object.__setattr__(self, "_index", {name: i for i, name in enumerate(names)})
+
+    @functools.cached_property
+    def _index(self) -> dict[str, int]:
+        """``{name: position}``, built on the first look-up by name."""
+        return {name: i for i, name in enumerate(self.names)}
 
     @classmethod
     def from_mapping(
@@ -187,7 +206,7 @@ class NamedArrays:
         return len(self.names)
 
     def __contains__(self, name: object) -> bool:
-        return name in self._index  # type: ignore[attr-defined]
+        return name in self._index
 
     def has(self, fname: JointField) -> bool:
         """True if field ``fname`` is present (non-empty, or there are no joints at all)."""
@@ -196,7 +215,7 @@ class NamedArrays:
     def index(self, name: str) -> int:
         """Position of joint ``name``; raise :class:`UnknownJointError` if absent."""
         try:
-            return self._index[name]  # type: ignore[attr-defined]
+            return self._index[name]
         except KeyError:
             raise UnknownJointError(f"unknown joint name {name!r}") from None
 
@@ -224,9 +243,9 @@ class NamedArrays:
 
     def select(self, fname: JointField, names: Sequence[str]) -> FloatArray:
         """Values of ``fname`` for ``names`` in that order; raise on a missing name or field."""
-        check_present(fname, self._index, names)  # type: ignore[attr-defined]
+        check_present(fname, self._index, names)
         arr = self._field(fname)
-        return arr[[self._index[n] for n in names]]  # type: ignore[attr-defined]
+        return arr[[self._index[n] for n in names]]
 
     def as_dict(self, fname: JointField) -> dict[str, float]:
         """``{joint: value}`` for field ``fname``."""
@@ -253,12 +272,16 @@ class NamedArrays:
             LengthMismatchError: a field listed in ``require_fields`` is absent.
         """
         required = check_names("required names", required)
+        if required == self.names:  # already in that order: the same (immutable) value
+            for fname in require_fields:
+                self._field(fname)
+            return self
         if not allow_extra:
             check_known("joint names", self.names, required)
-        check_present("joint names", self._index, required)  # type: ignore[attr-defined]
+        check_present("joint names", self._index, required)
         for fname in require_fields:
             self._field(fname)
-        idx = [self._index[n] for n in required]  # type: ignore[attr-defined]
+        idx = [self._index[n] for n in required]
         arrays = [
             getattr(self, f)[idx] if self.has(f) and len(self) else _empty() for f in JOINT_FIELDS
         ]

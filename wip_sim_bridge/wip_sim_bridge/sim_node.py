@@ -251,6 +251,9 @@ class SimNode(Node):
             _msg(names.JOINT_STATES), names.JOINT_STATES, qos[names.JOINT_STATES]
         )
         self._pub_imu = self.create_publisher(_msg(names.IMU), names.IMU, qos[names.IMU])
+        # the control-rate messages are filled in place (publish serialises before returning)
+        self._imu_msg = _msg(names.IMU)()
+        self._joints_msg = _msg(names.JOINT_STATES)()
         self._pub_odom = self.create_publisher(_msg(names.ODOM), names.ODOM, qos[names.ODOM])
         self._pub_diag = self.create_publisher(
             _msg(names.DIAGNOSTICS), names.DIAGNOSTICS, qos[names.DIAGNOSTICS]
@@ -578,10 +581,10 @@ class SimNode(Node):
         # already (DDS does not promise cross-topic order: join by stamp, see sync.StampJoiner).
         if t_ns % self._clock_period_ns == 0:
             self._pub_clock.publish(cv.clock_msg(t_ns))
-        self._pub_imu.publish(cv.imu_to_msg(imu))
+        self._pub_imu.publish(cv.imu_to_msg(imu, out=self._imu_msg))
         if t_ns % self._odom_period_ns == 0:
             self._pub_odom.publish(cv.odometry_to_msg(odom))
-        self._pub_joints.publish(cv.named_to_joint_state(joints))
+        self._pub_joints.publish(cv.named_to_joint_state(joints, out=self._joints_msg))
 
     def diagnostics_statuses(self) -> list[DiagnosticStatus]:
         """The current DiagnosticStatus list (also published on ``/diagnostics``)."""

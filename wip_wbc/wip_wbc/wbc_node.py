@@ -158,6 +158,7 @@ class WbcNode(Node):
             return self.create_subscription(specs[topic].msg_type, topic, cb, specs[topic].qos)
 
         self._effort_pub = pub(names.EFFORT_COMMAND)
+        self._effort_msg = specs[names.EFFORT_COMMAND].msg_type()  # filled in place each tick
         self._com_pub = pub(names.COM_STATE)
         self._diag_pub = pub(names.DIAGNOSTICS)
         self._marker_pub = pub(names.MARKERS)
@@ -319,7 +320,9 @@ class WbcNode(Node):
         self._new_targets = {}
         self._last_out = (out, cmd is None)
         self._effort_pub.publish(
-            self._conv["effort"](stamp_ns, self.model.actuated_joint_names, out.tau)
+            self._conv["effort"](
+                stamp_ns, self.model.actuated_joint_names, out.tau, out=self._effort_msg
+            )
         )
         self.outputs += 1
         if (
