@@ -6,7 +6,7 @@ import mujoco
 import numpy as np
 import pytest
 from wip_msgs_py.state import FullState
-from wip_sim_bridge.scene import WHEEL_JOINTS, build_model
+from wip_sim_bridge.scene import WHEEL_JOINTS, build_model, heading_and_pitch
 from wip_sim_bridge.simulator import SimOptions, Simulator
 from wip_wbc.model import FullBodyModel
 
@@ -226,3 +226,43 @@ def test_sensors_fresh_after_reset_and_steps(sim):
     np.testing.assert_allclose(
         sim.read_sensors().imu_orientation_wxyz, sim.read_sensors().odom_orientation_wxyz
     )
+
+
+def test_base_kinematics_follow_every_new_state(sim):
+    """The base pose and velocity behind ``full_state``, ``read_sensors``, ``base_pitch`` and
+    ``fallen`` (evaluated once per state) are those of a fresh ``mj_forward`` of the current
+    ``qpos, qvel``, after a reset, steps and ``set_full_state``."""
+    model = FullBodyModel.load(sim.options.robot)
+    base = sim.model.body("base_link").id
+    velocity = np.zeros(6)
+
+    def check() -> None:
+        d = mujoco.MjData(sim.model)
+        d.qpos[:], d.qvel[:] = sim.data.qpos, sim.data.qvel
+        mujoco.mj_forward(sim.model, d)
+        psi, pitch, _ = heading_and_pitch(d.xmat[base].reshape(3, 3))
+        mujoco.mj_objectVelocity(sim.model, d, mujoco.mjtObj.mjOBJ_XBODY, base, velocity, 1)
+        readings = sim.read_sensors()
+        assert sim.base_pitch() == pitch
+        assert sim.fallen(abs(pitch) - 1e-9) and not sim.fallen(abs(pitch) + 1e-9)
+        if not model.planar:
+            state = sim.full_state()
+            assert (state.psi, state.q[0]) == (psi, pitch)
+        np.testing.assert_array_equal(readings.odom_position, d.xpos[base])
+        np.testing.assert_array_equal(readings.odom_linear_velocity, velocity[3:])
+        np.testing.assert_array_equal(readings.odom_angular_velocity, velocity[:3])
+
+    sim.reset()
+    check()
+    sim.apply_effort(0.2 * sim.effort_limits)
+    for _ in range(3):
+        sim.step(7)
+        check()
+    q = sim.full_state().q.copy()
+    q[0] = 0.4
+    psi = 0.0 if model.planar else 0.3
+    nu = np.full(model.nv, 0.1)
+    sim.set_full_state(FullState(x=0.1, psi=psi, x0=0, y0=0, q=q, nu=nu, planar=model.planar))
+    check()
+    sim.reset()
+    check()

@@ -51,6 +51,15 @@ LOW_LEVELS = ("res_clf_qp", "weighted_qp")
 STATUS_CODES = {"ok": 0, "relaxed": 1, "error": 2}
 PAYLOAD_BODIES = {"none": (), "tray": ("tray",), "tray_and_cup": ("tray", "cup")}
 """``payload_model`` choices: the scene bodies the controllers' model carries in the hand."""
+_TICK_KEYS = (
+    *("x", "psi", "theta", "x_dot", "psi_dot", "theta_dot", "x0", "y0"),
+    *("ref_x", "ref_theta", "ref_x_dot", "ref_theta_dot", "ref_theta_ddot"),
+    *("ref_psi", "ref_x0", "ref_y0"),
+    *("cmd_theta", "cmd_theta_dot", "cmd_theta_ddot", "cmd_tau0"),
+    *("t", "tau", "status", "clf_ok", "wbc_tick_s", "high_tick_s"),
+)
+"""The first :class:`RunLog` keys of a tick, in the runner's row order (per end effector and
+scene keys follow)."""
 PLANAR_AXLE_TRACK_M = 0.715
 """Axle track given to the planar robot's simplified model (unused by its planar dynamics)."""
 
@@ -394,6 +403,7 @@ class Runner:
         self._cup_ref: FloatArray | None = None
         self._base_id = self.sim.model.body("base_link").id
         self._tray_site = self.sim.model.site("tray_top").id if (sc.tray or sc.cup) else None
+        self._cup_id = self.sim.model.body("cup").id if sc.cup else None
 
     # ----------------------------------------------------------------- helpers
     def _theta(self, data: Any, state: FullState, tau0: float = 0.0) -> tuple[Any, float, float]:
@@ -416,10 +426,9 @@ class Runner:
 
     def _cup_relative(self) -> FloatArray:
         """Cup centre in the tray-top site frame [m] (absolute)."""
-        m, d = self.sim.model, self.sim.data
-        site = m.site("tray_top").id
+        d, site = self.sim.data, self._tray_site
         R = d.site_xmat[site].reshape(3, 3)
-        return R.T @ (d.xpos[m.body("cup").id] - d.site_xpos[site])
+        return R.T @ (d.xpos[self._cup_id] - d.site_xpos[site])
 
     def _hand_targets(self, t: float, initial: Mapping[str, FloatArray]) -> dict[str, FloatArray]:
         """Targets of the scenario's hand events due at tick time t (frame 0)."""
@@ -440,10 +449,21 @@ class Runner:
         spec, sim, model = self.spec, self.sim, self.model
         n_ticks = round(spec.experiment.duration_s / self.dt)
         ees = model.end_effectors
-        rows: dict[str, list[Any]] = {}
-
-        def put(key: str, value: Any) -> None:
-            rows.setdefault(key, []).append(value)
+        planar, dt, fall_pitch_rad = self.planar, self.dt, spec.fall_pitch_rad
+        index = self.wip.index
+        i_theta, i_theta_dot = index("theta"), index("theta_dot")
+        i_ref = [index(n) for n in ("x", "theta", "x_dot", "theta_dot")]
+        # ref_psi, ref_x0, ref_y0 (the planar plan has none: 0, ref_x, 0)
+        i_ref_3d = [] if planar else [index(n) for n in ("psi", "x0", "y0")]
+        keys = [*_TICK_KEYS]
+        for ee in ees:
+            keys += [f"ee_pos_err_{ee}", f"ee_rot_err_{ee}", f"ee_pos_{ee}"]
+        keys += ["com", "q", "base_pos", "mj_qpos"]
+        if self._tray_site is not None:
+            keys += ["tray_pos", "tray_xaxis"]
+        if spec.experiment.scenario.cup:
+            keys += ["cup_rel", "cup_pos"]
+        rows: list[list[Any]] = []  # one per tick, values in ``keys`` order
 
         truth0 = sim.full_state()
         terms0 = model.compute(self._data, truth0)
@@ -455,7 +475,7 @@ class Runner:
         u = np.zeros(self.wip.nu)
         fell_at = None
         for k in range(n_ticks):
-            t = k * self.dt
+            t = k * dt
             state = self.observe()
             high_s = 0.0
             if k % self.high_every == 0:
@@ -464,12 +484,9 @@ class Runner:
                 u, _mode = self.tracker.control(t, X)
                 high_s = time.perf_counter() - h0
                 hl_t = t
-                hl_theta, hl_theta_dot = (
-                    float(X[self.wip.index("theta")]),
-                    float(X[self.wip.index("theta_dot")]),
-                )
+                hl_theta, hl_theta_dot = float(X[i_theta]), float(X[i_theta_dot])
             h = t - hl_t
-            tau0 = 0.0 if self.planar else float(u[1])
+            tau0 = 0.0 if planar else float(u[1])
             cmd = BalanceCommand(
                 theta=hl_theta + hl_theta_dot * h + 0.5 * float(u[0]) * h * h,
                 theta_dot=hl_theta_dot + float(u[0]) * h,
@@ -477,73 +494,58 @@ class Runner:
                 tau0=tau0,
             )
             targets = self._hand_targets(t, initial_pose)
-            out = self.controller.step(Observation(state, cmd, targets), self.dt)
+            out = self.controller.step(Observation(state, cmd, targets), dt)
 
             # ground truth of this tick
             truth = sim.full_state()
             terms, th, thd = self._theta(self._data, truth, tau0)
-            Xt = (
-                [truth.x, 0.0, th, truth.x_dot, 0.0, thd, truth.x0, 0.0]
-                if self.planar
-                else [truth.x, truth.psi, th, truth.x_dot, truth.psi_dot, thd, truth.x0, truth.y0]
-            )
-            for key, v in zip(
-                ("x", "psi", "theta", "x_dot", "psi_dot", "theta_dot", "x0", "y0"), Xt, strict=True
-            ):
-                put(key, v)
             Xr, ur = self.plan.sample(t)
-            put("ref_x", Xr[self.wip.index("x")])
-            put("ref_theta", Xr[self.wip.index("theta")])
-            put("ref_x_dot", Xr[self.wip.index("x_dot")])
-            put("ref_theta_dot", Xr[self.wip.index("theta_dot")])
-            put("ref_theta_ddot", ur[0])
-            put("ref_psi", 0.0 if self.planar else Xr[self.wip.index("psi")])
-            put("ref_x0", Xr[self.wip.index("x")] if self.planar else Xr[self.wip.index("x0")])
-            put("ref_y0", 0.0 if self.planar else Xr[self.wip.index("y0")])
-            put("cmd_theta", cmd.theta)
-            put("cmd_theta_dot", cmd.theta_dot)
-            put("cmd_theta_ddot", cmd.theta_ddot)
-            put("cmd_tau0", cmd.tau0)
-            put("t", t)
-            put("tau", np.asarray(out.tau, dtype=float))
-            put("status", STATUS_CODES[out.status.value])
-            put(
-                "clf_ok",
-                float(
-                    out.status.value != "error"
-                    and bool(out.clf_margin)
-                    and all(
-                        m <= 1e-6 * max(1.0, out.clf_V.get(n, 0.0))
-                        for n, m in out.clf_margin.items()
-                    )
-                ),
+            if planar:
+                row = [truth.x, 0.0, th, truth.x_dot, 0.0, thd, truth.x0, 0.0]
+            else:
+                row = [truth.x, truth.psi, th, truth.x_dot, truth.psi_dot, thd, truth.x0, truth.y0]
+            row += [Xr[i] for i in i_ref]
+            row.append(ur[0])
+            row += [0.0, Xr[i_ref[0]], 0.0] if planar else [Xr[i] for i in i_ref_3d]
+            clf_ok = (
+                out.status.value != "error"
+                and bool(out.clf_margin)
+                and all(
+                    m <= 1e-6 * max(1.0, out.clf_V.get(n, 0.0)) for n, m in out.clf_margin.items()
+                )
             )
-            put("wbc_tick_s", out.tick_time_s)
-            put("high_tick_s", high_s)
+            row += [cmd.theta, cmd.theta_dot, cmd.theta_ddot, cmd.tau0, t]
+            row += [np.array(out.tau, dtype=float), STATUS_CODES[out.status.value]]
+            row += [float(clf_ok), out.tick_time_s, high_s]
             for ee in ees:
                 T = terms.frames[ee].pose_in_frame0
                 Tt = self.controller.hand_target(ee)
-                put(f"ee_pos_err_{ee}", float(np.linalg.norm(T[:3, 3] - Tt[:3, 3])))
-                put(f"ee_rot_err_{ee}", rotation_angle(Tt[:3, :3].T @ T[:3, :3]))
-                put(f"ee_pos_{ee}", T[:3, 3].copy())
-            put("com", np.asarray(terms.com_in_frame0, dtype=float).copy())
-            put("q", truth.q.copy())
-            put("base_pos", sim.data.xpos[self._base_id].copy())
-            put("mj_qpos", sim.data.qpos.copy())
+                row.append(float(np.linalg.norm(T[:3, 3] - Tt[:3, 3])))
+                row.append(rotation_angle(Tt[:3, :3].T @ T[:3, :3]))
+                row.append(T[:3, 3].copy())
+            d = sim.data
+            row += [np.array(terms.com_in_frame0, dtype=float), truth.q.copy()]
+            row += [d.xpos[self._base_id].copy(), d.qpos.copy()]
             if self._tray_site is not None:
-                put("tray_pos", sim.data.site_xpos[self._tray_site].copy())
-                put("tray_xaxis", sim.data.site_xmat[self._tray_site].reshape(3, 3)[:, 0].copy())
+                row.append(d.site_xpos[self._tray_site].copy())
+                row.append(d.site_xmat[self._tray_site].reshape(3, 3)[:, 0].copy())
             if self._cup_ref is not None:
-                put("cup_rel", self._cup_relative() - self._cup_ref)
-                put("cup_pos", sim.data.xpos[sim.model.body("cup").id].copy())
+                row.append(self._cup_relative() - self._cup_ref)
+                row.append(d.xpos[self._cup_id].copy())
+            rows.append(row)
 
             sim.apply_effort(out.tau)
             sim.step(self.substeps)
-            if sim.fallen(spec.fall_pitch_rad):
-                fell_at = t + self.dt
+            if sim.fallen(fall_pitch_rad):
+                fell_at = t + dt
                 break
 
-        arrays = {k: np.asarray(v, dtype=float) for k, v in rows.items()}
+        # one array per key, column j of the rows (no keys when no tick ran)
+        columns = zip(*rows, strict=True)
+        arrays = {
+            key: np.asarray(column, dtype=float)
+            for key, column in zip(keys, columns, strict=bool(rows))
+        }
         sc = spec.experiment.scenario
         reach = [_hand_frame(model, ev.hand) for ev in sc.hand_targets]
         meta = {

@@ -126,6 +126,9 @@ class Simulator:
             self._root_qpos = [m.jnt_qposadr[m.joint(n).id] for n in ("root_x", "root_pitch")]
             self._root_dof = [m.jnt_dofadr[m.joint(n).id] for n in ("root_x", "root_pitch")]
         self._velocity6 = np.zeros(6)
+        # base kinematics at the last mj_forward (``_forward`` clears them)
+        self._heading_pitch: tuple[float, float, FloatArray] | None = None
+        self._base_velocity: tuple[FloatArray, FloatArray] | None = None
         self._wheel_lateral_offsets = np.array(
             [m.body_pos[m.jnt_bodyid[j], 1] for j in joint_ids[: self._n_wheels]]
         )
@@ -301,33 +304,49 @@ class Simulator:
 
     # ----------------------------------------------------------------------------- outputs
     def _forward(self) -> None:
-        """``mj_forward`` at the current state, sensors included (``step`` runs without them)."""
+        """``mj_forward`` at the current state, sensors included (``step`` runs without them).
+
+        Runs only when the state changed since the last call; it clears the cached base
+        kinematics of :meth:`_heading_and_pitch` and :meth:`_base_velocity_local`.
+        """
         if not self._fresh:
             options = self.model.opt
             options.disableflags &= ~_SENSOR_BIT
             mujoco.mj_forward(self.model, self.data)
             options.disableflags |= _SENSOR_BIT
             self._fresh = True
+            self._heading_pitch = None
+            self._base_velocity = None
 
     def _heading_and_pitch(self) -> tuple[float, float, FloatArray]:
-        return heading_and_pitch(self.data.xmat[self._base].reshape(3, 3))
+        """``scene.heading_and_pitch`` of the base at the current state: heading psi [rad], base
+        pitch q1 [rad], unit heading vector (world); computed once per state (read-only)."""
+        self._forward()
+        if self._heading_pitch is None:
+            self._heading_pitch = heading_and_pitch(self.data.xmat[self._base].reshape(3, 3))
+        return self._heading_pitch
 
     def base_pitch(self) -> float:
         """Base pitch q1 [rad]: base z axis from vertical, positive towards the heading."""
-        self._forward()
         return self._heading_and_pitch()[1]
 
     def fallen(self, pitch_limit_rad: float) -> bool:
         """True when the base pitch or roll exceeds ``pitch_limit_rad`` in magnitude."""
-        self._forward()
-        roll = float(np.arcsin(np.clip(self.data.xmat[self._base].reshape(3, 3)[2, 1], -1, 1)))
-        return abs(self.base_pitch()) > pitch_limit_rad or abs(roll) > pitch_limit_rad
+        pitch = self._heading_and_pitch()[1]
+        # roll: asin of the base rotation's (z, y) entry, clipped to [-1, 1]
+        roll = float(np.arcsin(min(max(float(self.data.xmat[self._base, 7]), -1.0), 1.0)))
+        return abs(pitch) > pitch_limit_rad or abs(roll) > pitch_limit_rad
 
     def _base_velocity_local(self) -> tuple[FloatArray, FloatArray]:
-        mujoco.mj_objectVelocity(
-            self.model, self.data, mujoco.mjtObj.mjOBJ_XBODY, self._base, self._velocity6, 1
-        )
-        return self._velocity6[3:].copy(), self._velocity6[:3].copy()
+        """Base linear [m/s] and angular [rad/s] velocity in the base frame at the current state;
+        computed once per state (read-only)."""
+        self._forward()
+        if self._base_velocity is None:
+            mujoco.mj_objectVelocity(
+                self.model, self.data, mujoco.mjtObj.mjOBJ_XBODY, self._base, self._velocity6, 1
+            )
+            self._base_velocity = (self._velocity6[3:].copy(), self._velocity6[:3].copy())
+        return self._base_velocity
 
     def read_sensors(self) -> SensorReadings:
         """Sensors and ground truth at the current time (consistent with the current state)."""
@@ -338,23 +357,23 @@ class Simulator:
         return SensorReadings(
             time_s=float(d.time),
             joint_names=self.actuated_joint_names,
-            joint_positions=d.qpos[self._qpos_adr].copy(),
-            joint_velocities=d.qvel[self._dof_adr].copy(),
+            joint_positions=d.qpos[self._qpos_adr],  # index arrays: copies
+            joint_velocities=d.qvel[self._dof_adr],
             joint_efforts=self._applied.copy(),
             imu_orientation_wxyz=d.sensordata[s["imu_quat"]].copy(),
             imu_angular_velocity=d.sensordata[s["imu_gyro"]].copy(),
             imu_linear_acceleration=d.sensordata[s["imu_accel"]].copy(),
             odom_position=d.xpos[self._base].copy(),
             odom_orientation_wxyz=d.xquat[self._base].copy(),
-            odom_linear_velocity=linear,
-            odom_angular_velocity=angular,
+            odom_linear_velocity=linear.copy(),
+            odom_angular_velocity=angular.copy(),
         )
 
     def _wheel_odometry_x(self) -> float:
+        """Wheel odometry x [m] (module docstring); mean wheel angle [rad] as np.mean: sum / n."""
         wheels = self.data.qpos[self._qpos_adr[: self._n_wheels]]
-        return self.wheel_radius * (float(np.mean(wheels)) + self._heading_and_pitch()[1]) - (
-            self._x_reference
-        )
+        mean_wheel = float(np.add.reduce(wheels)) / self._n_wheels
+        return self.wheel_radius * (mean_wheel + self._heading_and_pitch()[1]) - self._x_reference
 
     def full_state(self) -> FullState:
         """Ground-truth state in the paper's coordinates (see module docstring)."""
