@@ -13,7 +13,7 @@ wip_sim:
     min_real_time_factor: 0.9 # realtime: stepping status WARN below this real-time factor
     republish_period: 0.5     # lockstep: re-publish the initial state until the first command [wall s]
     diagnostics_period: 0.1   # /diagnostics period [sim s]
-    clock_period: 0.01        # /clock with the states at multiples of this [sim s]; 0 = every state
+    clock_period: 0.01        # /clock with the first state of each such period [sim s]; 0 = every state
     odom_period: 0.01         # /odom (ground truth) likewise [sim s]; 0 = every state
     log_quiet_period: 1.0     # one log line per burst; a burst ends after this quiet time [wall s]
     tray: false

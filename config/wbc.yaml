@@ -7,8 +7,8 @@ wbc_node:
     controller: res_clf_qp      # res_clf_qp | weighted_qp | pseudo_inverse
     control_period_s: 0.002     # in-process lockstep period; the node answers every state it gets
     stale_timeout_s: 0.05       # state older than this (sim time) -> output stops, ERROR [s]
-    com_state_period_s: 0.01    # /wip/com_state for the states at multiples of this (and at
-                                # every high-level boundary); 0 = every state [s]
+    com_state_period_s: 0.01    # /wip/com_state for the first state of each such period (and
+                                # at every high-level boundary); 0 = every state [s]
     # eq. (16) gains [kp, kd] per task kind (or per task name, e.g. left_hand_position)
     gains:
       balance: [100.0, 20.0]

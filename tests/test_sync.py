@@ -3,7 +3,7 @@
 import math
 
 import pytest
-from wip_msgs_py.sync import StampBuffer
+from wip_msgs_py.sync import PeriodGate, StampBuffer
 
 
 def test_exact_and_latest_at_or_before():
@@ -54,6 +54,20 @@ def test_capacity_validated():
 
 
 @pytest.mark.dds
+def test_period_gate_one_sample_per_period_and_repeats():
+    gate = PeriodGate(10)
+    assert [s for s in range(0, 40, 2) if gate.due(s)] == [0, 10, 20, 30]
+    odd = PeriodGate(10)  # a stream period (3) that does not divide the gate's
+    assert [s for s in range(0, 40, 3) if odd.due(s)] == [0, 12, 21, 30]
+    again = PeriodGate(10)
+    assert again.due(0) and again.due(0)  # a re-published sample goes out again
+    assert not again.due(5) and again.due(10) and again.due(10) and not again.due(5)
+    every = PeriodGate(0)
+    assert all(every.due(s) for s in range(5))
+    with pytest.raises(ValueError):
+        PeriodGate(-1)
+
+
 def test_stamped_input_over_dds_waits_for_exact_stamp():
     import rclpy
     from rclpy.executors import SingleThreadedExecutor

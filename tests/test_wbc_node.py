@@ -182,6 +182,33 @@ def test_com_state_throttled_to_its_period():
 
 
 @pytest.mark.dds
+def test_com_state_at_boundaries_counts_for_the_throttle():
+    """With a 10 ms high level, the com state a boundary state gets while the wbc waits for
+    the balance command is that period's one: no second com state in the period."""
+    h = Harness(com_state_period_s=0.01, balance_period_s=0.01, balance_wait_s=5.0)
+    try:
+        stamps = [1_000_000_000 + k * 2_000_000 for k in range(11)]
+        for k, t_ns in enumerate(stamps):
+            h.clock(t_ns)
+            h.publish_state(t_ns)
+            if t_ns % 10_000_000 == 0:  # the wbc asks the high level, which answers
+                assert h.spin(lambda t=t_ns: any(_stamp(m) == t for m in h.coms))
+                h.pubs[names.BALANCE_COMMAND].publish(
+                    cv.balance_command_to_msg(BalanceCommand(t_ns, 0.0, 0.0, 0.0))
+                )
+            assert h.spin(lambda n=k: len(h.efforts) > n)
+        h.spin(lambda: False, 0.2)
+        assert [_stamp(m) for m in h.coms] == stamps[::5]
+        assert [_stamp(m) for m in h.efforts] == stamps
+    finally:
+        h.close()
+
+
+def _stamp(msg) -> int:
+    return cv.time_msg_to_ns(msg.header.stamp)
+
+
+@pytest.mark.dds
 def test_stale_state_stops_output_with_error(harness):
     h = harness
     h.clock(2_000_000_000)

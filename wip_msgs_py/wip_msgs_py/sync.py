@@ -155,3 +155,32 @@ class StampJoiner:
         for b in self._buffers.values():
             stamps.update(b.stamps())
         return tuple(sorted(stamps))
+
+
+class PeriodGate:
+    """Throttle of a stamped stream to one sample per period of stamps (ROS-free).
+
+    :meth:`due` is True for the first stamp at or after each multiple of ``period_ns`` (so a
+    period that is not a multiple of the stream's own period still gives one sample per period)
+    and for a stamp equal to the last one let through (a re-published sample goes out in full);
+    ``period_ns <= 1`` lets every stamp through.  Decisions depend on stamps only, so a lockstep
+    run throttles identically every time.
+    """
+
+    def __init__(self, period_ns: int) -> None:
+        """Gate with ``period_ns`` (>= 0) [ns]."""
+        if period_ns < 0:
+            raise ValueError(f"period must be >= 0 ns, got {period_ns}")
+        self.period_ns = max(1, int(period_ns))
+        self._next_ns: int | None = None
+        self._last_ns: int | None = None
+
+    def due(self, stamp_ns: int) -> bool:
+        """Whether the sample stamped ``stamp_ns`` goes out (and, if so, record it)."""
+        if stamp_ns == self._last_ns:
+            return True
+        if self._next_ns is not None and stamp_ns < self._next_ns:
+            return False
+        self._last_ns = stamp_ns
+        self._next_ns = (stamp_ns // self.period_ns + 1) * self.period_ns
+        return True

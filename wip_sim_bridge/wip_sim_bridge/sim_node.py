@@ -19,8 +19,9 @@ Stepping modes (parameter ``mode``):
   the watchdog reports ERROR, until a fresh command arrives (OK again).
 
 ``/joint_states`` and ``/imu/data`` go out with every state.  ``/clock`` and the ground-truth
-``/odom`` go out with the states whose time is a multiple of ``clock_period`` / ``odom_period``
-(0: every state; the first state always): at 1 kHz control each extra message per step costs
+``/odom`` go out with the first state at or after each multiple of ``clock_period`` /
+``odom_period`` (0: every state; the initial state always, re-published with it;
+:class:`wip_msgs_py.sync.PeriodGate`): at 1 kHz control each extra message per step costs
 every subscriber a dispatch, and nothing in the stack needs the clock or the ground truth at the
 control rate (outputs are stamped with the state they answer).
 
@@ -58,7 +59,7 @@ from std_msgs.msg import String
 from wip_msgs_py.diagnostics import BurstLimiter, DiagLevel, make_array, make_status
 from wip_msgs_py.qos import topic_specs
 from wip_msgs_py.simtime import NS_PER_S, ns_to_seconds, seconds_to_ns
-from wip_msgs_py.sync import StampBuffer
+from wip_msgs_py.sync import PeriodGate, StampBuffer
 from wip_msgs_py.sync_ros import run_node
 from wip_msgs_py.validation import FloatArray, InvalidInputError, NamedArrays, validate_command
 from wip_msgs_py.values import ImuReading, OdometryState
@@ -100,11 +101,13 @@ PARAMETERS: dict[str, tuple[object, str]] = {
     "diagnostics_period": (0.1, "sim-time period of /diagnostics [s]"),
     "clock_period": (
         0.01,
-        "/clock goes out with the states at multiples of this sim time [s]; 0 = every state",
+        "/clock goes out with the first state at or after each multiple of this sim time [s]; "
+        "0 = every state",
     ),
     "odom_period": (
         0.01,
-        "/odom goes out with the states at multiples of this sim time [s]; 0 = every state",
+        "/odom goes out with the first state at or after each multiple of this sim time [s]; "
+        "0 = every state",
     ),
     "log_quiet_period": (1.0, "wall seconds without events that end a burst of log lines [s]"),
     "tray": (False, "add the tray to the left hand"),
@@ -153,10 +156,10 @@ def _substeps(control_period_s: float, physics_dt_s: float) -> int:
 
 
 def _throttle_period_ns(pname: str, period_s: float) -> int:
-    """A throttle parameter in integer ns (1 = every state); rejects negative values."""
+    """A throttle parameter in integer ns (0 = every state); rejects negative values."""
     if not period_s >= 0.0:
         raise ValueError(f"{pname} must be >= 0, got {period_s}")
-    return max(1, seconds_to_ns(period_s))
+    return seconds_to_ns(period_s)
 
 
 def _parse_pushes(
@@ -214,8 +217,8 @@ class SimNode(Node):
         self._rtf_window_ns = max(1, seconds_to_ns(float(p["rtf_window"])))
         self._min_rtf = float(p["min_real_time_factor"])
         self._diag_period_ns = max(1, seconds_to_ns(p["diagnostics_period"]))
-        self._clock_period_ns = _throttle_period_ns("clock_period", p["clock_period"])
-        self._odom_period_ns = _throttle_period_ns("odom_period", p["odom_period"])
+        self._clock_gate = PeriodGate(_throttle_period_ns("clock_period", p["clock_period"]))
+        self._odom_gate = PeriodGate(_throttle_period_ns("odom_period", p["odom_period"]))
         self._end_ns = seconds_to_ns(float(p["end_time"]))
         self._finished = False
 
@@ -579,10 +582,10 @@ class SimNode(Node):
             return
         # /joint_states last: a consumer triggered by it has usually seen the same-stamp IMU
         # already (DDS does not promise cross-topic order: join by stamp, see sync.StampJoiner).
-        if t_ns % self._clock_period_ns == 0:
+        if self._clock_gate.due(t_ns):
             self._pub_clock.publish(cv.clock_msg(t_ns))
         self._pub_imu.publish(cv.imu_to_msg(imu, out=self._imu_msg))
-        if t_ns % self._odom_period_ns == 0:
+        if self._odom_gate.due(t_ns):
             self._pub_odom.publish(cv.odometry_to_msg(odom))
         self._pub_joints.publish(cv.named_to_joint_state(joints, out=self._joints_msg))
 

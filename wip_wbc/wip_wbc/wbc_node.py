@@ -4,9 +4,9 @@ effort command out.
 Subscribes ``/joint_states`` and ``/imu/data`` (joined by exact stamp), ``/wip/balance_command``,
 ``/wbc/left_hand/target`` and ``/wbc/right_hand/target`` (PoseStamped in ``odom`` or in frame 0,
 ``frame0_id``; the planar robot's one hand listens on the left topic).  For every joined state it
-estimates the full state, publishes ``/wip/com_state`` (stamped with the state; for the states
-at multiples of ``com_state_period_s`` and at high-level boundaries), picks the balance
-command (the one with that stamp; at a ``balance_period_s`` boundary it waits up to
+estimates the full state, publishes ``/wip/com_state`` (stamped with the state; for the first
+state at or after each multiple of ``com_state_period_s``, and at high-level boundaries), picks
+the balance command (the one with that stamp; at a ``balance_period_s`` boundary it waits up to
 ``balance_wait_s`` wall seconds for it, otherwise the newest before the stamp, propagated to it
 with theta_ddot held: ``BalanceCommand.propagate``), runs the
 controller and publishes ``/wbc/effort_command`` stamped with the state it answers, plus
@@ -32,7 +32,7 @@ from rclpy.node import Node
 from rclpy.utilities import remove_ros_args
 from wip_msgs_py.diagnostics import BurstLimiter, DiagLevel, make_array, make_status
 from wip_msgs_py.qos import topic_specs
-from wip_msgs_py.sync import StampBuffer, StampJoiner
+from wip_msgs_py.sync import PeriodGate, StampBuffer, StampJoiner
 from wip_msgs_py.sync_ros import run_node
 from wip_msgs_py.validation import InvalidInputError
 
@@ -49,8 +49,8 @@ NODE_PARAMETERS: dict[str, tuple[Any, str]] = {
     "diagnostics_period_s": (0.1, "/diagnostics period (state stamps) [s]"),
     "com_state_period_s": (
         0.01,
-        "/wip/com_state goes out for the states at multiples of this period (and at every "
-        "balance_period_s boundary); 0 = every state [s]",
+        "/wip/com_state goes out for the first state at or after each multiple of this period "
+        "(and at every balance_period_s boundary); 0 = every state [s]",
     ),
     "frame0_id": ("frame0", "frame id meaning the controller's frame 0 for hand targets"),
     "log_quiet_period_s": (1.0, "one log line per burst of rejected inputs [wall s]"),
@@ -127,7 +127,7 @@ class WbcNode(Node):
         com_period_s = float(p["com_state_period_s"])
         if not com_period_s >= 0.0:
             raise ValueError(f"com_state_period_s must be >= 0, got {com_period_s}")
-        self._com_period_ns = max(1, round(com_period_s * 1e9))
+        self._com_gate = PeriodGate(round(com_period_s * 1e9))
         self._frame0 = str(p["frame0_id"])
         self._limiter = BurstLimiter(float(p["log_quiet_period_s"]))
         self._joiner = StampJoiner(("joints", "imu"))
@@ -282,6 +282,7 @@ class WbcNode(Node):
                 # The high level answers /wip/com_state at its period boundary: publish it now
                 # (once per boundary), or it would wait for us while we wait for it.
                 if self._com_published_ns != stamp_ns:
+                    self._com_gate.due(stamp_ns)  # counts for the throttle too
                     theta, theta_dot = self.model.com_angle(self.controller.data, est)
                     self._publish_com(stamp_ns, est, theta, theta_dot)
                     self._com_published_ns = stamp_ns
@@ -328,7 +329,7 @@ class WbcNode(Node):
         if (
             out.theta is not None
             and self._com_published_ns != stamp_ns
-            and stamp_ns % self._com_period_ns == 0
+            and self._com_gate.due(stamp_ns)
         ):
             self._publish_com(stamp_ns, est, out.theta, out.theta_dot)  # the tick's own terms
         if self._last_diag_ns is None or stamp_ns - self._last_diag_ns >= self._diag_period_ns:
