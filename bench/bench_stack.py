@@ -1,10 +1,10 @@
 """The stack over DDS vs in process: real-time factors of the reach scenario (Krang 3-D).
 
-Keys (sim seconds per wall second; medians of ``REPEATS`` runs where cheap):
+Keys (sim seconds per wall second; medians of ``REPEATS`` runs, of 5 for the in-process one):
 
 * ``dds_lockstep_rtf``: ``bringup --scenario reach`` (sim, planner, tvlqr, wbc as four processes,
-  lockstep, the scenario's 100 Hz control) -- wall time from the first step to the last;
-* ``dds_lockstep_rtf_1khz``: the same at 1 kHz control (``--control-period 0.001``);
+  lockstep, the scenario's 100 Hz control, 3 s) -- wall time from the first step to the last;
+* ``dds_lockstep_rtf_1khz``: the same at 1 kHz control (``--control-period 0.001``, 2 s);
 * ``dds_sim_responder_periods_per_s``: lockstep control periods per wall second of the sim with
   the PD ``responder_node`` (transport cost alone, no controller);
 * ``inprocess_rtf``: the same reach scenario with the cores composed in one process
@@ -74,9 +74,12 @@ def run() -> dict[str, float]:
     """Measure the keys of the module docstring on this machine."""
     full = ["--scenario", "reach", "--node-module", f"wbc={WBC_MODULE}"]
     out: dict[str, float] = {}
-    out["dds_lockstep_rtf"] = _rtf(_bringup(*full, "--duration", "3.0"), "100 Hz")
-    out["dds_lockstep_rtf_1khz"] = _rtf(
-        _bringup(*full, "--duration", "1.0", "--control-period", "0.001"), "1 kHz"
+    out["dds_lockstep_rtf"] = statistics.median(
+        _rtf(_bringup(*full, "--duration", "3.0"), "100 Hz") for _ in range(REPEATS)
+    )
+    out["dds_lockstep_rtf_1khz"] = statistics.median(
+        _rtf(_bringup(*full, "--duration", "2.0", "--control-period", "0.001"), "1 kHz")
+        for _ in range(REPEATS)
     )
     responder = ["--scenario", "balance", "--high-level", "none", "--low-level", "responder"]
     rates = [
@@ -84,7 +87,7 @@ def run() -> dict[str, float]:
     ]
     out["dds_sim_responder_periods_per_s"] = statistics.median(rates)
     try:
-        out["inprocess_rtf"] = statistics.median(_inprocess_rtf(3.0) for _ in range(REPEATS))
+        out["inprocess_rtf"] = statistics.median(_inprocess_rtf(3.0) for _ in range(5))
     except Exception as exc:  # the in-process runner is another package's; report, go on
         print(f"[bench_stack] in-process run failed: {exc!r}", file=sys.stderr)
         out["inprocess_rtf"] = math.nan
