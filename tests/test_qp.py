@@ -75,6 +75,27 @@ def test_verification_rejects_wrong_solution():
     assert not ok
 
 
+def test_residuals_match_their_definition():
+    """The vectorised KKT residuals against their textbook definition, for arbitrary candidates
+    (multipliers of both signs, some on infinite bounds, infeasible rows)."""
+    rng = np.random.default_rng(3)
+    for _ in range(50):
+        p = _random_problem(rng, n=7, k=12)
+        p.u[rng.uniform(size=12) < 0.2] = INF
+        x, z = rng.normal(size=7), rng.normal(size=12) * (rng.uniform(size=12) < 0.6)
+        res = residuals(p, x, z)
+        Cx = p.C @ x
+        stat = p.H @ x + p.g + p.C.T @ z
+        gap = np.where(z > 0.0, p.u - Cx, Cx - p.l)
+        on_inf = np.where(z > 0.0, p.u >= INF, p.l <= -INF)
+        comp = float(np.max(np.abs(z) * np.minimum(np.abs(gap), INF)))
+        assert res.primal == pytest.approx(max(0.0, float(np.max(np.maximum(p.l - Cx, Cx - p.u)))))
+        assert res.dual == pytest.approx(float(np.max(np.abs(stat))), rel=1e-12)
+        assert res.complementarity == pytest.approx(comp, rel=1e-12)
+        if comp > 1e-3:
+            assert res.sign == pytest.approx(float(np.max(np.abs(z[on_inf]), initial=0.0)))
+
+
 def test_infeasible_problem_raises_with_problem_attached():
     H = np.eye(2)
     C = np.array([[1.0, 0.0], [1.0, 0.0]])

@@ -569,7 +569,7 @@ class ResClfQpController(WholeBodyController):
         norms = np.sqrt(np.bincount(task_of_mu, lg * lg, minlength=n_tasks))
         ub = cs.upper_bounds()
         free = self.stack_clf.mu_independent(cs, norms)
-        any_free = free.any()
+        any_free = bool(np.logical_or.reduce(free))
         if any_free:
             row_scale = np.ones(n_tasks)
             np.divide(1.0, norms, out=row_scale, where=~free)
@@ -723,6 +723,8 @@ class WeightedQpController(WholeBodyController):
         self.w_reg = float(c.weights["regularization"])
         n_act = len(model.actuated_joint_names)
         self.workspace = QpWorkspace(model.n, n_act, QpSettings(eps_abs=c.qp_eps_abs))
+        self._diagonal: tuple[float, FloatArray] | None = None  # (dt, its diagonal cost block)
+        self._labels: tuple[tuple[str, ...], tuple[str, ...]] | None = None
 
     def build_problem(self, tick: TickData, dt: float) -> QpProblem:
         """Weighted cost blocks and torque-limit rows (variables: q_ddot)."""
@@ -730,7 +732,10 @@ class WeightedQpController(WholeBodyController):
         n = st.J_aug.shape[1]
         WJ = self.task_weights[:, None] * st.J_aug
         post = self.posture_acceleration(tick.q, tick.q_dot)
-        H = st.J_aug.T @ WJ + (self.w_posture + self.w_speed * dt * dt + self.w_reg) * np.eye(n)
+        if self._diagonal is None or self._diagonal[0] != dt:
+            w = self.w_posture + self.w_speed * dt * dt + self.w_reg
+            self._diagonal = (dt, w * np.eye(n))
+        H = st.J_aug.T @ WJ + self._diagonal[1]
         g = (
             WJ.T @ (st.jdot_qdot_aug - st.desired_acc_aug)
             - self.w_posture * post
@@ -738,8 +743,10 @@ class WeightedQpController(WholeBodyController):
         )
         limits = self._limits(tick.terms)
         C, lo, u = limits.inequalities(tick.terms.Mq, tick.terms.kappa_h, tick.tau0)
-        names = tuple(f"tau:{a}" for a in limits.names)
-        return QpProblem(H, g, C, lo, u, names, tuple(f"q_ddot[{i}]" for i in range(n)))
+        if self._labels is None:
+            rows = tuple(f"tau:{a}" for a in limits.names)
+            self._labels = rows, tuple(f"q_ddot[{i}]" for i in range(n))
+        return QpProblem(H, g, C, lo, u, *self._labels)
 
     def _control(self, tick: TickData, dt: float, t_start: float) -> WbcOutput:
         sol = self.workspace.solve(self.build_problem(tick, dt))

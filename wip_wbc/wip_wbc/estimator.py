@@ -140,10 +140,10 @@ class StateEstimator:
             body = [index[n] for n in self.body_joint_names]
             # a slice (no fancy-index copy) when the body joints are contiguous and in order
             first = body[0] if body else 0
-            self._body: slice | NDArray[np.intp] = (
+            self._body: slice | tuple[int, ...] = (
                 slice(first, first + len(body))
                 if body == list(range(first, first + len(body)))
-                else np.array(body, dtype=np.intp)
+                else tuple(body)
             )
         self._names_seen = names
         return self._index
@@ -184,11 +184,12 @@ class StateEstimator:
             raise ValueError("joint positions/velocities do not match the joint names")
         if quat.shape != (4,) or gyro.shape != (3,):
             raise ValueError("IMU orientation must be 4 values (wxyz), angular velocity 3")
-        add = np.add.reduce  # ndarray.sum without its Python wrapper
-        total = float(add(pos) + add(vel) + add(quat) + add(gyro))
+        pl, vl = pos.tolist(), vel.tolist()
+        w, qx, qy, qz = quat.tolist()
+        gx, gy, gz = gyro.tolist()
+        total = sum(pl) + sum(vl) + (w + qx + qy + qz) + (gx + gy + gz)
         if not (math.isfinite(total) and math.isfinite(time_s)):
             raise ValueError("non-finite sensor value")
-        w, qx, qy, qz = quat.tolist()
         norm = math.sqrt(w * w + qx * qx + qy * qy + qz * qz)
         if abs(norm - 1.0) > 1e-2:
             raise ValueError(f"IMU quaternion norm {norm:.4f} is not 1")
@@ -198,7 +199,6 @@ class StateEstimator:
         ax, ay = 2 * (qx * qy - w * qz), 1 - 2 * (qx * qx + qz * qz)
         ux, uy, uz = 2 * (qx * qz + w * qy), 2 * (qy * qz - w * qx), 1 - 2 * (qx * qx + qy * qy)
         # omega_w = R omega (first column of R: e_x image; a, u the others)
-        gx, gy, gz = gyro.tolist()
         ex, ey, ez = 1 - 2 * (qy * qy + qz * qz), 2 * (qx * qy + w * qz), 2 * (qx * qz - w * qy)
         az = 2 * (qy * qz + w * qx)
         ox = ex * gx + ax * gy + ux * gz
@@ -213,8 +213,8 @@ class StateEstimator:
         q1_dot = -ox * s + oy * c
         psi_dot = 0.0 if self.planar else oz
         wheels = self._wheels
-        phi = [float(pos[i]) for i in wheels]
-        phi_dot = [float(vel[i]) for i in wheels]
+        phi = [pl[i] for i in wheels]
+        phi_dot = [vl[i] for i in wheels]
         x_raw = self.wheel_radius * (sum(phi) / len(phi) + q1)
         if self._x_offset is None:
             self._x_offset = x_raw - self._x_start
@@ -230,18 +230,15 @@ class StateEstimator:
                 self._x0 += 0.5 * h * (xd_prev * c_prev + x_dot * c)
                 self._y0 += 0.5 * h * (xd_prev * s_prev + x_dot * s)
         self._last = (float(time_s), x_dot, c, s)
-        n_base = 1 if self.planar else 2
-        body_pos, body_vel = pos[self._body], vel[self._body]
-        nb = body_pos.shape[0]
-        q = np.empty(nb + 1)
-        q[0] = q1
-        q[1:] = body_pos
-        nu = np.empty(nb + 1 + n_base)
-        nu[0] = x_dot
-        if not self.planar:
-            nu[1] = psi_dot
-        nu[n_base] = q1_dot
-        nu[n_base + 1 :] = body_vel
+        body = self._body
+        if isinstance(body, slice):
+            body_pos, body_vel = pl[body], vl[body]
+        else:
+            body_pos, body_vel = [pl[i] for i in body], [vl[i] for i in body]
+        q = np.array([q1, *body_pos])
+        nu = np.array(
+            [x_dot, q1_dot, *body_vel] if self.planar else [x_dot, psi_dot, q1_dot, *body_vel]
+        )
         x0 = x if self.planar else self._x0
         state = FullState(
             x=x,

@@ -36,12 +36,21 @@ from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
+from numpy.typing import NDArray
 from wip_msgs_py.paths import config_path
 from wip_msgs_py.state import FloatArray, FullState
 
 from wip_wbc.projection import Projection, WipLayout
 
 END_EFFECTORS = {"krang": ("left_hand", "right_hand"), "krang_planar": ("hand",)}
+
+
+def _index(indices: object) -> slice | NDArray[np.intp]:
+    """``indices`` as a slice (a view, no fancy-index copy) when contiguous and increasing."""
+    ind = np.asarray(indices, dtype=np.intp)
+    if ind.size and np.array_equal(ind, np.arange(ind[0], ind[0] + ind.size)):
+        return slice(int(ind[0]), int(ind[0]) + ind.size)
+    return ind
 
 
 @dataclass
@@ -140,6 +149,7 @@ class FullBodyData:
         self.v_rel = np.zeros(model.pin_model.nv)
         self.a_zero = np.zeros(model.pin_model.nv)
         self.s_dot_nu = np.zeros(model.pin_model.nv)
+        self.J_all = np.zeros((6 * len(model.end_effectors) + 3, model.pin_model.nv))
 
 
 class FullBodyModel:
@@ -201,6 +211,8 @@ class FullBodyModel:
         self.nv = self.layout.nv
         self._projection = Projection(self.layout)
         self._q_cols = np.array([n_root - 1, *self._body_v])  # q_dot columns of v
+        self._body_q_index = _index(self._body_q)
+        self._body_v_index = _index(self._body_v)
         self.effort_limits: FloatArray = np.array(
             [pm.effortLimit[i] for i in (*self._wheel_v, *self._body_v)]
         )
@@ -253,11 +265,14 @@ class FullBodyModel:
     def _fill(self, data: FullBodyData, state: FullState) -> None:
         """Set ``q_full`` (root zeroed except q1), ``v_full = S nu`` and ``v_rel``."""
         self._check(state)
-        lay = self.layout
-        data.q_full[lay.pitch_index] = state.q[0]
-        data.q_full[self._body_q] = state.q[1:]
-        np.dot(self._projection.S, state.nu, out=data.v_full)
-        data.v_rel[self._q_cols] = state.q_dot  # root and wheel entries stay zero
+        q = state.q
+        data.q_full[self.layout.pitch_index] = q[0]
+        data.q_full[self._body_q_index] = q[1:]
+        nu = state.nu
+        np.dot(self._projection.S, nu, out=data.v_full)
+        n_base = self.layout.n_base
+        data.v_rel[self.layout.pitch_index] = nu[n_base]  # root and wheel entries stay zero
+        data.v_rel[self._body_v_index] = nu[n_base + 1 :]
 
     def compute(self, data: FullBodyData, state: FullState, tau0: float = 0.0) -> ModelTerms:
         """All model terms at ``state`` (eqs. 1-5, 7-8); ``tau0`` enters ``kappa_h`` (eq. 4).
@@ -278,22 +293,26 @@ class FullBodyModel:
         pin.forwardKinematics(pm, pd, q, data.v_rel, data.a_zero)
         pin.computeJointJacobians(pm, pd)
         pin.updateFramePlacements(pm, pd)
-        cols = self._q_cols
-        frames = {}
-        for name, fid in self._frame_ids.items():
-            J = pin.getFrameJacobian(pm, pd, fid, pin.LOCAL_WORLD_ALIGNED)
-            acc = pin.getFrameClassicalAcceleration(pm, pd, fid, pin.LOCAL_WORLD_ALIGNED)
-            frames[name] = FrameTerms(
-                pose_in_frame0=pd.oMf[fid].homogeneous, jacobian=J[:, cols], jdot_qdot=acc.vector
-            )
         # eq. (5): theta = atan2(c_x, c_z) of the whole-body COM in frame 0
         pin.centerOfMass(pm, pd, pin.KinematicLevel.ACCELERATION, True)
-        J_com = pin.jacobianCenterOfMass(pm, pd, False)[:, cols]
-        com = pd.com[0]
+        # every frame Jacobian and the COM one stacked, their q_dot columns taken at once
+        J_all = data.J_all
+        lwa = pin.LOCAL_WORLD_ALIGNED
+        accelerations = []
+        for k, fid in enumerate(self._frame_ids.values()):
+            J_all[6 * k : 6 * k + 6] = pin.getFrameJacobian(pm, pd, fid, lwa)
+            accelerations.append(pin.getFrameClassicalAcceleration(pm, pd, fid, lwa).vector)
+        J_all[-3:] = pin.jacobianCenterOfMass(pm, pd, False)
+        J = J_all[:, self._q_cols]
+        com = pd.com[0].copy()  # as updated by jacobianCenterOfMass
+        frames = {
+            name: FrameTerms(pd.oMf[fid].homogeneous, J[6 * k : 6 * k + 6], accelerations[k])
+            for k, (name, fid) in enumerate(self._frame_ids.items())
+        }
         (cx, _, cz), (vx, _, vz) = com.tolist(), pd.vcom[0].tolist()
         ax, _, az = pd.acom[0].tolist()
         rho2 = cx * cx + cz * cz
-        theta_jac = (cz / rho2) * J_com[0] - (cx / rho2) * J_com[2]
+        theta_jac = (cz / rho2) * J[-3] - (cx / rho2) * J[-1]
         theta_dot = (cz * vx - cx * vz) / rho2
         theta_jdot_qdot = (cz * ax - cx * az - 2.0 * theta_dot * (cx * vx + cz * vz)) / rho2
         return ModelTerms(
@@ -304,7 +323,7 @@ class FullBodyModel:
             kappa_h=elim.kappa_h,
             wheel_acc_map=elim.wheel_acc_map,
             wheel_acc_offset=elim.wheel_acc_offset,
-            com_in_frame0=com.copy(),
+            com_in_frame0=com,
             theta=math.atan2(cx, cz),
             theta_jacobian=theta_jac,
             theta_jdot_qdot=theta_jdot_qdot,

@@ -104,36 +104,53 @@ def residuals(
 
     ``Hx`` and ``Ctz`` may be passed when already computed.
     """
-    Hx = problem.H @ x if Hx is None else Hx
-    Ctz = problem.C.T @ z if Ctz is None else Ctz
-    return _kkt(problem, x, z, Hx, Ctz)
+    b = _KktBuffers(x.shape[0], z.shape[0])
+    n = x.shape[0]
+    b.terms[:n] = problem.H @ x if Hx is None else Hx
+    b.terms[n : 2 * n] = problem.C.T @ z if Ctz is None else Ctz
+    b.terms[2 * n : 3 * n] = problem.g
+    return _kkt(problem, x, z, b)
 
 
-def _kkt(
-    problem: QpProblem, x: FloatArray, z: FloatArray, Hx: FloatArray, Ctz: FloatArray
-) -> Residuals:
-    r = Hx + problem.g
-    r += Ctz
-    dual = float(_max(np.abs(r)))
-    k = z.shape[0]
+class _KktBuffers:
+    """Work arrays of :func:`_kkt` for ``n`` variables and ``k`` rows (allocated once)."""
+
+    def __init__(self, n: int, k: int) -> None:
+        # [H x, C^T z, g, H x + g + C^T z]: stationarity and (in absolute value) its scale
+        self.terms = np.empty(4 * n)
+        self.Cx = np.empty(k)
+        self.d = np.empty(2 * k)  # [u - C x, C x - l]: the distances to the bounds
+        self.w = np.empty(2 * k)
+
+
+def _kkt(problem: QpProblem, x: FloatArray, z: FloatArray, b: _KktBuffers) -> Residuals:
+    """Residuals from ``b.terms[:3n] = [H x, C^T z, g]`` (filled by the caller), vectorised;
+    leaves ``b.terms`` in absolute value (the dual scale of :meth:`QpWorkspace.check`)."""
+    n, k = x.shape[0], z.shape[0]
+    t = b.terms
+    r = t[3 * n :]
+    np.add(t[:n], t[2 * n : 3 * n], out=r)
+    r += t[n : 2 * n]
+    np.abs(t, out=t)
+    dual = float(_max(r))
     if not k:
         return Residuals(0.0, dual, 0.0, 0.0)
-    Cx = problem.C @ x
-    d = np.empty(2 * k)  # [u - C x, C x - l]: the distances to the bounds
-    du, dl = d[:k], d[k:]
-    np.subtract(problem.u, Cx, out=du)
-    np.subtract(Cx, problem.l, out=dl)
+    Cx, d, w = b.Cx, b.d, b.w
+    np.dot(problem.C, x, out=Cx)
+    np.subtract(problem.u, Cx, out=d[:k])
+    np.subtract(Cx, problem.l, out=d[k:])
     primal = max(0.0, -float(_min(d)))
-    upper = z > 0.0
-    gap = np.where(upper, du, dl)
-    # a multiplier on an infinite bound has a gap of ~INF: complementarity catches it too
-    np.abs(gap, out=gap)
-    np.minimum(gap, INF, out=gap)
-    gap *= z
-    comp = float(_max(np.abs(gap)))
+    # |z_i| times the distance to the bound it pushes on: z_i |u_i - C_i x| for z_i > 0,
+    # -z_i |C_i x - l_i| for z_i < 0 (the other products are <= 0); a multiplier on an
+    # infinite bound has a distance of ~INF: complementarity catches it too
+    np.abs(d, out=w)
+    np.minimum(w, INF, out=w)
+    w[:k] *= z
+    w[k:] *= z
+    comp = max(0.0, float(_max(w[:k])), -float(_min(w[k:])))
     sign = 0.0
     if comp > 1e-3:
-        on_inf = np.where(upper, problem.u >= INF, problem.l <= -INF)
+        on_inf = np.where(z > 0.0, problem.u >= INF, problem.l <= -INF)
         sign = float(np.abs(z[on_inf]).max(initial=0.0))
     return Residuals(primal, dual, comp, sign)
 
@@ -226,6 +243,7 @@ class QpWorkspace:
         self.cold_retries = 0
         self._last_H: FloatArray | None = None
         self._last_g: FloatArray | None = None
+        self._kkt_buffers = _KktBuffers(self.n_var, self.n_in)
 
     def reset(self) -> None:
         """Forget the warm start (next solve is cold)."""
@@ -242,7 +260,10 @@ class QpWorkspace:
             if self._guess is not self._warm:  # a settings write costs a binding round trip
                 qp.settings.initial_guess = self._guess = self._warm
             last = self._last_H
-            same_H = p.H is last or (last is not None and np.array_equal(p.H, last))
+            # a fresh H (the weighted QP's) almost always differs in its first entry already
+            same_H = p.H is last or (
+                last is not None and p.H[0, 0] == last[0, 0] and np.array_equal(p.H, last)
+            )
             same_g = p.g is self._last_g and not p.g.flags.writeable  # the constant cost
             qp.update(H=None if same_H else p.H, g=None if same_g else p.g, C=p.C, l=p.l, u=p.u)
         self._last_H, self._last_g = p.H, p.g
@@ -262,14 +283,14 @@ class QpWorkspace:
         if not math.isfinite(float(np.add.reduce(x) + np.add.reduce(z))):
             return False, Residuals(np.inf, np.inf, np.inf, np.inf)
         n = x.shape[0]
-        terms = np.empty(3 * n)  # [H x, g, C^T z] for the dual scale
-        Hx, Ctz = terms[:n], terms[2 * n :]
-        np.dot(problem.H, x, out=Hx)
-        terms[n : 2 * n] = problem.g
-        np.dot(problem.C.T, z, out=Ctz)
-        res = _kkt(problem, x, z, Hx, Ctz)
+        b = self._kkt_buffers
+        terms = b.terms
+        np.dot(problem.H, x, out=terms[:n])
+        np.dot(problem.C.T, z, out=terms[n : 2 * n])
+        terms[2 * n : 3 * n] = problem.g
+        res = _kkt(problem, x, z, b)
         scale_p = 1.0 + problem.max_finite_bound()
-        scale_d = 1.0 + float(_max(np.abs(terms)))
+        scale_d = 1.0 + float(_max(terms[: 3 * n]))  # max(|H x|, |C^T z|, |g|)
         tol_p = self.settings.verify_primal_tol * scale_p
         tol_d = self.settings.verify_dual_tol * scale_d
         ok = (

@@ -382,6 +382,7 @@ class FrameOrientationTask(Task):
         self.frame = frame
         self.axes = _select(axes)
         self._rows = _rows(self.axes)
+        self._all_axes = self.axes == [0, 1, 2]
         self.target_rotation = np.eye(3)
         self.set_target(target_rotation)
 
@@ -421,19 +422,23 @@ class FrameOrientationTask(Task):
         """phi = log(R R_d^T), phi_dot = J_l^-1 omega, the rows of J_l^-1(phi) and J_dot q_dot,
         on 3-vectors."""
         ft = terms.frames[self.frame]
-        phi = self._log(terms)
-        beta, dbeta_over_theta = _beta(math.sqrt(_dot3(phi, phi)))
-        Jl_inv = _jl_inv_rows(phi, beta)
+        phi = _log3(ft.pose_in_frame0[:3, :3] @ self.target_rotation.T)
+        px, py, pz = phi
+        beta, dbeta_over_theta = _beta(math.sqrt(px * px + py * py + pz * pz))
+        Jl_inv = r0, r1, r2 = _jl_inv_rows(phi, beta)
         wx, wy, wz = (ft.jacobian[3:] @ q_dot).tolist()
         omega = (wx, wy, wz)
-        phi_dot = (_dot3(Jl_inv[0], omega), _dot3(Jl_inv[1], omega), _dot3(Jl_inv[2], omega))
+        phi_dot = (
+            r0[0] * wx + r0[1] * wy + r0[2] * wz,
+            r1[0] * wx + r1[1] * wy + r1[2] * wz,
+            r2[0] * wx + r2[1] * wy + r2[2] * wz,
+        )
         dw = _jl_inv_dot_apply(phi, phi_dot, omega, beta, dbeta_over_theta)
         ax, ay, az = ft.jdot_qdot[3:].tolist()
-        alpha = (ax, ay, az)
         jdq = (
-            _dot3(Jl_inv[0], alpha) + dw[0],
-            _dot3(Jl_inv[1], alpha) + dw[1],
-            _dot3(Jl_inv[2], alpha) + dw[2],
+            r0[0] * ax + r0[1] * ay + r0[2] * az + dw[0],
+            r1[0] * ax + r1[1] * ay + r1[2] * az + dw[1],
+            r2[0] * ax + r2[1] * ay + r2[2] * az + dw[2],
         )
         return phi, phi_dot, Jl_inv, jdq
 
@@ -446,10 +451,13 @@ class FrameOrientationTask(Task):
     ) -> None:
         """e, e_dot, J, J_dot q_dot in one log map (static target: z_ddot^d = 0)."""
         phi, phi_dot, Jl_inv, jdq = self._closed_form(terms, q_dot)
+        J_omega = terms.frames[self.frame].jacobian[3:]
+        if self._all_axes:
+            np.dot(np.array(Jl_inv), J_omega, out=jacobian)
+            rows[:3] = phi, phi_dot, jdq
+            return
         axes = self.axes
-        np.matmul(
-            np.array([Jl_inv[a] for a in axes]), terms.frames[self.frame].jacobian[3:], out=jacobian
-        )
+        np.dot(np.array([Jl_inv[a] for a in axes]), J_omega, out=jacobian)
         rows[:3] = [[phi[a] for a in axes], [phi_dot[a] for a in axes], [jdq[a] for a in axes]]
 
 
