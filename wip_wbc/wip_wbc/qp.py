@@ -19,8 +19,9 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
-import proxsuite
 from numpy.typing import ArrayLike, NDArray
+
+from wip_wbc.qp_backend import proxsuite
 
 FloatArray = NDArray[np.float64]
 
