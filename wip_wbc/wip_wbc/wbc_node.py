@@ -142,6 +142,7 @@ class WbcNode(Node):
         self._new_targets: dict[str, Any] = {}
         self._waiting_since: float | None = None
         self._last_state_ns: int | None = None
+        self._newest_state_ns = 0  # newest /joint_states or /imu/data stamp received
         self._last_diag_ns: int | None = None
         self._last_out = None
         self._last_estimate = None
@@ -196,7 +197,18 @@ class WbcNode(Node):
             return
         self._join("imu", imu.stamp_ns, imu)
 
+    def _now_ns(self) -> int:
+        """Sim time now [ns]: the node clock, or the newest state stamp received if later.
+
+        After a stall (the process paused, descheduled) the queued states can be dispatched
+        before the /clock that followed them: the newest stamp already received says they
+        are stale.
+        """
+        return max(self.get_clock().now().nanoseconds, self._newest_state_ns)
+
     def _join(self, key: str, stamp_ns: int, value: Any) -> None:
+        if stamp_ns > self._newest_state_ns:
+            self._newest_state_ns = stamp_ns
         joined = self._joiner.push(key, stamp_ns, value)
         if joined is not None:
             self._pending.append((stamp_ns, joined["joints"], joined["imu"]))
@@ -260,7 +272,7 @@ class WbcNode(Node):
     def _process(self) -> None:
         while self._pending:
             stamp_ns, joints, imu = self._pending[0]
-            now_ns = self.get_clock().now().nanoseconds
+            now_ns = self._now_ns()
             if now_ns - stamp_ns > self._stale_ns:
                 self._pending.pop(0)
                 self._reject(
@@ -405,7 +417,7 @@ class WbcNode(Node):
             self._process()
         if self._last_state_ns is None or self._stale_reported:
             return
-        now_ns = self.get_clock().now().nanoseconds
+        now_ns = self._now_ns()
         if now_ns - self._last_state_ns > self._stale_ns:
             self._stale_reported = True
             self._publish_diagnostics(
