@@ -157,9 +157,9 @@ WBC_MODULE = os.environ.get("WIP_TEST_WBC_MODULE", "wip_wbc.wbc_node")
 def test_paused_wbc_trips_both_watchdogs_and_recovers(tmp_path):
     """Full stack in realtime mode; the wbc process is paused for 0.35 s (SIGSTOP/SIGCONT).
 
-    (Failed 4 of 5 runs before the wbc judged staleness against the newest state received as
-    well as its clock: after SIGCONT its events executor dispatched queued states before the
-    /clock that followed them.)
+    (Failed 4 of 5 runs before the wbc took every queued state before judging staleness, against
+    the newest one received as well as its clock: after SIGCONT its events executor dispatched
+    the queued states one by one, before the /clock that followed them.)
 
     sim: the commands go stale -> hold (WARN) -> zero effort (ERROR) -> OK again.
     wbc: on resuming it finds the states it missed older than ``stale_timeout_s`` -> it does

@@ -163,8 +163,10 @@ class WbcNode(Node):
         self._com_pub = pub(names.COM_STATE)
         self._diag_pub = pub(names.DIAGNOSTICS)
         self._marker_pub = pub(names.MARKERS)
-        sub(names.JOINT_STATES, self._on_joints)
-        sub(names.IMU, self._on_imu)
+        self._state_subs = {
+            "joints": sub(names.JOINT_STATES, self._on_state_msg("joints")),
+            "imu": sub(names.IMU, self._on_state_msg("imu")),
+        }
         sub(names.BALANCE_COMMAND, self._on_balance)
         hands = self.model.end_effectors
         left, right = (hands[0], hands[1]) if len(hands) > 1 else (hands[0], None)
@@ -181,38 +183,43 @@ class WbcNode(Node):
         if burst is not None:
             self.get_logger().warning(f"rejected {what}: {exc} ({burst} in this burst)")
 
-    def _on_joints(self, msg: Any) -> None:
-        try:
-            named = self._conv["joints"](msg)
-        except InvalidInputError as exc:
-            self._reject("joint_states", exc)
-            return
-        self._join("joints", named.stamp_ns, named)
+    def _on_state_msg(self, key: str) -> Any:
+        """Callback of the ``key`` ("joints" / "imu") state subscription.
 
-    def _on_imu(self, msg: Any) -> None:
-        try:
-            imu = self._conv["imu"](msg)
-        except InvalidInputError as exc:
-            self._reject("imu", exc)
-            return
-        self._join("imu", imu.stamp_ns, imu)
-
-    def _now_ns(self) -> int:
-        """Sim time now [ns]: the node clock, or the newest state stamp received if later.
-
-        After a stall (the process paused, descheduled) the queued states can be dispatched
-        before the /clock that followed them: the newest stamp already received says they
-        are stale.
+        It takes every state message already queued on both state subscriptions before
+        processing: after a stall (the process paused or descheduled) the newest stamp is then
+        known, and the queued states older than ``stale_timeout_s`` are judged against it
+        (:meth:`_now_ns`) instead of being answered one by one as they are dispatched.  In
+        lockstep nothing else is queued and the drain is two empty takes.
         """
-        return max(self.get_clock().now().nanoseconds, self._newest_state_ns)
 
-    def _join(self, key: str, stamp_ns: int, value: Any) -> None:
+        def callback(msg: Any) -> None:
+            self._take_state(key, msg)
+            for other, sub in self._state_subs.items():
+                with sub.handle:
+                    while (taken := sub.handle.take_message(sub.msg_type, sub.raw)) is not None:
+                        self._take_state(other, taken[0])
+            self._process()
+
+        return callback
+
+    def _take_state(self, key: str, msg: Any) -> None:
+        try:
+            value = self._conv[key](msg)
+        except InvalidInputError as exc:
+            self._reject("joint_states" if key == "joints" else key, exc)
+            return
+        stamp_ns = value.stamp_ns
         if stamp_ns > self._newest_state_ns:
             self._newest_state_ns = stamp_ns
         joined = self._joiner.push(key, stamp_ns, value)
         if joined is not None:
             self._pending.append((stamp_ns, joined["joints"], joined["imu"]))
-            self._process()
+
+    def _now_ns(self) -> int:
+        """Sim time now [ns]: the node clock, or the newest state stamp received if later (the
+        /clock that follows a burst of queued states may be dispatched after them)."""
+        return max(self.get_clock().now().nanoseconds, self._newest_state_ns)
 
     def _on_balance(self, msg: Any) -> None:
         try:
