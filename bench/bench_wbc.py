@@ -3,7 +3,8 @@
 ``run()`` returns (wall-clock, this machine, one process):
 
 * ``wbc_tick_us_median`` / ``wbc_tick_us_p99``: one WBC tick on Krang 3-D with the RES-CLF-QP
-  (estimator + model + tasks + QP + output), over 2 s of closed loop in which the left hand
+  (estimator + model + tasks + QP + output, from the sensor readings: the simulator's own sensor
+  pass, ~30-40 us of ``mj_forward``, is not counted), over 2 s of closed loop in which the left hand
   steps 10 cm and the torso is pushed with 40 N (goals <= 250 / <= 1000);
 * ``wbc_qp_us_median``: the QP solve (with its verification) inside that tick;
 * ``wbc_tick_us_median_weighted_qp``: the same tick with the weighted QP of [8];

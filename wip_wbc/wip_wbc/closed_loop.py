@@ -213,14 +213,18 @@ class ClosedLoop:
             raise ValueError("control period must be a multiple of physics_dt")
         self.hand_targets: dict[str, FloatArray] = {}
         self.tick_times_s: list[float] = []
-        """Wall time of each WBC tick (estimator + model + tasks + QP + output) [s]."""
+        """Wall time of each WBC tick, from the sensor readings to the torques (estimator + model
+        + tasks + QP + output) [s]; the simulator's sensor pass is not in it."""
         self.estimator.reset(truth.x, truth.x0, truth.y0)
 
-    def observe(self) -> object:
-        """State fed to the controller: estimate from the sensors, or the ground truth."""
+    def observe(self, readings: object | None = None) -> object:
+        """State fed to the controller: estimate from the sensors (``readings``, default the
+        simulator's now), or the ground truth."""
         if not self.use_estimator:
             return self.sim.full_state()
-        return self.estimator.update_from_readings(self.sim.read_sensors()).state
+        if readings is None:
+            readings = self.sim.read_sensors()
+        return self.estimator.update_from_readings(readings).state
 
     def com_angle(self, state: object, tau0: float = 0.0) -> tuple[float, float]:
         """(theta, theta_dot) of eq. (5) at ``state``."""
@@ -233,8 +237,10 @@ class ClosedLoop:
         new_targets = dict(hand_targets or {})
         self.hand_targets.update(new_targets)
         t = self.sim.time_s
+        # the simulator's sensor pass (its mj_forward) is the simulator's work, not the WBC's
+        readings = self.sim.read_sensors() if self.use_estimator else None
         t0 = time.perf_counter()
-        state = self.observe()
+        state = self.observe(readings)
         t1 = time.perf_counter()
         theta, theta_dot = self.com_angle(state)  # the high level's input (not timed)
         command = self.balance(simplified_state(state, theta, theta_dot), t)  # type: ignore[misc]
