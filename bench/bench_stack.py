@@ -74,6 +74,12 @@ def run() -> dict[str, float]:
     """Measure the keys of the module docstring on this machine."""
     full = ["--scenario", "reach", "--node-module", f"wbc={WBC_MODULE}"]
     out: dict[str, float] = {}
+    # first, while no stack's processes are still winding down
+    try:
+        out["inprocess_rtf"] = statistics.median(_inprocess_rtf(3.0) for _ in range(5))
+    except Exception as exc:  # the in-process runner is another package's; report, go on
+        print(f"[bench_stack] in-process run failed: {exc!r}", file=sys.stderr)
+        out["inprocess_rtf"] = math.nan
     out["dds_lockstep_rtf"] = statistics.median(
         _rtf(_bringup(*full, "--duration", "3.0"), "100 Hz") for _ in range(REPEATS)
     )
@@ -86,11 +92,6 @@ def run() -> dict[str, float]:
         100.0 * _rtf(_bringup(*responder, "--duration", "5.0"), "responder") for _ in range(REPEATS)
     ]
     out["dds_sim_responder_periods_per_s"] = statistics.median(rates)
-    try:
-        out["inprocess_rtf"] = statistics.median(_inprocess_rtf(3.0) for _ in range(5))
-    except Exception as exc:  # the in-process runner is another package's; report, go on
-        print(f"[bench_stack] in-process run failed: {exc!r}", file=sys.stderr)
-        out["inprocess_rtf"] = math.nan
     return out
 
 
