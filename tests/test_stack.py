@@ -218,6 +218,24 @@ def test_goal_pose_from_another_node_replans_and_drives_there(tmp_path):
 
 
 @pytest.mark.slow
+def test_mpc_and_weighted_qp_lockstep_deterministic(tmp_path):
+    """The baselines of [8] over DDS (mpc_node, weighted QP, dense H): three runs, identical
+    payloads.  (Before the wbc loaded proxsuite's portable build, about half of the run pairs
+    differed from t = 0 by ~1e-12 N m: wip_wbc/qp_backend.py.)"""
+    end_ns = 500_000_000
+    runs = []
+    for k in range(3):
+        d = tmp_path / f"run{k}"
+        args = ("--scenario", "reach", "--duration", "0.5", "--record", str(d / "bag"))
+        s = run_bringup(d, *FULL, "--high-level", "mpc", "--low-level", "weighted_qp", *args)
+        assert not any("stalled" in f or "exited" in f for f in s["failed"]), s["_output"]
+        runs.append(payloads(d / "bag", DETERMINISTIC_TOPICS, end_ns))
+    for other in runs[1:]:
+        counts = assert_identical(runs[0], other, 10_000_000, end_ns, DETERMINISTIC_TOPICS)
+        assert counts["/wbc/effort_command"] == 51
+
+
+@pytest.mark.slow
 def test_full_stack_drive_lockstep_deterministic(tmp_path):
     """A scenario with a t = 0 goal: bringup plans before the sim starts and waits until the
     high level has installed the plan, so the com state stamped 0 is answered along the plan
