@@ -74,6 +74,8 @@ busy monitor never loses a sample of a run (20 s at 100 Hz, 2 s at 1 kHz: far mo
 ``STATE_SAMPLE_PERIOD_S``)."""
 STATE_SAMPLE_PERIOD_S = 0.01
 """Wall period of taking the queued state samples [s]."""
+DIAGNOSTICS_ROLES = ("planner", "tvlqr", "mpc", "wbc")
+"""Roles whose nodes publish /diagnostics (the metrics read their reports)."""
 HAND_TOPICS = {"left": names.LEFT_HAND_TARGET, "right": names.RIGHT_HAND_TARGET}
 ROLE_OUTPUTS = {
     "planner": (names.PLAN,),
@@ -160,8 +162,12 @@ class StackMonitor(Node):
         self.create_subscription(Clock, names.CLOCK, self._on_clock, qos_for(names.CLOCK))
         deep = state_qos(MONITOR_DEPTH)
         self._last_odom: tuple[int, bytes] | None = None
-        self.create_subscription(JointState, names.COM_STATE, self._on_com_state, deep)
-        self.create_subscription(DiagnosticArray, names.DIAGNOSTICS, self._on_diag, deep)
+        self._com_sub = self.create_subscription(
+            JointState, names.COM_STATE, self._on_com_state, deep
+        )
+        self._diag_sub = self.create_subscription(
+            DiagnosticArray, names.DIAGNOSTICS, self._on_diag, deep
+        )
         self.create_subscription(JointTrajectory, names.PLAN, self._on_plan, qos_for(names.PLAN))
         self.create_subscription(
             PoseStamped, names.GOAL_POSE, self._on_goal, qos_for(names.GOAL_POSE)
@@ -368,6 +374,12 @@ class StackMonitor(Node):
                     for t in self.sc.hand_targets
                     if self.hand_pubs[t.hand].get_subscription_count() < need
                 ]
+            # the metrics' own inputs: a short run can be over before a late match
+            if "wbc" in roles and self._com_sub.get_publisher_count() < 1:
+                missing.append("com state publisher")
+            diag_roles = [r for r in roles if r in DIAGNOSTICS_ROLES]
+            if self._diag_sub.get_publisher_count() < len(diag_roles):
+                missing.append("diagnostics publishers")
             self.last_wait_text = f"waiting for {missing}"
             return not missing
 
