@@ -68,6 +68,25 @@ def test_period_gate_one_sample_per_period_and_repeats():
         PeriodGate(-1)
 
 
+def test_make_executor_choice(monkeypatch):
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from wip_msgs_py.sync_ros import EXECUTOR_ENV, make_executor
+
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    try:
+        monkeypatch.delenv(EXECUTOR_ENV, raising=False)
+        assert not isinstance(make_executor(ctx), SingleThreadedExecutor)  # EventsExecutor
+        monkeypatch.setenv(EXECUTOR_ENV, "single")
+        assert isinstance(make_executor(ctx), SingleThreadedExecutor)
+        monkeypatch.setenv(EXECUTOR_ENV, "fast")
+        with pytest.raises(ValueError, match=EXECUTOR_ENV):
+            make_executor(ctx)
+    finally:
+        rclpy.try_shutdown(context=ctx)
+
+
 def test_stamped_input_over_dds_waits_for_exact_stamp():
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
