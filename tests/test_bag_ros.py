@@ -9,6 +9,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 rclpy = pytest.importorskip("rclpy")
@@ -337,8 +338,12 @@ def test_play_rate_topic_filter_clock_and_latched_qos(ros, tmp_path):
     assert proc.returncode == 0, out
     assert [d for _, d in got[TOPIC_A]] == [f"a{k}" for k in range(40)] and len(sent_a) == 40
     assert got[TOPIC_B] == []  # filtered out
-    span = got[TOPIC_A][-1][0] - got[TOPIC_A][0][0]
-    assert 0.975 / 2 * 0.9 <= span <= 0.975 / 2 * 1.8, span  # rate 2: half the recorded 975 ms
+    # rate 2: half the recorded 975 ms.  Measured by the median arrival gap: the first samples
+    # can reach a freshly matched reader in one burst (a CI run saw the first-to-last span
+    # 85 ms short while the player kept its pace)
+    arrivals = np.array([t for t, _ in got[TOPIC_A]])
+    span = float(np.median(np.diff(arrivals))) * (len(arrivals) - 1)
+    assert 0.975 / 2 * 0.9 <= span <= 0.975 / 2 * 1.8, span
     ticks = got[CLOCK]
     assert len(ticks) >= 5 and ticks == sorted(ticks)
     assert ticks[0] >= 50 * S and ticks[-1] <= 50 * S + 1_100_000_000

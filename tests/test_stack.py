@@ -182,7 +182,12 @@ def test_full_stack_reach_lockstep_deterministic():
 @pytest.mark.slow
 def test_goal_pose_from_another_node_replans_and_drives_there(tmp_path):
     """A separate node sends an RViz-style goal (wall stamp, odom, yaw only) during the run:
-    the planner replans from the current com state, TVLQR tracks, the robot drives there."""
+    the planner replans from the current com state, TVLQR tracks, the robot drives there.
+
+    The goal reaches the planner at a wall-clock moment, so the plan lands some 0.2-0.3 wall s
+    (0.7-1 sim s at this stack's ~3x real time, more on a loaded machine) after its start
+    stamp and the robot first catches up with it: 12 s of sim time leave room for that (at
+    8 s, one CI run was still 15 cm short while local runs ended within 1 cm)."""
     from wip_sim_bridge.supervisor import ChildSpec, Supervisor
 
     goal = ChildSpec(
@@ -203,7 +208,7 @@ def test_goal_pose_from_another_node_replans_and_drives_there(tmp_path):
         ),
     )
     with Supervisor([goal], log_dir=tmp_path / "goal") as sup:
-        s = run_bringup(tmp_path / "run", *FULL, "--scenario", "balance", "--duration", "8.0")
+        s = run_bringup(tmp_path / "run", *FULL, "--scenario", "balance", "--duration", "12.0")
         sup.processes["goal_publisher"].wait(timeout=10)
         codes = sup.stop()
     assert codes == {"goal_publisher": 0}
