@@ -223,3 +223,34 @@ def test_help_exits_zero_without_starting_dds(module: str) -> None:
     )
     assert out.returncode == 0, out.stderr
     assert "usage:" in out.stdout and "--params-file" in out.stdout
+
+
+def test_goal_publisher_waits_for_the_planner_not_any_subscriber():
+    """bringup's monitor subscribes /goal_pose too: a goal sent when only it listens would be
+    lost for the planner (seen once in CI), so the publisher waits for the planner's node."""
+    from wip_sim_bridge.goal_publisher_node import GoalPublisherNode
+
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    try:
+        goal = {"goal_x": [1.0], "goal_y": [0.0], "goal_yaw": [0.0], "at_sim_times": [0.0]}
+        pub = GoalPublisherNode(
+            context=ctx, parameter_overrides=[Parameter(k, value=v) for k, v in goal.items()]
+        )
+        other = rclpy.create_node("wip_bringup", context=ctx)
+        ex = SingleThreadedExecutor(context=ctx)
+        for n in (pub, other):
+            ex.add_node(n)
+        qos = qos_for(names.GOAL_POSE)
+        other.create_subscription(PoseStamped, names.GOAL_POSE, lambda m: None, qos)
+        spin_until(ex, lambda: pub.pub.get_subscription_count() == 1, 10.0)
+        spin_until(ex, lambda: False, 0.3)
+        assert not pub.subscribers_ready() and not pub.done  # only the monitor listens
+        planner = rclpy.create_node(names.PLANNER_NODE, context=ctx)
+        got: list[PoseStamped] = []
+        planner.create_subscription(PoseStamped, names.GOAL_POSE, got.append, qos)
+        ex.add_node(planner)
+        assert spin_until(ex, lambda: bool(got), 10.0) and pub.done
+        assert got[0].pose.position.x == 1.0 and got[0].header.frame_id == names.ODOM_FRAME
+    finally:
+        rclpy.try_shutdown(context=ctx)

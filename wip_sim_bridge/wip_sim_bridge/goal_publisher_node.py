@@ -3,8 +3,10 @@
 Each goal is a geometry_msgs/PoseStamped in ``frame_id`` (default ``odom``) with z = 0 and a
 yaw-only orientation, stamped with the **wall clock** (RViz does not use sim time).  Goal ``k``
 (``goal_x[k]``, ``goal_y[k]``, ``goal_yaw[k]``) is sent once the sim clock (``/clock``) reaches
-``at_sim_times[k]`` seconds, and only after a subscriber (the planner) is matched, so none is
-lost.  With ``exit_when_done`` the node exits after the last goal was acknowledged.
+``at_sim_times[k]`` seconds, and only once the node ``wait_for_node`` (the planner) subscribes
+``/goal_pose`` and every subscription in the graph is matched, so none is lost (bringup's monitor
+subscribes the topic too: any subscriber would not do).  With ``exit_when_done`` the node exits
+after the last goal was acknowledged.
 
 Short form: ``goal_publisher_node --x 1.0 --y 0.5 --yaw 0.3`` sends one goal as soon as the
 planner is there, and exits (like ``ros2 topic pub --once``).
@@ -43,6 +45,10 @@ PARAMETERS: dict[str, tuple[object, str]] = {
     ),
     "frame_id": (names.ODOM_FRAME, "frame of the goals"),
     "exit_when_done": (False, "exit after the last goal was sent and acknowledged"),
+    "wait_for_node": (
+        names.PLANNER_NODE,
+        "send only once this node subscribes /goal_pose (empty: any subscriber)",
+    ),
 }
 
 
@@ -84,6 +90,7 @@ class GoalPublisherNode(Node):
         self.sent = 0
         self.frame_id = str(p["frame_id"])
         self.exit_when_done = bool(p["exit_when_done"])
+        self.wait_for_node = str(p["wait_for_node"])
         self.sim_time_ns = -1
         self._wall = Clock(clock_type=ClockType.SYSTEM_TIME)
         self.pub = self.create_publisher(PoseStamped, names.GOAL_POSE, qos_for(names.GOAL_POSE))
@@ -99,8 +106,15 @@ class GoalPublisherNode(Node):
     def _on_clock(self, msg: ClockMsg) -> None:
         self.sim_time_ns = max(self.sim_time_ns, cv.time_msg_to_ns(msg.clock))
 
+    def subscribers_ready(self) -> bool:
+        """``wait_for_node`` (if set) subscribes /goal_pose and every subscription is matched."""
+        infos = self.get_subscriptions_info_by_topic(names.GOAL_POSE)
+        if self.wait_for_node and not any(i.node_name == self.wait_for_node for i in infos):
+            return False
+        return bool(infos) and self.pub.get_subscription_count() >= len(infos)
+
     def _tick(self) -> None:
-        if not self.pending or self.pub.get_subscription_count() < 1:
+        if not self.pending or not self.subscribers_ready():
             return
         while self.pending:
             t_s, x, y, yaw = self.pending[0]
