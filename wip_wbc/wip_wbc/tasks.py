@@ -286,7 +286,19 @@ def _rows(sel: list[int]) -> slice | list[int]:
     return sel
 
 
-class FramePositionTask(Task):
+class _FrameTask(Task):
+    """A task on one frame (``ModelTerms.frames[frame]``) controlling some of its three axes."""
+
+    def __init__(
+        self, name: str, frame: str, kp: float, kd: float, axes: Sequence[int] | None
+    ) -> None:
+        super().__init__(name, kp, kd)
+        self.frame = frame
+        self.axes = _select(axes)
+        self._rows = _rows(self.axes)
+
+
+class FramePositionTask(_FrameTask):
     """Position of a frame origin in frame 0 (eqs. 7-8).
 
     Args:
@@ -306,10 +318,7 @@ class FramePositionTask(Task):
         kd: float,
         axes: Sequence[int] | None = None,
     ) -> None:
-        super().__init__(name, kp, kd)
-        self.frame = frame
-        self.axes = _select(axes)
-        self._rows = _rows(self.axes)
+        super().__init__(name, frame, kp, kd, axes)
         self.target_position_m = np.zeros(3)
         self.set_target(target_position_m)
 
@@ -354,7 +363,7 @@ class FramePositionTask(Task):
         rows[2] = ft.jdot_qdot[r]
 
 
-class FrameOrientationTask(Task):
+class FrameOrientationTask(_FrameTask):
     """Orientation of a frame in frame 0, error by the SO(3) log map.
 
     e = log(R R_d^T) (frame-0 axes), e_dot = J_l^-1(e) omega, so J = J_l^-1(e) J_omega and
@@ -378,10 +387,7 @@ class FrameOrientationTask(Task):
         kd: float,
         axes: Sequence[int] | None = None,
     ) -> None:
-        super().__init__(name, kp, kd)
-        self.frame = frame
-        self.axes = _select(axes)
-        self._rows = _rows(self.axes)
+        super().__init__(name, frame, kp, kd, axes)
         self._all_axes = self.axes == [0, 1, 2]
         self.target_rotation = np.eye(3)
         self.set_target(target_rotation)
