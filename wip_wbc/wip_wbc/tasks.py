@@ -297,6 +297,11 @@ class _FrameTask(Task):
         self.axes = _select(axes)
         self._rows = _rows(self.axes)
 
+    @property
+    def dim(self) -> int:
+        """Number of controlled axes (position, or rotation-vector components)."""
+        return len(self.axes)
+
 
 class FramePositionTask(_FrameTask):
     """Position of a frame origin in frame 0 (eqs. 7-8).
@@ -321,11 +326,6 @@ class FramePositionTask(_FrameTask):
         super().__init__(name, frame, kp, kd, axes)
         self.target_position_m = np.zeros(3)
         self.set_target(target_position_m)
-
-    @property
-    def dim(self) -> int:
-        """Number of controlled axes."""
-        return len(self.axes)
 
     def set_target(self, target_position_m: ArrayLike) -> None:
         """Set z^d [m] in frame 0."""
@@ -391,11 +391,6 @@ class FrameOrientationTask(_FrameTask):
         self._all_axes = self.axes == [0, 1, 2]
         self.target_rotation = np.eye(3)
         self.set_target(target_rotation)
-
-    @property
-    def dim(self) -> int:
-        """Number of controlled rotation-vector components."""
-        return len(self.axes)
 
     def set_target(self, target_rotation: ArrayLike) -> None:
         """Set R_d (3x3, orthonormal, det +1) in frame 0."""
