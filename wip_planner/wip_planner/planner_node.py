@@ -41,6 +41,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
 from trajectory_msgs.msg import JointTrajectory
 from wip_msgs_py.diagnostics import DiagLevel, make_array, make_status
+from wip_msgs_py.node_cli import node_arg_parser
 from wip_msgs_py.qos import qos_for
 from wip_msgs_py.sync_ros import run_node
 from wip_msgs_py.validation import InvalidInputError
@@ -285,11 +286,10 @@ class PlannerNode(Node):
 
 
 def _parse_cli(argv: list[str]) -> argparse.Namespace:
-    parser = argparse.ArgumentParser(
-        prog="planner_node",
-        description=__doc__.split("\n\n")[0],
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-        epilog="ROS parameters: planar, frame_id, model_file (wip.* defaults, config/"
+    parser = node_arg_parser(
+        "planner_node",
+        __doc__,
+        "ROS parameters: planar, frame_id, model_file (wip.* defaults, config/"
         "wip_model.yaml), wip.* (WipParameters), ddp.* (PlannerSettings), replan_history; load "
         "them with --ros-args --params-file config/planner.yaml.  Answers /wip/replan_request "
         "(std_msgs/Header) by planning from the com state with that stamp to the current goal.",

@@ -27,6 +27,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.utilities import remove_ros_args
 from rosgraph_msgs.msg import Clock as ClockMsg
+from wip_msgs_py.node_cli import node_arg_parser, parameters_epilog
 from wip_msgs_py.qos import qos_for
 from wip_msgs_py.sync_ros import run_node, spin_until
 
@@ -131,16 +132,7 @@ class GoalPublisherNode(Node):
 
 
 def _parse_cli(argv: list[str]) -> argparse.Namespace:
-    lines = [
-        f"  {k} (default {'unset' if isinstance(d, Parameter.Type) else repr(d)}): {text}"
-        for k, (d, text) in PARAMETERS.items()
-    ]
-    parser = argparse.ArgumentParser(
-        prog="goal_publisher_node",
-        description=__doc__.split("\n\n")[0],
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-        epilog="ROS parameters (--ros-args -p name:=value):\n" + "\n".join(lines),
-    )
+    parser = node_arg_parser("goal_publisher_node", __doc__, parameters_epilog(PARAMETERS))
     parser.add_argument("--x", type=float, help="one goal: x [m] (then exit)")
     parser.add_argument("--y", type=float, default=0.0, help="one goal: y [m]")
     parser.add_argument("--yaw", type=float, default=0.0, help="one goal: heading [rad]")

@@ -18,6 +18,7 @@ import numpy as np
 from rclpy.node import Node
 from rclpy.utilities import remove_ros_args
 from sensor_msgs.msg import JointState
+from wip_msgs_py.node_cli import node_arg_parser, parameters_epilog
 from wip_msgs_py.qos import qos_for
 from wip_msgs_py.sync_ros import run_node
 
@@ -83,13 +84,7 @@ class ResponderNode(Node):
 
 
 def _parse_cli(argv: list[str]) -> argparse.Namespace:
-    lines = [f"  {k} (default {d!r}): {text}" for k, (d, text) in PARAMETERS.items()]
-    parser = argparse.ArgumentParser(
-        prog="responder_node",
-        description=__doc__.split("\n\n")[0],
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-        epilog="ROS parameters (--ros-args -p name:=value):\n" + "\n".join(lines),
-    )
+    parser = node_arg_parser("responder_node", __doc__, parameters_epilog(PARAMETERS))
     return parser.parse_args(argv[1:])
 
 

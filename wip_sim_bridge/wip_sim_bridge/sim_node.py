@@ -57,6 +57,7 @@ from rclpy.qos import QoSProfile
 from rclpy.utilities import remove_ros_args
 from std_msgs.msg import String
 from wip_msgs_py.diagnostics import BurstLimiter, DiagLevel, make_array, make_status
+from wip_msgs_py.node_cli import node_arg_parser, parameters_epilog
 from wip_msgs_py.qos import topic_specs
 from wip_msgs_py.simtime import NS_PER_S, ns_to_seconds, seconds_to_ns
 from wip_msgs_py.sync import PeriodGate, StampBuffer
@@ -702,20 +703,9 @@ def _msg(topic: str) -> type:
     return topic_specs()[topic].msg_type
 
 
-def _default_text(default: object) -> str:
-    return "unset" if isinstance(default, Parameter.Type) else repr(default)
-
-
 def _parse_cli(argv: list[str]) -> argparse.Namespace:
-    lines = [f"  {k} (default {_default_text(d)}): {text}" for k, (d, text) in PARAMETERS.items()]
-    parser = argparse.ArgumentParser(
-        prog="sim_node",
-        description=__doc__.split("\n\n")[0],
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-        epilog="ROS parameters (--ros-args -p name:=value, or --params-file config/sim.yaml):\n"
-        + "\n".join(lines),
-    )
-    return parser.parse_args(argv[1:])
+    epilog = parameters_epilog(PARAMETERS, "sim.yaml")
+    return node_arg_parser("sim_node", __doc__, epilog).parse_args(argv[1:])
 
 
 def main(args: list[str] | None = None) -> None:

@@ -50,6 +50,7 @@ from std_msgs.msg import Header
 from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import Marker, MarkerArray
 from wip_msgs_py.diagnostics import BurstLimiter, DiagLevel, make_array, make_status
+from wip_msgs_py.node_cli import node_arg_parser
 from wip_msgs_py.qos import qos_for
 from wip_msgs_py.sync_ros import run_node
 from wip_msgs_py.validation import InvalidInputError
@@ -501,11 +502,10 @@ class TvlqrNode(BalanceCommandNode):
 
 def parse_cli(prog: str, doc: str, yaml_name: str, argv: list[str]) -> argparse.Namespace:
     """``--help`` for the balance-command nodes (ROS arguments already removed)."""
-    parser = argparse.ArgumentParser(
-        prog=prog,
-        description=doc.split("\n\n")[0],
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-        epilog="ROS parameters: planar, control_period_s, diagnostics_period_s, model_file "
+    parser = node_arg_parser(
+        prog,
+        doc,
+        "ROS parameters: planar, control_period_s, diagnostics_period_s, model_file "
         "(wip.* defaults, config/wip_model.yaml), wip.*, tvlqr.* (and monitor.* for tvlqr_node, "
         f"mpc.* for mpc_node); load them with --ros-args --params-file config/{yaml_name}",
     )

@@ -31,6 +31,7 @@ from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.utilities import remove_ros_args
 from wip_msgs_py.diagnostics import BurstLimiter, DiagLevel, make_array, make_status
+from wip_msgs_py.node_cli import node_arg_parser, parameters_epilog
 from wip_msgs_py.qos import topic_specs
 from wip_msgs_py.sync import PeriodGate, StampBuffer, StampJoiner
 from wip_msgs_py.sync_ros import run_node
@@ -65,15 +66,8 @@ def _parameter_table() -> dict[str, tuple[Any, str]]:
 
 
 def _parse_cli(argv: list[str]) -> argparse.Namespace:
-    lines = [f"  {k} (default {d!r}): {text}" for k, (d, text) in _parameter_table().items()]
-    parser = argparse.ArgumentParser(
-        prog="wbc_node",
-        description=__doc__.split("\n\n")[0],
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-        epilog="ROS parameters (--ros-args -p name:=value, or --params-file config/wbc.yaml):\n"
-        + "\n".join(lines),
-    )
-    return parser.parse_args(argv[1:])
+    epilog = parameters_epilog(_parameter_table(), "wbc.yaml")
+    return node_arg_parser("wbc_node", __doc__, epilog).parse_args(argv[1:])
 
 
 def _yaw_transform(x0: float, y0: float, z: float, psi: float) -> np.ndarray:
