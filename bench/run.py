@@ -8,6 +8,12 @@ this machine.  A module that fails is reported under ``"errors"`` instead of abo
 Single-threaded BLAS (``OPENBLAS_NUM_THREADS=1`` unless set): the benchmarked calls are small
 matrices, and on this 2-core machine BLAS threads only compete with each other (the batched
 Riccati step measured 3.5 ms single-threaded vs 12-35 ms threaded under load).
+
+``_meta.calibration`` holds a machine-speed reading taken before and after the modules: the
+median of 5 timings of a pure-Python loop of 10^6 additions [ms] and of one numpy addition of two
+13-vectors [ns].  This VM's speed changes from day to day (the same WBC tick measured 350-400 us
+on one day and 1000-1800 us on another), so figures from different runs compare only together
+with it.
 """
 
 from __future__ import annotations
@@ -16,6 +22,7 @@ import importlib.util
 import json
 import os
 import platform
+import statistics
 import subprocess
 import sys
 import time
@@ -45,11 +52,37 @@ def _commit() -> str:
         return "unknown"
 
 
+def calibration() -> dict[str, float]:
+    """Machine-speed reading (module docstring): medians of 5 timings."""
+    import numpy as np
+
+    def loop_ms() -> float:
+        t0 = time.perf_counter()
+        total = 0
+        for i in range(1_000_000):
+            total += i
+        return (time.perf_counter() - t0) * 1e3
+
+    a = np.ones(13)
+
+    def numpy_add_ns() -> float:
+        t0 = time.perf_counter()
+        for _ in range(10_000):
+            a + a
+        return (time.perf_counter() - t0) / 10_000 * 1e9
+
+    return {
+        "python_loop_1e6_ms": round(statistics.median(loop_ms() for _ in range(5)), 1),
+        "numpy_add_13_ns": round(statistics.median(numpy_add_ns() for _ in range(5)), 1),
+    }
+
+
 def main() -> int:
     only = {s for s in os.environ.get("WIP_BENCH_ONLY", "").split(",") if s}
     results: dict[str, object] = {}
     errors: dict[str, str] = {}
     timings: dict[str, float] = {}
+    calibration_before = calibration()
     for path in sorted(HERE.glob("bench_*.py")):
         name = path.stem.removeprefix("bench_")
         if only and name not in only:
@@ -69,6 +102,7 @@ def main() -> int:
         "machine": platform.machine(),
         "cpus": os.cpu_count(),
         "module_wall_s": timings,
+        "calibration": {"before": calibration_before, "after": calibration()},
         "errors": errors,
     }
     out = ROOT / "runs" / "bench.json"

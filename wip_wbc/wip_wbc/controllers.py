@@ -128,6 +128,90 @@ class Observation:
     hand_targets: Mapping[str, FloatArray] = field(default_factory=dict)
 
 
+class TickDiagnostics:
+    """The diagnostic figures of one tick, computed on first access (the control path needs none
+    of them: ``wbc_node`` reads them at its diagnostics rate, the closed-loop metrics every tick).
+
+    Built from the tick's own arrays, which no later tick modifies; once every figure has been
+    read the inputs are released.
+
+    Attributes (all read-only, cached):
+        mu: auxiliary input of eq. (19), ``J_aug q_ddot + J_dot q_dot - z_ddot^des`` (for the
+            RES-CLF-QP the QP's mu up to round-off, for the others the implied one).
+        clf_V: per task V_eps.
+        clf_margin: per task predicted V_dot + c V at ``mu`` (<= 0: eq. 27 satisfied).
+        task_errors: per task |e|.
+        active_limits: actuators at their torque limit.
+        theta_dot: eq.-(5) COM-angle rate ``d theta/d q q_dot`` [rad/s] at the observed state.
+    """
+
+    def __init__(
+        self,
+        names: tuple[str, ...],
+        tick: TickData,
+        q_ddot: FloatArray,
+        tau: FloatArray,
+        limits: TorqueLimits,
+    ) -> None:
+        """Keep what the figures are computed from (see the class docstring)."""
+        self._names = names
+        self._inputs: tuple[TickData, FloatArray, FloatArray, TorqueLimits] | None = (
+            tick,
+            q_ddot,
+            tau,
+            limits,
+        )
+        self._pending = 6  # figures not yet computed
+
+    def _take(self) -> tuple[TickData, FloatArray, FloatArray, TorqueLimits]:
+        inputs = self._inputs
+        assert inputs is not None  # every figure is computed at most once
+        self._pending -= 1
+        if not self._pending:
+            self._inputs = None
+        return inputs
+
+    @functools.cached_property
+    def mu(self) -> FloatArray:
+        """mu_i = J_i q_ddot + J_dot_i q_dot - z_ddot^des_i (eq. 19)."""
+        tick, q_ddot, _, _ = self._take()
+        st = tick.stack
+        return st.J_aug @ q_ddot + st.jdot_qdot_aug - st.desired_acc_aug
+
+    @functools.cached_property
+    def clf_V(self) -> dict[str, float]:
+        """Per task V_eps."""
+        tick = self._take()[0]
+        return dict(zip(self._names, tick.clf_stack.V.tolist(), strict=True))
+
+    @functools.cached_property
+    def clf_margin(self) -> dict[str, float]:
+        """Per task V_dot + c V at :attr:`mu`."""
+        mu = self.mu
+        tick = self._take()[0]
+        return dict(zip(self._names, tick.clf_stack.margins(mu).tolist(), strict=True))
+
+    @functools.cached_property
+    def task_errors(self) -> dict[str, float]:
+        """Per task |e|."""
+        tick = self._take()[0]
+        e = tick.stack.error_aug
+        norms = np.sqrt(np.bincount(tick.clf_stack.task_of_mu, e * e, minlength=len(self._names)))
+        return dict(zip(self._names, norms.tolist(), strict=True))
+
+    @functools.cached_property
+    def active_limits(self) -> tuple[str, ...]:
+        """Actuators at (or beyond) their torque limit."""
+        _, _, tau, limits = self._take()
+        return limits.active(tau)
+
+    @functools.cached_property
+    def theta_dot(self) -> float:
+        """d theta/d q q_dot [rad/s]."""
+        tick = self._take()[0]
+        return float(tick.terms.theta_jacobian @ tick.q_dot)
+
+
 @dataclass(frozen=True)
 class WbcOutput:
     """Result of one tick.
@@ -138,19 +222,17 @@ class WbcOutput:
         q_ddot: commanded body acceleration [rad/s^2].
         status: OK / RELAXED / ERROR.
         message: human-readable detail (empty when OK).
-        mu: auxiliary input of eq. (19) (RES-CLF-QP) or the implied one (others).
-        clf_V: per task V_eps.
-        clf_margin: per task predicted V_dot + c V (<= 0: eq. 27 satisfied).
         slack: per relaxed task, the slack used.
-        active_limits: actuators at their torque limit.
         qp_iterations: solver iterations (0 without QP).
         qp_time_s: QP solve wall time [s].
         tick_time_s: whole step wall time [s].
-        task_errors: per task |e|.
-        theta, theta_dot: eq.-(5) COM angle [rad] and its rate ``d theta/d q q_dot`` [rad/s] at
-            the observed state, from the tick's model evaluation (None when the model was not
-            evaluated: non-finite observation or failed evaluation).
+        theta: eq.-(5) COM angle [rad] at the observed state, from the tick's model evaluation
+            (None when the model was not evaluated: non-finite observation or failed
+            evaluation).
         com_in_frame0: whole-body COM at the observed state [m] (None likewise).
+        diagnostics: the tick's :class:`TickDiagnostics` (None without a model evaluation);
+            ``mu``, ``clf_V``, ``clf_margin``, ``task_errors``, ``active_limits`` and
+            ``theta_dot`` read them (None / empty without).
     """
 
     tau: FloatArray
@@ -158,18 +240,43 @@ class WbcOutput:
     q_ddot: FloatArray
     status: WbcStatus
     message: str = ""
-    mu: FloatArray | None = None
-    clf_V: dict[str, float] = field(default_factory=dict)
-    clf_margin: dict[str, float] = field(default_factory=dict)
     slack: dict[str, float] = field(default_factory=dict)
-    active_limits: tuple[str, ...] = ()
     qp_iterations: int = 0
     qp_time_s: float = 0.0
     tick_time_s: float = 0.0
-    task_errors: dict[str, float] = field(default_factory=dict)
     theta: float | None = None
-    theta_dot: float | None = None
     com_in_frame0: FloatArray | None = None
+    diagnostics: TickDiagnostics | None = None
+
+    @property
+    def mu(self) -> FloatArray | None:
+        """Auxiliary input of eq. (19) (:attr:`TickDiagnostics.mu`)."""
+        return None if self.diagnostics is None else self.diagnostics.mu
+
+    @property
+    def clf_V(self) -> dict[str, float]:
+        """Per task V_eps."""
+        return {} if self.diagnostics is None else self.diagnostics.clf_V
+
+    @property
+    def clf_margin(self) -> dict[str, float]:
+        """Per task predicted V_dot + c V (<= 0: eq. 27 satisfied)."""
+        return {} if self.diagnostics is None else self.diagnostics.clf_margin
+
+    @property
+    def task_errors(self) -> dict[str, float]:
+        """Per task |e|."""
+        return {} if self.diagnostics is None else self.diagnostics.task_errors
+
+    @property
+    def active_limits(self) -> tuple[str, ...]:
+        """Actuators at their torque limit."""
+        return () if self.diagnostics is None else self.diagnostics.active_limits
+
+    @property
+    def theta_dot(self) -> float | None:
+        """d theta/d q q_dot at the observed state [rad/s]."""
+        return None if self.diagnostics is None else self.diagnostics.theta_dot
 
 
 @dataclass
@@ -387,11 +494,6 @@ class WholeBodyController:
             return np.linalg.pinv(J, rcond=1e-10)
         return X.T
 
-    def _implied_mu(self, tick: TickData, q_ddot: FloatArray) -> FloatArray:
-        """mu_i = J_i q_ddot + J_dot_i q_dot - z_ddot^des_i (eq. 19) for any controller."""
-        st = tick.stack
-        return st.J_aug @ q_ddot + st.jdot_qdot_aug - st.desired_acc_aug
-
     def _output(
         self,
         tick: TickData,
@@ -417,11 +519,6 @@ class WholeBodyController:
             q_ddot = np.zeros_like(q_ddot)
             status = WbcStatus.ERROR
             message = (message + "; " if message else "") + "non-finite torque replaced by zero"
-        mu = self._implied_mu(tick, q_ddot)
-        names = self._names
-        cs = tick.clf_stack
-        e = tick.stack.error_aug
-        norms = np.sqrt(np.bincount(cs.task_of_mu, e * e, minlength=len(names)))
         self.ticks += 1
         self.status_counts[status] += 1
         return WbcOutput(
@@ -430,18 +527,13 @@ class WholeBodyController:
             q_ddot=q_ddot,
             status=status,
             message=message,
-            mu=mu,
-            clf_V=dict(zip(names, cs.V.tolist(), strict=True)),
-            clf_margin=dict(zip(names, cs.margins(mu).tolist(), strict=True)),
             slack=slack or {},
-            active_limits=limits.active(tau),
             qp_iterations=qp_iterations,
             qp_time_s=qp_time_s,
             tick_time_s=time.perf_counter() - t_start,
-            task_errors=dict(zip(names, norms.tolist(), strict=True)),
             theta=float(tick.terms.theta),
-            theta_dot=float(tick.terms.theta_jacobian @ tick.q_dot),
             com_in_frame0=tick.terms.com_in_frame0,
+            diagnostics=TickDiagnostics(self._names, tick, q_ddot, tau, limits),
         )
 
     def safe_output(self, tick: TickData, t_start: float, message: str) -> WbcOutput:
