@@ -63,6 +63,18 @@ def test_quaternion_order_conversion():
         cv.quaternion_msg_to_wxyz(Quaternion(x=math.nan, y=0.0, z=0.0, w=1.0))
 
 
+def test_quaternion_order_helpers_are_the_conversions_order():
+    from wip_msgs_py.values import wxyz_to_xyzw, xyzw_to_wxyz
+
+    wxyz = np.array([0.5, 0.5, -0.5, 0.5])
+    msg = cv.wxyz_to_quaternion_msg(wxyz)
+    assert wxyz_to_xyzw(wxyz) == (msg.x, msg.y, msg.z, msg.w) == (0.5, -0.5, 0.5, 0.5)
+    np.testing.assert_array_equal(xyzw_to_wxyz(msg.x, msg.y, msg.z, msg.w), wxyz)
+    np.testing.assert_array_equal(cv.quaternion_msg_to_wxyz(msg), xyzw_to_wxyz(0.5, -0.5, 0.5, 0.5))
+    with pytest.raises(InvalidQuaternionError):
+        xyzw_to_wxyz(0.0, 0.0, 0.0, 0.0)
+
+
 def test_joint_state_round_trip():
     na = NamedArrays(("b", "a"), [1.0, 2.0], [3.0, 4.0], [5.0, 6.0], stamp_ns=1_234_567_890)
     msg = cv.named_to_joint_state(na)

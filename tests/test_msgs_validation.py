@@ -50,7 +50,7 @@ def test_ros_free_modules_do_not_import_rclpy():
     code = (
         "import sys\n"
         "import wip_msgs_py.names, wip_msgs_py.validation, wip_msgs_py.sync, "
-        "wip_msgs_py.geometry, wip_msgs_py.values, wip_msgs_py.simtime\n"
+        "wip_msgs_py.geometry, wip_msgs_py.values, wip_msgs_py.simtime, wip_msgs_py.cdr\n"
         "bad = [m for m in sys.modules if m.split('.')[0] in "
         "('rclpy', 'sensor_msgs', 'std_msgs', 'builtin_interfaces', 'rosidl_parser')]\n"
         "assert not bad, bad\n"
@@ -219,3 +219,112 @@ def test_typed_values_validate():
         WipPlan(0, "odom", [0.0, 0.1], np.zeros((2, 8)), np.zeros((1, 2)))
     pose = PoseValue.from_matrix(7, "odom", se3_from_position_quat([1, 2, 3], [1.0, 0, 0, 0]))
     np.testing.assert_allclose(pose.as_matrix()[:3, 3], [1, 2, 3])
+
+
+def test_finite_array_fast_paths_keep_semantics():
+    import warnings
+
+    from wip_msgs_py.validation import finite_array
+
+    src = np.array([1.0, 2.0, 3.0])
+    out = finite_array("v", src, (3,))
+    assert out is not src and not np.shares_memory(out, src) and out.dtype == np.float64
+    out[0] = 9.0  # a new, writable copy: the caller decides to freeze it
+    assert src[0] == 1.0
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # the sum test raises no floating-point warnings
+        big = finite_array("v", [1e308, 1e308, -1e308])  # finite, but the sum overflows
+        np.testing.assert_array_equal(big, [1e308, 1e308, -1e308])
+        for bad, idx in (
+            ([math.inf, -math.inf], "[0, 1]"),
+            ([1.0, math.nan], "[1]"),
+            ([math.inf], "[0]"),
+            ([-math.inf, 1e308], "[0]"),
+            ([0.0, math.nan, 1.0, math.inf], "[1, 3]"),
+        ):
+            with pytest.raises(NonFiniteValueError) as err:
+                finite_array("v", np.array(bad))
+            assert str(err.value) == f"v: non-finite value(s) at flat index {idx}"
+            with pytest.raises(NonFiniteValueError):
+                finite_array("v", bad)  # a list: the np.array path
+    long = np.zeros(200)
+    long[150] = math.nan
+    with pytest.raises(NonFiniteValueError, match=r"\[150\]"):
+        finite_array("v", long)
+    grid = np.asfortranarray(np.arange(6.0).reshape(2, 3))
+    g = finite_array("g", grid, (2, 3))
+    assert g.flags.f_contiguous and not np.shares_memory(g, grid)  # layout kept, as np.array
+    grid[0, 1] = math.inf
+    with pytest.raises(NonFiniteValueError, match=r"\[1\]"):
+        finite_array("g", grid)
+    for other in (np.array([1, 2], dtype=np.int32), np.array([1.0, 2.0], dtype=">f8")):
+        conv = finite_array("o", other)
+        assert conv.dtype == np.float64 and conv.tolist() == [1.0, 2.0]
+    assert finite_array("e", []).shape == (0,) and finite_array("s", 2.5).shape == ()
+    with pytest.raises(NonFiniteValueError):
+        finite_array("s", np.float64(math.nan))
+    with pytest.raises(LengthMismatchError, match="expected shape"):
+        finite_array("v", src, (4,))
+
+
+def test_values_store_new_read_only_copies():
+    q, w, a = np.array([1.0, 0, 0, 0]), np.array([0.1, 0.2, 0.3]), np.array([0.0, 0, 9.81])
+    r = ImuReading(5, "base_link", q, w, a)
+    for arr, src in (
+        (r.orientation_wxyz, q),
+        (r.angular_velocity_rad_s, w),
+        (r.linear_acceleration_m_s2, a),
+    ):
+        assert not arr.flags.writeable and not np.shares_memory(arr, src)
+    p = np.array([1.0, 2.0])
+    na = NamedArrays(("a", "b"), p, effort=p)
+    assert not np.shares_memory(na.position, p) and not na.effort.flags.writeable
+    p[0] = 5.0
+    assert na.position_of("a") == 1.0
+    with pytest.raises(AttributeError):
+        na.stamp_ns = 3  # type: ignore[misc]
+
+
+def _finite_array_reference(what, values, shape=None):
+    """The element-wise definition finite_array must keep (its implementation before the fast
+    paths)."""
+    try:
+        arr = np.array(values, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise LengthMismatchError(f"{what}: not a numeric array ({exc})") from exc
+    if shape is not None and arr.shape != shape:
+        raise LengthMismatchError(f"{what}: expected shape {shape}, got {arr.shape}")
+    if not np.isfinite(arr).all():
+        bad = np.flatnonzero(~np.isfinite(arr.ravel()))
+        raise NonFiniteValueError(f"{what}: non-finite value(s) at flat index {bad.tolist()}")
+    return arr
+
+
+def _outcome(fn, *args):
+    try:
+        out = fn(*args)
+    except InvalidInputError as exc:
+        return type(exc), str(exc)
+    return out.dtype, out.shape, out.tobytes(), out.flags.c_contiguous
+
+
+def test_finite_array_equals_the_element_wise_definition():
+    from wip_msgs_py.validation import finite_array
+
+    rng = np.random.default_rng(23)
+    specials = [math.nan, math.inf, -math.inf, 1e308, -1e308, 0.0]
+    for _ in range(2000):
+        shape = [(), (0,), (int(rng.integers(1, 80)),), (int(rng.integers(1, 5)), 3)][
+            int(rng.integers(4))
+        ]
+        arr = rng.normal(size=shape) * 10.0 ** rng.integers(-5, 300)
+        for _ in range(int(rng.integers(0, 3))):
+            if arr.size:
+                arr.flat[int(rng.integers(arr.size))] = specials[int(rng.integers(6))]
+        kind = int(rng.integers(4))
+        with np.errstate(over="ignore"):  # float32: large values become inf (and are rejected)
+            values = [arr, arr.tolist(), arr.astype(np.float32), arr.T][kind]
+        want = shape if rng.random() < 0.5 else None
+        assert _outcome(finite_array, "x", values, want) == _outcome(
+            _finite_array_reference, "x", values, want
+        )

@@ -9,6 +9,8 @@ ROS-free (import from cores, tools and tests without rclpy):
 - :mod:`~wip_msgs_py.geometry`: quaternions (w, x, y, z) and SE(3);
 - :mod:`~wip_msgs_py.simtime`: sim time in integer nanoseconds;
 - :mod:`~wip_msgs_py.sync`: the stamp-keyed input buffer for lockstep;
+- :mod:`~wip_msgs_py.cdr`: the serialized (CDR) form of JointState and Imu, encoded and decoded
+  without message objects (the control-rate topics);
 - :mod:`~wip_msgs_py.paths`, :mod:`~wip_msgs_py.state`: config lookup, paper-coordinate state.
 
 Message side (import rclpy / message packages):

@@ -7,8 +7,10 @@ nanoseconds of sim time.  The converters of the control-rate streams (``named_to
 ``effort_command_msg``, ``imu_to_msg``) fill a given message (``out``) instead of building one:
 a publisher may reuse its message, as ``publish`` serialises it before returning (building an
 Imu costs 7.5 us here, filling one 1 us).  Quaternion order: ROS ``(x, y, z, w)`` <-> cores
-``(w, x, y, z)`` is converted only in :func:`quaternion_msg_to_wxyz` and ``_fill_quaternion``
-(behind :func:`wxyz_to_quaternion_msg` and :func:`imu_to_msg`).
+``(w, x, y, z)`` is converted only in :func:`wip_msgs_py.values.xyzw_to_wxyz` /
+:func:`~wip_msgs_py.values.wxyz_to_xyzw`, used here by :func:`quaternion_msg_to_wxyz` and
+``_fill_quaternion`` (behind :func:`wxyz_to_quaternion_msg` and :func:`imu_to_msg`) and by the
+serialized form, :mod:`wip_msgs_py.cdr`.
 """
 
 from __future__ import annotations
@@ -45,6 +47,8 @@ from wip_msgs_py.values import (
     OdometryState,
     PoseValue,
     WipPlan,
+    wxyz_to_xyzw,
+    xyzw_to_wxyz,
 )
 
 # --- time ---------------------------------------------------------------------------------------
@@ -94,12 +98,12 @@ def clock_msg(t_ns: int) -> Clock:
     return Clock(clock=ns_to_time_msg(t_ns))
 
 
-# --- quaternions (the one place the component order changes) ---------------------------------
+# --- quaternions (component order changed by values.xyzw_to_wxyz / wxyz_to_xyzw) ---------------
 
 
 def quaternion_msg_to_wxyz(msg: Quaternion) -> FloatArray:
     """ROS ``Quaternion(x, y, z, w)`` -> validated unit ``array([w, x, y, z])``."""
-    return normalized_wxyz([msg.w, msg.x, msg.y, msg.z])
+    return xyzw_to_wxyz(msg.x, msg.y, msg.z, msg.w)
 
 
 def wxyz_to_quaternion_msg(q_wxyz: ArrayLike) -> Quaternion:
@@ -111,7 +115,7 @@ def wxyz_to_quaternion_msg(q_wxyz: ArrayLike) -> Quaternion:
 
 def _fill_quaternion(msg: Quaternion, unit_wxyz: FloatArray) -> None:
     """Set ``msg`` (x, y, z, w) from an already validated unit ``(w, x, y, z)`` array."""
-    msg.w, msg.x, msg.y, msg.z = unit_wxyz.tolist()
+    msg.x, msg.y, msg.z, msg.w = wxyz_to_xyzw(unit_wxyz)
 
 
 def _fill_vector3(msg: Vector3, v: FloatArray) -> None:

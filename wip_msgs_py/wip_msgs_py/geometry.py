@@ -2,7 +2,8 @@
 
 The cores use quaternions in ``(w, x, y, z)`` order (MuJoCo, Eigen's constructor order).  ROS
 messages use ``(x, y, z, w)``; the one place that converts between the two is
-:func:`wip_msgs_py.conversions.quaternion_msg_to_wxyz` / ``wxyz_to_quaternion_msg``.
+:func:`wip_msgs_py.values.xyzw_to_wxyz` / :func:`~wip_msgs_py.values.wxyz_to_xyzw` (used by the
+message conversions and by the serialized form, :mod:`wip_msgs_py.cdr`).
 """
 
 from __future__ import annotations

@@ -8,6 +8,7 @@ running.  Joint data are looked up by joint name, never by position in an array.
 from __future__ import annotations
 
 import functools
+import math
 from collections.abc import Collection, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Literal
@@ -18,6 +19,9 @@ from numpy.typing import ArrayLike, NDArray
 FloatArray = NDArray[np.float64]
 JointField = Literal["position", "velocity", "effort"]
 JOINT_FIELDS: tuple[JointField, ...] = ("position", "velocity", "effort")
+_FLOAT64 = np.dtype(np.float64)
+_SUM_TEST_MAX_LEN = 64
+"""Longest 1-D array whose finiteness :func:`finite_array` tests by a Python sum (faster below)."""
 
 
 class InvalidInputError(ValueError):
@@ -55,17 +59,27 @@ class InvalidQuaternionError(InvalidInputError):
 def finite_array(what: str, values: ArrayLike, shape: tuple[int, ...] | None = None) -> FloatArray:
     """Return ``values`` as a new float64 array, checking finiteness and optionally the shape.
 
+    A float64 ndarray is copied once (memory layout kept); anything else goes through
+    ``np.array``.  A short 1-D array is tested with one Python float sum: a finite sum proves
+    every element finite (NaN and +-Inf propagate through additions, and Python floats raise no
+    numpy floating-point warnings); only a non-finite sum, which finite values also give by
+    overflowing, and longer or multi-dimensional arrays pay for the element-wise check.
+
     Raises:
-        LengthMismatchError: the shape differs from ``shape``.
+        LengthMismatchError: not numeric, or the shape differs from ``shape``.
         NonFiniteValueError: any element is NaN or infinite.
     """
-    try:
-        arr = np.array(values, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise LengthMismatchError(f"{what}: not a numeric array ({exc})") from exc
+    if type(values) is np.ndarray and values.dtype is _FLOAT64:
+        arr = values.copy(order="K")
+    else:
+        try:
+            arr = np.array(values, dtype=np.float64)
+        except (TypeError, ValueError) as exc:
+            raise LengthMismatchError(f"{what}: not a numeric array ({exc})") from exc
     if shape is not None and arr.shape != shape:
         raise LengthMismatchError(f"{what}: expected shape {shape}, got {arr.shape}")
-    if not np.isfinite(arr).all():
+    short = arr.ndim == 1 and arr.shape[0] <= _SUM_TEST_MAX_LEN
+    if not (short and math.isfinite(sum(arr.tolist()))) and not np.isfinite(arr).all():
         bad = np.flatnonzero(~np.isfinite(arr.ravel()))
         raise NonFiniteValueError(f"{what}: non-finite value(s) at flat index {bad.tolist()}")
     return arr
@@ -156,18 +170,18 @@ class NamedArrays:
     frame_id: str = ""
 
     def __post_init__(self) -> None:
-        names = check_names("joint names", self.names)
-        object.__setattr__(self, "names", names)
+        d = self.__dict__  # frozen: store checked values here (faster than object.__setattr__)
+        d["names"] = names = check_names("joint names", self.names)
         n = len(names)
         for fname in JOINT_FIELDS:
-            arr = finite_array(fname, getattr(self, fname))
+            arr = finite_array(fname, d[fname])
             if arr.ndim != 1 or arr.shape[0] not in (0, n):
                 raise LengthMismatchError(
                     f"{fname}: length {arr.shape} does not match {n} joint name(s)"
                 )
             arr.setflags(write=False)
-            object.__setattr__(self, fname, arr)
-        object.__setattr__(self, "stamp_ns", int(self.stamp_ns))
+            d[fname] = arr
+        d["stamp_ns"] = int(self.stamp_ns)
 
     @functools.cached_property
     def _index(self) -> dict[str, int]:

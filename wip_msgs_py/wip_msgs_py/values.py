@@ -26,7 +26,47 @@ def _frozen(arr: FloatArray) -> FloatArray:
 
 
 def _set(obj: object, name: str, value: object) -> None:
-    object.__setattr__(obj, name, value)
+    """Store a checked field of a frozen dataclass (in ``__dict__``: faster than setattr)."""
+    obj.__dict__[name] = value
+
+
+# --- quaternion component order (the one place it changes) -------------------------------------
+
+
+def wxyz_to_xyzw(unit_wxyz: FloatArray) -> tuple[float, float, float, float]:
+    """ROS message components ``(x, y, z, w)`` of an already validated unit ``(w, x, y, z)``."""
+    w, x, y, z = unit_wxyz.tolist()
+    return x, y, z, w
+
+
+def xyzw_to_wxyz(x: float, y: float, z: float, w: float) -> FloatArray:
+    """Validated unit ``array([w, x, y, z])`` of ROS message components ``(x, y, z, w)``.
+
+    Raises:
+        NonFiniteValueError, InvalidQuaternionError: as
+            :func:`~wip_msgs_py.geometry.normalized_wxyz`.
+    """
+    return normalized_wxyz([w, x, y, z])
+
+
+def checked_imu_arrays(
+    orientation_wxyz: ArrayLike,
+    angular_velocity_rad_s: ArrayLike,
+    linear_acceleration_m_s2: ArrayLike,
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """The checks of :class:`ImuReading`, returning new (writable) float64 arrays.
+
+    Returns:
+        ``(unit quaternion (w, x, y, z), body rates [rad/s], specific force [m/s²])``.
+
+    Raises:
+        NonFiniteValueError, LengthMismatchError, InvalidQuaternionError.
+    """
+    return (
+        normalized_wxyz(orientation_wxyz),
+        finite_array("angular_velocity_rad_s", angular_velocity_rad_s, (3,)),
+        finite_array("linear_acceleration_m_s2", linear_acceleration_m_s2, (3,)),
+    )
 
 
 @dataclass(frozen=True, eq=False)
@@ -49,9 +89,12 @@ class ImuReading:
 
     def __post_init__(self) -> None:
         _set(self, "stamp_ns", int(self.stamp_ns))
-        _set(self, "orientation_wxyz", _frozen(normalized_wxyz(self.orientation_wxyz)))
-        for f in ("angular_velocity_rad_s", "linear_acceleration_m_s2"):
-            _set(self, f, _frozen(finite_array(f, getattr(self, f), (3,))))
+        q, w, a = checked_imu_arrays(
+            self.orientation_wxyz, self.angular_velocity_rad_s, self.linear_acceleration_m_s2
+        )
+        _set(self, "orientation_wxyz", _frozen(q))
+        _set(self, "angular_velocity_rad_s", _frozen(w))
+        _set(self, "linear_acceleration_m_s2", _frozen(a))
 
 
 @dataclass(frozen=True, eq=False)
