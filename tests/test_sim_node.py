@@ -53,6 +53,7 @@ class FakeSimulator:
         self.clamp_count = 0
         self.pitch = 0.0
         self.nan_state = False
+        self.nan_odom = False
         self.pushes: list[tuple] = []
 
     @property
@@ -92,7 +93,7 @@ class FakeSimulator:
             imu_linear_acceleration=np.array([0.0, 0.0, 9.81]),
             odom_position=np.array([self.q[0], 0.0, 0.27]),
             odom_orientation_wxyz=np.array([1.0, 0.0, 0.0, 0.0]),
-            odom_linear_velocity=np.zeros(3),
+            odom_linear_velocity=np.full(3, math.nan if self.nan_odom else 0.0),
             odom_angular_velocity=np.zeros(3),
         )
 
@@ -279,6 +280,33 @@ def test_bad_command_rejected_counted_not_applied(harness, joint_names, effort, 
     assert len(h.fake.applied) == 1
 
 
+def test_command_in_another_order_or_with_more_fields_validated_by_name(harness):
+    """Commands other than the usual one (actuated names in order, effort only) are read by
+    name: reordered ones applied, a non-finite position rejected even though effort is finite,
+    and finite efforts whose sum overflows accepted (then clamped)."""
+    h = harness()
+    h.send(0, [0.5, 2.0, 1.0], joint_names=(JOINTS[2], JOINTS[0], JOINTS[1]))
+    assert h.spin(lambda: h.sim.step_count == 1, 5.0)
+    np.testing.assert_array_equal(h.fake.applied[0], [2.0, 1.0, 0.5])
+    msg = cv.effort_command_msg(PERIOD_NS, JOINTS, [1.0, 1.0, 1.0])
+    msg.position = [0.0, math.nan, 0.0]
+    h.cmd_pub.publish(msg)
+    assert h.spin(lambda: h.sim.rejected_count == 1, 5.0)
+
+    def rejected_position():
+        st = h.latest_status(names.DIAG_SIM_EFFORT_INPUT)
+        return st is not None and "position: non-finite" in status_values(st)["last_error"]
+
+    assert h.spin(rejected_position, 5.0) and h.sim.step_count == 1
+    msg.position = [0.0, 0.0, 0.0]
+    h.cmd_pub.publish(msg)  # finite position: accepted, effort applied
+    assert h.spin(lambda: h.sim.step_count == 2, 5.0)
+    h.send(2 * PERIOD_NS, [1e308, 1e308, -1.0])
+    assert h.spin(lambda: h.sim.step_count == 3, 5.0)
+    assert h.sim.rejected_count == 1
+    np.testing.assert_array_equal(h.fake.applied[2], [10.0, 10.0, -1.0])
+
+
 def test_clamp_and_fall_reported(harness):
     h = harness(diagnostics_period=0.01, fall_pitch_limit=0.5)
     h.send(0, [100.0, 0.0, 0.0])
@@ -320,6 +348,33 @@ def test_non_finite_sim_state_is_never_published(harness):
     assert h.spin(stepping_error, 5.0)
     assert all(math.isfinite(p) for m in h.states[n:] for p in m.position)
     assert PERIOD_NS not in h.stamps()
+    message = h.latest_status(names.DIAG_SIM_STEPPING).message
+    assert message == (
+        "simulator state invalid at t=0.010 s: position: non-finite value(s) at flat index [0]"
+    )
+    h.send(PERIOD_NS, [0.0, 0.0, 0.0])  # stepping stopped
+    h.spin(lambda: False, 0.2)
+    assert h.sim.step_count == 1
+
+
+def test_non_finite_odometry_stops_stepping_between_odom_periods(harness):
+    """The odometry readings are checked in every state, not only in those /odom goes out
+    with: a non-finite twist 2 ms after an /odom stamp stops stepping there, nothing published."""
+    h = harness(control_period=0.002, odom_period=0.01)
+    h.fake.nan_odom = True
+    n = len(h.states)
+    h.send(0, [0.0, 0.0, 0.0])
+    assert h.spin(lambda: h.sim.step_count == 1, 5.0)
+
+    def stepping_error():
+        st = h.latest_status(names.DIAG_SIM_STEPPING)
+        return st is not None and status_level(st) == DiagLevel.ERROR
+
+    assert h.spin(stepping_error, 5.0)
+    assert h.latest_status(names.DIAG_SIM_STEPPING).message.startswith(
+        "simulator state invalid at t=0.002 s: linear_velocity_m_s: non-finite"
+    )
+    assert 2_000_000 not in h.stamps() and len(h.states) == n
 
 
 def test_robot_description_latched(harness):

@@ -77,6 +77,64 @@ def test_effort_clamping_is_counted(sim):
     assert not sim.read_sensors().joint_efforts.any()
 
 
+def test_apply_effort_checks_every_entry(sim):
+    """Finite efforts are applied (clamped) however large, even when their sum overflows; one
+    NaN or Inf among them is rejected (also +Inf with -Inf, whose sum is not Inf)."""
+    sim.reset()
+    limits = sim.effort_limits
+    huge = np.full_like(limits, 1e308)
+    huge[1] = -1e308
+    assert sim.apply_effort(huge) == limits.shape[0]
+    expected = limits.copy()
+    expected[1] = -limits[1]
+    np.testing.assert_array_equal(sim.read_sensors().joint_efforts, expected)
+    for bad_values in ([np.inf], [-np.inf], [np.nan], [np.inf, -np.inf]):
+        bad = np.zeros_like(limits)
+        bad[: len(bad_values)] = bad_values
+        with pytest.raises(ValueError, match="non-finite"):
+            sim.apply_effort(bad)
+    np.testing.assert_array_equal(sim.data.ctrl, expected)  # nothing applied
+    sim.reset()
+
+
+def test_read_sensors_copies_the_current_state(sim):
+    """Readings hold the current MuJoCo state (joints by address, IMU sensors by name) in arrays
+    of their own: stepping, or writing into one reading, changes no other."""
+    sim.reset()
+    m, d = sim.model, sim.data
+    sim.apply_effort(0.1 * sim.effort_limits)
+    sim.step(5)
+    first = sim.read_sensors()
+    ids = [m.joint(n).id for n in sim.actuated_joint_names]
+    base = m.body("base_link").id
+
+    def sensor(name: str) -> np.ndarray:
+        s = m.sensor(name)
+        return d.sensordata[s.adr[0] : s.adr[0] + s.dim[0]]
+
+    np.testing.assert_array_equal(first.joint_positions, d.qpos[m.jnt_qposadr[ids]])
+    np.testing.assert_array_equal(first.joint_velocities, d.qvel[m.jnt_dofadr[ids]])
+    np.testing.assert_array_equal(first.joint_efforts, d.ctrl)
+    np.testing.assert_array_equal(first.imu_orientation_wxyz, sensor("imu_quat"))
+    np.testing.assert_array_equal(first.imu_angular_velocity, sensor("imu_gyro"))
+    np.testing.assert_array_equal(first.imu_linear_acceleration, sensor("imu_accel"))
+    np.testing.assert_array_equal(first.odom_position, d.xpos[base])
+    np.testing.assert_array_equal(first.odom_orientation_wxyz, d.xquat[base])
+    fields = [f for f in vars(first) if f not in ("time_s", "joint_names")]
+    kept = {f: getattr(first, f).copy() for f in fields}
+    sim.step(5)
+    second = sim.read_sensors()
+    for f in fields:
+        np.testing.assert_array_equal(getattr(first, f), kept[f])
+        getattr(first, f)[:] = np.nan
+    again = sim.read_sensors()
+    for f in fields:
+        np.testing.assert_array_equal(getattr(again, f), getattr(second, f))
+        assert np.isfinite(getattr(again, f)).all()
+    assert np.isfinite(d.qpos).all() and np.isfinite(d.ctrl).all()
+    sim.reset()
+
+
 def test_default_pose_is_balanced(sim):
     sim.reset()
     model = FullBodyModel.load(sim.options.robot)

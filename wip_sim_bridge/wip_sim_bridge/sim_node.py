@@ -18,7 +18,9 @@ Stepping modes (parameter ``mode``):
   held (WARN) for at most ``command_hold`` more sim seconds; after that zero effort is applied and
   the watchdog reports ERROR, until a fresh command arrives (OK again).
 
-``/joint_states`` and ``/imu/data`` go out with every state.  ``/clock`` and the ground-truth
+``/joint_states`` and ``/imu/data`` go out with every state, published serialized (and
+``/wbc/effort_command`` taken serialized) through :mod:`wip_msgs_py.cdr`, with the same
+validation as the message conversions.  ``/clock`` and the ground-truth
 ``/odom`` go out with the first state at or after each multiple of ``clock_period`` /
 ``odom_period`` (0: every state; the initial state always, re-published with it;
 :class:`wip_msgs_py.sync.PeriodGate`): at 1 kHz control each extra message per step costs
@@ -56,14 +58,15 @@ from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile
 from rclpy.utilities import remove_ros_args
 from std_msgs.msg import String
+from wip_msgs_py.cdr import ImuEncoder, JointStateEncoder, decode_joint_state
 from wip_msgs_py.diagnostics import BurstLimiter, DiagLevel, make_array, make_status
 from wip_msgs_py.node_cli import node_arg_parser, parameters_epilog
 from wip_msgs_py.qos import topic_specs
 from wip_msgs_py.simtime import NS_PER_S, ns_to_seconds, seconds_to_ns
 from wip_msgs_py.sync import PeriodGate, StampBuffer
 from wip_msgs_py.sync_ros import run_node
-from wip_msgs_py.validation import FloatArray, InvalidInputError, NamedArrays, validate_command
-from wip_msgs_py.values import ImuReading, OdometryState
+from wip_msgs_py.validation import FloatArray, InvalidInputError, validate_command
+from wip_msgs_py.values import OdometryState
 
 from wip_msgs_py import conversions as cv
 from wip_msgs_py import names
@@ -255,9 +258,10 @@ class SimNode(Node):
             _msg(names.JOINT_STATES), names.JOINT_STATES, qos[names.JOINT_STATES]
         )
         self._pub_imu = self.create_publisher(_msg(names.IMU), names.IMU, qos[names.IMU])
-        # the control-rate messages are filled in place (publish serialises before returning)
-        self._imu_msg = _msg(names.IMU)()
-        self._joints_msg = _msg(names.JOINT_STATES)()
+        # the control-rate topics travel serialized (wip_msgs_py.cdr): no message objects; the
+        # joint names are the readings' (the actuated joints) in every state
+        self._imu_encoder = ImuEncoder(names.BASE_LINK_FRAME)
+        self._joints_encoder = JointStateEncoder(self._actuated)
         self._pub_odom = self.create_publisher(_msg(names.ODOM), names.ODOM, qos[names.ODOM])
         self._pub_diag = self.create_publisher(
             _msg(names.DIAGNOSTICS), names.DIAGNOSTICS, qos[names.DIAGNOSTICS]
@@ -270,6 +274,7 @@ class SimNode(Node):
             names.EFFORT_COMMAND,
             self._on_effort_command,
             qos[names.EFFORT_COMMAND],
+            raw=True,
         )
 
         # stepping state
@@ -350,9 +355,9 @@ class SimNode(Node):
 
     # --- input ---------------------------------------------------------------------------------
 
-    def _on_effort_command(self, msg: object) -> None:
+    def _on_effort_command(self, data: bytes) -> None:
         try:
-            named = cv.joint_state_to_named(msg)  # type: ignore[arg-type]
+            named = decode_joint_state(data)
             effort = validate_command(named, self._actuated, "effort")
         except InvalidInputError as exc:
             self._reject(exc)
@@ -552,31 +557,27 @@ class SimNode(Node):
             return
         t_ns = self._t_ns
         r = self._sim.read_sensors()
+        # The physics diverged when a reading is non-finite: never publish one.  The encoders
+        # check what they serialize (finite values, a unit quaternion, which the IMU's is
+        # normalised to); the odometry, published at its own period, is checked at once with
+        # them and built as a typed value (which names a non-finite reading) when due or bad.
+        odom_readings = (
+            r.odom_position,
+            r.odom_orientation_wxyz,
+            r.odom_linear_velocity,
+            r.odom_angular_velocity,
+        )
         try:
-            joints = NamedArrays(
-                tuple(r.joint_names),
-                r.joint_positions,
-                r.joint_velocities,
-                r.joint_efforts,
-                stamp_ns=t_ns,
+            joints = self._joints_encoder.encode(
+                t_ns, r.joint_positions, r.joint_velocities, r.joint_efforts
             )
-            imu = ImuReading(
-                t_ns,
-                names.BASE_LINK_FRAME,
-                r.imu_orientation_wxyz,
-                r.imu_angular_velocity,
-                r.imu_linear_acceleration,
+            imu = self._imu_encoder.encode(
+                t_ns, r.imu_orientation_wxyz, r.imu_angular_velocity, r.imu_linear_acceleration
             )
-            odom = OdometryState(
-                t_ns,
-                names.ODOM_FRAME,
-                names.BASE_LINK_FRAME,
-                r.odom_position,
-                r.odom_orientation_wxyz,
-                r.odom_linear_velocity,
-                r.odom_angular_velocity,
-            )
-        except InvalidInputError as exc:  # the physics diverged: never publish non-finite
+            odom_due = self._odom_gate.due(t_ns)
+            if odom_due or not np.isfinite(np.concatenate(odom_readings)).all():
+                odom = OdometryState(t_ns, names.ODOM_FRAME, names.BASE_LINK_FRAME, *odom_readings)
+        except InvalidInputError as exc:
             self._failed = f"simulator state invalid at t={ns_to_seconds(t_ns):.3f} s: {exc}"
             self.get_logger().error(self._failed + "; stepping stopped")
             self._publish_diagnostics()
@@ -585,10 +586,10 @@ class SimNode(Node):
         # already (DDS does not promise cross-topic order: join by stamp, see sync.StampJoiner).
         if self._clock_gate.due(t_ns):
             self._pub_clock.publish(cv.clock_msg(t_ns))
-        self._pub_imu.publish(cv.imu_to_msg(imu, out=self._imu_msg))
-        if self._odom_gate.due(t_ns):
+        self._pub_imu.publish(imu)
+        if odom_due:
             self._pub_odom.publish(cv.odometry_to_msg(odom))
-        self._pub_joints.publish(cv.named_to_joint_state(joints, out=self._joints_msg))
+        self._pub_joints.publish(joints)
 
     def diagnostics_statuses(self) -> list[DiagnosticStatus]:
         """The current DiagnosticStatus list (also published on ``/diagnostics``)."""

@@ -17,6 +17,7 @@ No ROS here; ``sim_node`` wraps this core.  Conventions (REP-103/105, the paper'
 from __future__ import annotations
 
 from dataclasses import dataclass
+from itertools import pairwise
 
 import mujoco
 import numpy as np
@@ -66,10 +67,13 @@ class SimOptions:
 
 @dataclass(frozen=True)
 class SensorReadings:
-    """One snapshot of the simulated sensors and of the ground truth (see module docstring)."""
+    """One snapshot of the simulated sensors and of the ground truth (see module docstring).
+
+    The arrays are the caller's: disjoint views of one buffer that no later call touches.
+    """
 
     time_s: float
-    joint_names: tuple[str, ...]
+    joint_names: tuple[str, ...]  # the actuated joints (``Simulator.actuated_joint_names``)
     joint_positions: FloatArray  # [rad]
     joint_velocities: FloatArray  # [rad/s]
     joint_efforts: FloatArray  # applied after clamping [N m]
@@ -118,14 +122,25 @@ class Simulator:
                 if m.geom_bodyid[g] == wheel_body and m.geom_type[g] == mujoco.mjtGeom.mjGEOM_SPHERE
             )
         )
-        self._sensor_slices = {
-            name: slice(m.sensor(name).adr[0], m.sensor(name).adr[0] + m.sensor(name).dim[0])
-            for name in IMU_SENSORS
-        }
+        imu_adr = [int(m.sensor(name).adr[0]) for name in IMU_SENSORS]
+        imu_dims = [int(m.sensor(name).dim[0]) for name in IMU_SENSORS]
+        imu_bounds = np.cumsum([imu_adr[0], *imu_dims]).tolist()
+        if imu_adr != imu_bounds[:-1]:
+            raise RuntimeError("scene IMU sensors are not contiguous in IMU_SENSORS order")
+        # views into self.data read every control period (MjData keeps its arrays for its life)
+        d = self.data
+        self._qpos, self._qvel, self._ctrl = d.qpos, d.qvel, d.ctrl
+        self._imu_values = d.sensordata[imu_bounds[0] : imu_bounds[-1]]
+        self._base_position, self._base_quat = d.xpos[self._base], d.xquat[self._base]
+        self._base_rotation = d.xmat[self._base].reshape(3, 3)
+        # read_sensors' buffer: positions, velocities, efforts (one per actuated joint), IMU
+        # (quaternion, gyro, accelerometer), base position, orientation, linear, angular velocity
+        sizes = [len(joint_ids)] * 3 + imu_dims + [3, 4, 3, 3]
+        bounds = np.cumsum([0, *sizes]).tolist()
+        self._reading_slices = tuple(slice(a, b) for a, b in pairwise(bounds))
         if self._planar:
             self._root_qpos = [m.jnt_qposadr[m.joint(n).id] for n in ("root_x", "root_pitch")]
             self._root_dof = [m.jnt_dofadr[m.joint(n).id] for n in ("root_x", "root_pitch")]
-        self._velocity6 = np.zeros(6)
         # base kinematics at the last mj_forward (``_forward`` clears them)
         self._heading_pitch: tuple[float, float, FloatArray] | None = None
         self._base_velocity: tuple[FloatArray, FloatArray] | None = None
@@ -201,7 +216,7 @@ class Simulator:
             raise ValueError("effort has non-finite entries")
         clamped = np.minimum(np.maximum(effort, self._negative_limits), self.effort_limits)
         count = int(np.count_nonzero(clamped != effort))
-        self.data.ctrl[:] = clamped
+        self._ctrl[:] = clamped
         self._applied = clamped
         self.clamp_count += count
         self._fresh = False
@@ -323,7 +338,7 @@ class Simulator:
         pitch q1 [rad], unit heading vector (world); computed once per state (read-only)."""
         self._forward()
         if self._heading_pitch is None:
-            self._heading_pitch = heading_and_pitch(self.data.xmat[self._base].reshape(3, 3))
+            self._heading_pitch = heading_and_pitch(self._base_rotation)
         return self._heading_pitch
 
     def base_pitch(self) -> float:
@@ -334,7 +349,7 @@ class Simulator:
         """True when the base pitch or roll exceeds ``pitch_limit_rad`` in magnitude."""
         pitch = self._heading_and_pitch()[1]
         # roll: asin of the base rotation's (z, y) entry, clipped to [-1, 1]
-        roll = float(np.arcsin(min(max(float(self.data.xmat[self._base, 7]), -1.0), 1.0)))
+        roll = float(np.arcsin(min(max(float(self._base_rotation[2, 1]), -1.0), 1.0)))
         return abs(pitch) > pitch_limit_rad or abs(roll) > pitch_limit_rad
 
     def _base_velocity_local(self) -> tuple[FloatArray, FloatArray]:
@@ -342,31 +357,33 @@ class Simulator:
         computed once per state (read-only)."""
         self._forward()
         if self._base_velocity is None:
+            velocity6 = np.empty(6)  # (angular, linear)
             mujoco.mj_objectVelocity(
-                self.model, self.data, mujoco.mjtObj.mjOBJ_XBODY, self._base, self._velocity6, 1
+                self.model, self.data, mujoco.mjtObj.mjOBJ_XBODY, self._base, velocity6, 1
             )
-            self._base_velocity = (self._velocity6[3:].copy(), self._velocity6[:3].copy())
+            self._base_velocity = (velocity6[3:], velocity6[:3])
         return self._base_velocity
 
     def read_sensors(self) -> SensorReadings:
         """Sensors and ground truth at the current time (consistent with the current state)."""
         self._forward()
-        d = self.data
-        s = self._sensor_slices
         linear, angular = self._base_velocity_local()
+        values = np.concatenate(  # one copy of everything read
+            (
+                self._qpos[self._qpos_adr],
+                self._qvel[self._dof_adr],
+                self._applied,
+                self._imu_values,
+                self._base_position,
+                self._base_quat,
+                linear,
+                angular,
+            )
+        )
         return SensorReadings(
-            time_s=float(d.time),
-            joint_names=self.actuated_joint_names,
-            joint_positions=d.qpos[self._qpos_adr],  # index arrays: copies
-            joint_velocities=d.qvel[self._dof_adr],
-            joint_efforts=self._applied.copy(),
-            imu_orientation_wxyz=d.sensordata[s["imu_quat"]].copy(),
-            imu_angular_velocity=d.sensordata[s["imu_gyro"]].copy(),
-            imu_linear_acceleration=d.sensordata[s["imu_accel"]].copy(),
-            odom_position=d.xpos[self._base].copy(),
-            odom_orientation_wxyz=d.xquat[self._base].copy(),
-            odom_linear_velocity=linear.copy(),
-            odom_angular_velocity=angular.copy(),
+            float(self.data.time),
+            self.actuated_joint_names,
+            *[values[s] for s in self._reading_slices],
         )
 
     def _wheel_odometry_x(self) -> float:
