@@ -11,7 +11,9 @@ the balance command (the one with that stamp; at a ``balance_period_s`` boundary
 with theta_ddot held: ``BalanceCommand.propagate``), runs the
 controller and publishes ``/wbc/effort_command`` stamped with the state it answers, plus
 ``/wip/markers`` and ``/diagnostics`` (solve time, QP status, active torque limits, CLF margin
-V_dot + c V per task, slack used, rejected inputs).
+V_dot + c V per task, slack used, rejected inputs).  The 1 kHz topics (``/joint_states``,
+``/imu/data`` in, ``/wbc/effort_command`` out) are taken and published serialized, decoded and
+encoded by :mod:`wip_msgs_py.cdr` with the same validation as the message conversions.
 
 Faults: a state older than ``stale_timeout_s`` (node clock, sim time with ``use_sim_time``) or
 no state for that long -> no output and an ERROR diagnostic; a malformed or non-finite message
@@ -84,24 +86,22 @@ class WbcNode(Node):
     def __init__(self, node_name: str = "wbc_node", **node_kwargs: Any) -> None:
         """Declare parameters, build model, controller and estimator, create endpoints."""
         super().__init__(node_name, **node_kwargs)
+        from wip_msgs_py.cdr import JointStateEncoder, decode_imu, decode_joint_state
         from wip_msgs_py.conversions import (  # message side, imported with rclpy
             balance_command_from_msg,
             com_state_to_msg,
-            effort_command_msg,
-            imu_from_msg,
-            joint_state_to_named,
             pose_from_msg,
         )
         from wip_msgs_py.values import ComState
 
         from wip_wbc.model import FullBodyModel
 
+        # the control-rate topics travel serialized (wip_msgs_py.cdr): no message objects
         self._conv = {
             "balance": balance_command_from_msg,
             "com": com_state_to_msg,
-            "effort": effort_command_msg,
-            "imu": imu_from_msg,
-            "joints": joint_state_to_named,
+            "imu": decode_imu,
+            "joints": decode_joint_state,
             "pose": pose_from_msg,
         }
         self._ComState = ComState
@@ -113,6 +113,7 @@ class WbcNode(Node):
         self.config = WbcConfig.from_parameters(wbc_params)
         self.model = FullBodyModel.load(str(p["robot"]))
         self.controller = make_controller(self.model, self.config)
+        self._effort_encoder = JointStateEncoder(self.model.actuated_joint_names, "", ("effort",))
         self.estimator = StateEstimator.for_model(self.model)
         self._stale_ns = int(float(p["stale_timeout_s"]) * 1e9)
         self._balance_period_ns = int(float(p["balance_period_s"]) * 1e9)
@@ -149,17 +150,17 @@ class WbcNode(Node):
         def pub(topic: str) -> Any:
             return self.create_publisher(specs[topic].msg_type, topic, specs[topic].qos)
 
-        def sub(topic: str, cb: Any) -> Any:
-            return self.create_subscription(specs[topic].msg_type, topic, cb, specs[topic].qos)
+        def sub(topic: str, cb: Any, raw: bool = False) -> Any:
+            spec = specs[topic]
+            return self.create_subscription(spec.msg_type, topic, cb, spec.qos, raw=raw)
 
         self._effort_pub = pub(names.EFFORT_COMMAND)
-        self._effort_msg = specs[names.EFFORT_COMMAND].msg_type()  # filled in place each tick
         self._com_pub = pub(names.COM_STATE)
         self._diag_pub = pub(names.DIAGNOSTICS)
         self._marker_pub = pub(names.MARKERS)
         self._state_subs = {
-            "joints": sub(names.JOINT_STATES, self._on_state_msg("joints")),
-            "imu": sub(names.IMU, self._on_state_msg("imu")),
+            "joints": sub(names.JOINT_STATES, self._on_state_msg("joints"), raw=True),
+            "imu": sub(names.IMU, self._on_state_msg("imu"), raw=True),
         }
         sub(names.BALANCE_COMMAND, self._on_balance)
         hands = self.model.end_effectors
@@ -333,11 +334,7 @@ class WbcNode(Node):
         )
         self._new_targets = {}
         self._last_out = (out, cmd is None)
-        self._effort_pub.publish(
-            self._conv["effort"](
-                stamp_ns, self.model.actuated_joint_names, out.tau, out=self._effort_msg
-            )
-        )
+        self._effort_pub.publish(self._effort_encoder.encode(stamp_ns, out.tau))
         self.outputs += 1
         if (
             out.theta is not None
