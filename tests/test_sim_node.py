@@ -334,6 +334,12 @@ def test_clamp_and_fall_reported(harness):
     assert h.spin(lambda: h.sim.step_count == 3, 5.0)
 
 
+def _stepping_error(h) -> bool:
+    """The sim's stepping status is ERROR."""
+    st = h.latest_status(names.DIAG_SIM_STEPPING)
+    return st is not None and status_level(st) == DiagLevel.ERROR
+
+
 def test_non_finite_sim_state_is_never_published(harness):
     h = harness()
     h.fake.nan_state = True
@@ -341,11 +347,7 @@ def test_non_finite_sim_state_is_never_published(harness):
     h.send(0, [0.0, 0.0, 0.0])
     assert h.spin(lambda: h.sim.step_count == 1, 5.0)
 
-    def stepping_error():
-        st = h.latest_status(names.DIAG_SIM_STEPPING)
-        return st is not None and status_level(st) == DiagLevel.ERROR
-
-    assert h.spin(stepping_error, 5.0)
+    assert h.spin(lambda: _stepping_error(h), 5.0)
     assert all(math.isfinite(p) for m in h.states[n:] for p in m.position)
     assert PERIOD_NS not in h.stamps()
     message = h.latest_status(names.DIAG_SIM_STEPPING).message
@@ -366,11 +368,7 @@ def test_non_finite_odometry_stops_stepping_between_odom_periods(harness):
     h.send(0, [0.0, 0.0, 0.0])
     assert h.spin(lambda: h.sim.step_count == 1, 5.0)
 
-    def stepping_error():
-        st = h.latest_status(names.DIAG_SIM_STEPPING)
-        return st is not None and status_level(st) == DiagLevel.ERROR
-
-    assert h.spin(stepping_error, 5.0)
+    assert h.spin(lambda: _stepping_error(h), 5.0)
     assert h.latest_status(names.DIAG_SIM_STEPPING).message.startswith(
         "simulator state invalid at t=0.002 s: linear_velocity_m_s: non-finite"
     )
