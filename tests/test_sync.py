@@ -1,6 +1,8 @@
 """Stamp-synchronised input: the ROS-free StampBuffer and its rclpy glue over loopback DDS."""
 
+import io
 import math
+import sys
 
 import pytest
 from wip_msgs_py.sync import PeriodGate, StampBuffer
@@ -78,6 +80,9 @@ def test_make_executor_choice(monkeypatch):
     try:
         monkeypatch.delenv(EXECUTOR_ENV, raising=False)
         assert not isinstance(make_executor(ctx), SingleThreadedExecutor)  # EventsExecutor
+        with monkeypatch.context() as m:  # no file descriptor for faulthandler: single
+            m.setattr(sys, "stderr", io.StringIO())
+            assert isinstance(make_executor(ctx), SingleThreadedExecutor)
         monkeypatch.setenv(EXECUTOR_ENV, "single")
         assert isinstance(make_executor(ctx), SingleThreadedExecutor)
         monkeypatch.setenv(EXECUTOR_ENV, "fast")

@@ -8,12 +8,15 @@ The executor is rclpy's ``EventsExecutor`` (:func:`make_executor`): it dispatche
 tens of microseconds where ``SingleThreadedExecutor`` rebuilds its wait set on every
 ``spin_once`` (about 100 us and more per message, growing with the node's entities); measured on
 the 1 kHz lockstep stack it is the larger part of the transport cost.  ``WIP_ROS_EXECUTOR=single``
-selects ``SingleThreadedExecutor`` instead (the EventsExecutor is marked experimental in Jazzy).
+selects ``SingleThreadedExecutor`` instead (the EventsExecutor is marked experimental in Jazzy),
+and so does a process whose ``sys.stderr`` has no file descriptor (a host that captures it in
+memory): the EventsExecutor enables ``faulthandler`` on it, which needs one.
 """
 
 from __future__ import annotations
 
 import os
+import sys
 import time
 from collections.abc import Callable
 
@@ -33,12 +36,20 @@ EXECUTOR_ENV = "WIP_ROS_EXECUTOR"
 EXECUTORS = ("events", "single")
 
 
+def _stderr_has_fd() -> bool:
+    try:
+        sys.stderr.fileno()
+    except (AttributeError, OSError, ValueError):  # None, or a stream held in memory
+        return False
+    return True
+
+
 def make_executor(context: Context | None = None) -> Executor:
     """The executor every node and tool of the stack spins (see the module docstring)."""
     kind = os.environ.get(EXECUTOR_ENV, "events")
     if kind not in EXECUTORS:
         raise ValueError(f"{EXECUTOR_ENV}={kind!r}: expected one of {EXECUTORS}")
-    if kind == "single":
+    if kind == "single" or not _stderr_has_fd():
         return SingleThreadedExecutor(context=context)
     return EventsExecutor(context=context)
 

@@ -27,7 +27,6 @@ from nav_msgs.msg import Odometry
 from rclpy.clock import Clock as RosClock
 from rclpy.clock import ClockType
 from rclpy.duration import Duration
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 from rosgraph_msgs.msg import Clock
@@ -36,7 +35,7 @@ from trajectory_msgs.msg import JointTrajectory
 from wip_msgs_py.diagnostics import status_level, status_values
 from wip_msgs_py.qos import qos_for, state_qos
 from wip_msgs_py.sync import StampJoiner
-from wip_msgs_py.sync_ros import spin_until
+from wip_msgs_py.sync_ros import make_executor, spin_until
 
 from wip_msgs_py import conversions as cv
 from wip_msgs_py import names
@@ -154,10 +153,9 @@ class StackMonitor(Node):
         self._last_com_ns = -1
         self._pending_goals = [g for g in scenario.goals if g.time_s > 0]
         self._pending_targets = [t for t in scenario.hand_targets if t.time_s > 0]
-        # not make_executor(): bringup may run inside a host process whose stderr has no file
-        # descriptor (rclpy's EventsExecutor enables faulthandler on it), and with the state
-        # topics sampled this node's traffic is light
-        self._ex = SingleThreadedExecutor(context=self.context)
+        # the stack's executor: a SingleThreadedExecutor rebuilds its wait set on every
+        # spin_once, which at 1 kHz control took CPU the lockstep loop needed
+        self._ex = make_executor(context=self.context)
         self._ex.add_node(self)
         self.create_subscription(Clock, names.CLOCK, self._on_clock, qos_for(names.CLOCK))
         deep = state_qos(MONITOR_DEPTH)
