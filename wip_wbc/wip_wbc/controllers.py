@@ -132,8 +132,8 @@ class TickDiagnostics:
     """The diagnostic figures of one tick, computed on first access (the control path needs none
     of them: ``wbc_node`` reads them at its diagnostics rate, the closed-loop metrics every tick).
 
-    Built from the tick's own arrays, which no later tick modifies; once every figure has been
-    read the inputs are released.
+    Holds the tick's stacked task terms, CLF evaluation and the vectors the figures need (none
+    of them modified by a later tick), not the whole tick.
 
     Attributes (all read-only, cached):
         mu: auxiliary input of eq. (19), ``J_aug q_ddot + J_dot q_dot - z_ddot^des`` (for the
@@ -155,61 +155,46 @@ class TickDiagnostics:
     ) -> None:
         """Keep what the figures are computed from (see the class docstring)."""
         self._names = names
-        self._inputs: tuple[TickData, FloatArray, FloatArray, TorqueLimits] | None = (
-            tick,
-            q_ddot,
-            tau,
-            limits,
-        )
-        self._pending = 6  # figures not yet computed
-
-    def _take(self) -> tuple[TickData, FloatArray, FloatArray, TorqueLimits]:
-        inputs = self._inputs
-        assert inputs is not None  # every figure is computed at most once
-        self._pending -= 1
-        if not self._pending:
-            self._inputs = None
-        return inputs
+        self._stack = tick.stack
+        self._clf = tick.clf_stack
+        self._theta_jacobian = tick.terms.theta_jacobian
+        self._q_dot = tick.q_dot
+        self._q_ddot = q_ddot
+        self._tau = tau
+        self._limits = limits
 
     @functools.cached_property
     def mu(self) -> FloatArray:
         """mu_i = J_i q_ddot + J_dot_i q_dot - z_ddot^des_i (eq. 19)."""
-        tick, q_ddot, _, _ = self._take()
-        st = tick.stack
-        return st.J_aug @ q_ddot + st.jdot_qdot_aug - st.desired_acc_aug
+        st = self._stack
+        return st.J_aug @ self._q_ddot + st.jdot_qdot_aug - st.desired_acc_aug
 
     @functools.cached_property
     def clf_V(self) -> dict[str, float]:
         """Per task V_eps."""
-        tick = self._take()[0]
-        return dict(zip(self._names, tick.clf_stack.V.tolist(), strict=True))
+        return dict(zip(self._names, self._clf.V.tolist(), strict=True))
 
     @functools.cached_property
     def clf_margin(self) -> dict[str, float]:
         """Per task V_dot + c V at :attr:`mu`."""
-        mu = self.mu
-        tick = self._take()[0]
-        return dict(zip(self._names, tick.clf_stack.margins(mu).tolist(), strict=True))
+        return dict(zip(self._names, self._clf.margins(self.mu).tolist(), strict=True))
 
     @functools.cached_property
     def task_errors(self) -> dict[str, float]:
         """Per task |e|."""
-        tick = self._take()[0]
-        e = tick.stack.error_aug
-        norms = np.sqrt(np.bincount(tick.clf_stack.task_of_mu, e * e, minlength=len(self._names)))
+        e = self._stack.error_aug
+        norms = np.sqrt(np.bincount(self._clf.task_of_mu, e * e, minlength=len(self._names)))
         return dict(zip(self._names, norms.tolist(), strict=True))
 
     @functools.cached_property
     def active_limits(self) -> tuple[str, ...]:
         """Actuators at (or beyond) their torque limit."""
-        _, _, tau, limits = self._take()
-        return limits.active(tau)
+        return self._limits.active(self._tau)
 
     @functools.cached_property
     def theta_dot(self) -> float:
         """d theta/d q q_dot [rad/s]."""
-        tick = self._take()[0]
-        return float(tick.terms.theta_jacobian @ tick.q_dot)
+        return float(self._theta_jacobian @ self._q_dot)
 
 
 @dataclass(frozen=True)
