@@ -211,6 +211,15 @@ def test_decode_imu_equals_deserialize_and_convert():
         _assert_imu_equal(decode_imu(data, frame), cv.imu_from_msg(msg, frame))
 
 
+def _assert_rejected_alike(convert, decode, msg, err):
+    """The decoder of ``msg``'s bytes raises what the message conversion raises, same text."""
+    with pytest.raises(err) as expected:
+        convert(msg)
+    with pytest.raises(err) as got:
+        decode(serialize_message(msg))
+    assert str(got.value) == str(expected.value)
+
+
 def _js(names, position=(), velocity=(), effort=(), frame_id=""):
     msg = JointState(
         name=list(names), position=list(position), velocity=list(velocity), effort=list(effort)
@@ -233,11 +242,7 @@ def _js(names, position=(), velocity=(), effort=(), frame_id=""):
     ],
 )
 def test_decode_joint_state_rejects_like_the_conversion(msg, err):
-    with pytest.raises(err) as expected:
-        cv.joint_state_to_named(msg)
-    with pytest.raises(err) as got:
-        decode_joint_state(serialize_message(msg))
-    assert str(got.value) == str(expected.value)
+    _assert_rejected_alike(cv.joint_state_to_named, decode_joint_state, msg, err)
 
 
 def _imu(frame="base_link", q=(0.0, 0.0, 0.0, 1.0), w=(0.0, 0.0, 0.0)):
@@ -261,11 +266,7 @@ def _imu(frame="base_link", q=(0.0, 0.0, 0.0, 1.0), w=(0.0, 0.0, 0.0)):
     ],
 )
 def test_decode_imu_rejects_like_the_conversion(msg, err):
-    with pytest.raises(err) as expected:
-        cv.imu_from_msg(msg)
-    with pytest.raises(err) as got:
-        decode_imu(serialize_message(msg))
-    assert str(got.value) == str(expected.value)
+    _assert_rejected_alike(cv.imu_from_msg, decode_imu, msg, err)
 
 
 def test_decode_imu_frame_leading_slash_and_no_check():
