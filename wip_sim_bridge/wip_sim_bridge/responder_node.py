@@ -6,6 +6,8 @@ zero), so the sim's lockstep loop closes without the whole-body controller.  ``w
 the CPU that long per answer (a stand-in for controller work).  It does not balance the robot;
 it exercises the sim's stepping, watchdogs and determinism over DDS.  A state stamp that was
 already answered is not answered again (the sim re-publishes its initial state while waiting).
+Like ``wbc_node`` it takes ``/joint_states`` and publishes the command serialized
+(:mod:`wip_msgs_py.cdr`), so the transport it measures is the stack's.
 """
 
 from __future__ import annotations
@@ -18,11 +20,12 @@ import numpy as np
 from rclpy.node import Node
 from rclpy.utilities import remove_ros_args
 from sensor_msgs.msg import JointState
+from wip_msgs_py.cdr import JointStateEncoder, decode_joint_state
 from wip_msgs_py.node_cli import node_arg_parser, parameters_epilog
 from wip_msgs_py.qos import qos_for
 from wip_msgs_py.sync_ros import run_node
+from wip_msgs_py.validation import InvalidInputError
 
-from wip_msgs_py import conversions as cv
 from wip_msgs_py import names
 
 WHEELS = ("JLWheel", "JRWheel")
@@ -50,36 +53,46 @@ class ResponderNode(Node):
         self._kp, self._kd = float(p["kp"]), float(p["kd"])
         self._work_s = int(p["work_us"]) * 1e-6
         self._joints = list(p["joints"])
-        self._hold: np.ndarray | None = None
-        self._names: list[str] = []
+        self._hold = np.zeros(0)  # first measured positions, set with the encoder
+        self._encoder: JointStateEncoder | None = None
         self._last_stamp: int | None = None
         self.answered = 0
         self._pub = self.create_publisher(
             JointState, names.EFFORT_COMMAND, qos_for(names.EFFORT_COMMAND)
         )
         self.create_subscription(
-            JointState, names.JOINT_STATES, self._on_state, qos_for(names.JOINT_STATES)
+            JointState,
+            names.JOINT_STATES,
+            self._on_state,
+            qos_for(names.JOINT_STATES),
+            raw=True,
         )
 
-    def _on_state(self, msg: JointState) -> None:
-        stamp = cv.time_msg_to_ns(msg.header.stamp)
+    def _on_state(self, data: bytes) -> None:
+        try:
+            state = decode_joint_state(data)
+        except InvalidInputError as exc:
+            self.get_logger().warning(f"rejected joint state: {exc}")
+            return
+        stamp = state.stamp_ns
         if self._last_stamp is not None and stamp <= self._last_stamp:
             return
         self._last_stamp = stamp
-        if self._hold is None:
-            self._names = list(msg.name) if self._joints == ["*"] else self._joints
-            index = {n: i for i, n in enumerate(msg.name)}
-            self._idx = np.array([index[n] for n in self._names])
-            self._body = np.array([n not in WHEELS for n in self._names], dtype=float)
-            self._hold = np.asarray(msg.position, dtype=float)[self._idx]
-        q = np.asarray(msg.position, dtype=float)[self._idx]
-        v = np.asarray(msg.velocity, dtype=float)[self._idx]
+        if self._encoder is None:
+            joints = list(state.names) if self._joints == ["*"] else self._joints
+            index = {n: i for i, n in enumerate(state.names)}
+            self._idx = np.array([index[n] for n in joints])
+            self._body = np.array([n not in WHEELS for n in joints], dtype=float)
+            self._hold = state.position[self._idx]
+            self._encoder = JointStateEncoder(joints, "", ("effort",))
+        q = state.position[self._idx]
+        v = state.velocity[self._idx]
         effort = self._body * (self._kp * (self._hold - q) - self._kd * v)
         if self._work_s > 0:
             end = time.perf_counter() + self._work_s
             while time.perf_counter() < end:
                 pass
-        self._pub.publish(cv.effort_command_msg(stamp, self._names, effort))
+        self._pub.publish(self._encoder.encode(stamp, effort))
         self.answered += 1
 
 
