@@ -29,6 +29,8 @@ wbc_node:
     torque_limit_scale: 1.0     # x the description's effort limits (both QPs and the safe output)
     pinv_damping: 0.0           # added to J J^T (0: exact pseudo-inverse)
     qp_eps_abs: 1.0e-9          # proxsuite eps_abs (<= 1e-7, see the warm-start trap)
+    qp_max_iter: 50             # proxsuite outer iterations; bounds the time an undetected
+    qp_max_iter_in: 50          # infeasible QP takes (solved ones need <= 19 outer, 43 inner)
     # weighted QP of [8]: cost weights per task name (or kind), plus speed and regularization
     weights:
       balance: 1000.0

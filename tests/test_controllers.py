@@ -341,3 +341,22 @@ def test_mu_independent_clf_row_that_fails_goes_to_the_relaxation_ladder(model):
     assert out.slack[name] >= 1e-3 * (1 - 1e-6)
     out = c._control(_with_tiny_lgv(tick, 0, -1e-3), 0.001, 0.0)
     assert out.status is WbcStatus.ERROR and "balance CLF infeasible" in out.message
+
+
+def test_config_file_matches_defaults_and_iteration_limits_reach_the_solvers(model):
+    """config/wbc.yaml holds the dataclass defaults; the QP iteration limits are validated and
+    configure the strict, relaxed and weighted workspaces."""
+    from wip_msgs_py.paths import config_path
+
+    assert WbcConfig.from_yaml(config_path("wbc.yaml")) == WbcConfig()
+    for bad in (0, -1, 2.5, True):
+        with pytest.raises(ValueError, match="qp_max_iter"):
+            WbcConfig(qp_max_iter=bad)
+        with pytest.raises(ValueError, match="qp_max_iter_in"):
+            WbcConfig(qp_max_iter_in=bad)
+    res = make_controller(model, WbcConfig(qp_max_iter=7, qp_max_iter_in=9))
+    weighted = make_controller(
+        model, WbcConfig(controller="weighted_qp", qp_max_iter=7, qp_max_iter_in=9)
+    )
+    for ws in (res.workspace, res.relaxed_workspace, weighted.workspace):
+        assert (ws._qp.settings.max_iter, ws._qp.settings.max_iter_in) == (7, 9)

@@ -110,6 +110,31 @@ def test_infeasible_problem_raises_with_problem_attached():
     np.testing.assert_allclose(ws.solve(ok).x, [-1.0, -1.0], atol=1e-7)
 
 
+def test_iteration_limits_bound_a_solve_and_raise_when_reached():
+    """The outer and inner iteration limits reach proxsuite; a solve stopped by them raises
+    (status MAX_ITER_REACHED, after the cold retry of a warm start too) instead of running on;
+    a cold first run is not repeated; a problem that converges within the limits is solved."""
+    rng = np.random.default_rng(3)
+    p = _random_problem(rng)
+    ws = QpWorkspace(p.n_var, p.n_in)
+    ws.solve(p)  # initialised: the next solve starts warm
+    ws._qp.settings.max_iter = ws._qp.settings.max_iter_in = 1
+    with pytest.raises(NoSolutionFound) as info:
+        ws.solve(_random_problem(rng))
+    assert info.value.status == "PROXQP_MAX_ITER_REACHED"
+    assert ws._qp.results.info.iter_ext <= 1 and ws.cold_retries == 1
+    # a workspace that starts cold does not repeat the same cold run
+    limited = QpWorkspace(p.n_var, p.n_in, QpSettings(max_iter=1, max_iter_in=1))
+    assert (limited._qp.settings.max_iter, limited._qp.settings.max_iter_in) == (1, 1)
+    with pytest.raises(NoSolutionFound):
+        limited.solve(p)
+    with pytest.raises(NoSolutionFound):
+        limited.solve(p)
+    assert limited.solves == 2 and limited.cold_retries == 0
+    sol = QpWorkspace(p.n_var, p.n_in).solve(p)
+    np.testing.assert_allclose(sol.x, _reference(p), atol=1e-6)
+
+
 def test_non_finite_problem_raises():
     p = QpProblem(np.eye(2), np.array([np.nan, 0.0]), np.eye(2), -np.ones(2), np.ones(2))
     with pytest.raises(NoSolutionFound):

@@ -48,6 +48,8 @@ class WbcConfig:
             ``regularization``.
         pinv_damping: damping added to J J^T before inversion (0 = exact pseudo-inverse).
         qp_eps_abs: proxsuite absolute tolerance.
+        qp_max_iter, qp_max_iter_in: proxsuite's outer and inner iteration limits; they bound a
+            tick's solve time when a QP is infeasible but not detected as such.
     """
 
     controller: str = "res_clf_qp"
@@ -97,6 +99,8 @@ class WbcConfig:
     )
     pinv_damping: float = 0.0
     qp_eps_abs: float = 1.0e-9
+    qp_max_iter: int = 50
+    qp_max_iter_in: int = 50
 
     def __post_init__(self) -> None:
         if self.controller not in CONTROLLER_TYPES:
@@ -105,6 +109,10 @@ class WbcConfig:
             raise ValueError(f"control_period_s must be > 0, got {self.control_period_s}")
         if not 0.0 < self.epsilon <= 1.0:
             raise ValueError(f"epsilon must be in (0, 1], got {self.epsilon}")
+        for name in ("qp_max_iter", "qp_max_iter_in"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
 
     def gain(self, name: str, kind: str) -> tuple[float, float]:
         """``(kp, kd)`` for task ``name`` (falls back to its kind)."""

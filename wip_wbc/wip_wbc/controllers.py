@@ -328,6 +328,14 @@ def build_task_stack(model: FullBodyModel, config: WbcConfig) -> TaskStack:
     return TaskStack(tasks)
 
 
+def _qp_settings(config: WbcConfig) -> QpSettings:
+    return QpSettings(
+        eps_abs=config.qp_eps_abs,
+        max_iter=config.qp_max_iter,
+        max_iter_in=config.qp_max_iter_in,
+    )
+
+
 def _kind(task: Task) -> str:
     if isinstance(task, ComAngleTask):
         return "balance"
@@ -595,7 +603,7 @@ class ResClfQpController(WholeBodyController):
         )
         m, n_tasks = self.stack.dim, len(self.stack)
         n_act = len(model.actuated_joint_names)
-        settings = QpSettings(eps_abs=c.qp_eps_abs)
+        settings = _qp_settings(c)
         self.workspace = QpWorkspace(m, n_tasks + n_act, settings)
         self.relaxed_workspace = QpWorkspace(
             m + len(self.relaxed_tasks) + model.n, n_tasks + n_act, settings
@@ -799,7 +807,7 @@ class WeightedQpController(WholeBodyController):
         self.w_speed = float(c.weights["speed"])
         self.w_reg = float(c.weights["regularization"])
         n_act = len(model.actuated_joint_names)
-        self.workspace = QpWorkspace(model.n, n_act, QpSettings(eps_abs=c.qp_eps_abs))
+        self.workspace = QpWorkspace(model.n, n_act, _qp_settings(c))
         self._diagonal: tuple[float, FloatArray] | None = None  # (dt, its diagonal cost block)
         self._labels: tuple[tuple[str, ...], tuple[str, ...]] | None = None
 

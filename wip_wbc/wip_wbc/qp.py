@@ -205,14 +205,19 @@ class QpSettings:
     Attributes:
         eps_abs: proxsuite absolute tolerance.
         eps_rel: proxsuite relative tolerance.
-        max_iter: proxsuite iteration limit.
+        max_iter: proxsuite's limit on its outer (proximal) iterations.
+        max_iter_in: proxsuite's limit on the inner iterations of each outer one.
         verify_primal_tol: accepted bound violation, relative to ``1 + max |bound|``.
         verify_dual_tol: accepted stationarity residual, relative to the size of the terms.
     """
 
     eps_abs: float = 1e-9
     eps_rel: float = 0.0
-    max_iter: int = 1000
+    # Every QP solved in the closed loops (benchmark, pushes up to 300 N, tight limits on both
+    # robots) took <= 19 outer and <= 43 inner iterations in all; an undetected infeasible one
+    # ran to proxsuite's limits instead (1000 outer: 80-600 ms, twice with the cold retry).
+    max_iter: int = 50
+    max_iter_in: int = 50
     verify_primal_tol: float = 1e-6
     verify_dual_tol: float = 1e-6
 
@@ -234,6 +239,7 @@ class QpWorkspace:
         s.eps_abs = self.settings.eps_abs
         s.eps_rel = self.settings.eps_rel
         s.max_iter = self.settings.max_iter
+        s.max_iter_in = self.settings.max_iter_in
         s.verbose = False
         s.compute_timings = False
         self._initialised = False
@@ -303,7 +309,10 @@ class QpWorkspace:
         return ok, res
 
     def solve(self, problem: QpProblem) -> QpSolution:
-        """Solve warm-started, verify, retry cold once; raise :class:`NoSolutionFound`."""
+        """Solve warm-started, verify, retry cold once; raise :class:`NoSolutionFound`.
+
+        The first solve, and the first after a rejected one, is cold and not retried.
+        """
         if problem.n_var != self.n_var or problem.n_in != self.n_in:
             raise ValueError(
                 f"problem size ({problem.n_var}, {problem.n_in}) != workspace "
@@ -313,10 +322,13 @@ class QpWorkspace:
             raise NoSolutionFound("QP data not finite", problem, "NOT_RUN")
         t0 = time.perf_counter()
         self.solves += 1
+        warm = self._initialised  # after a rejected solve the first run is cold already
         x, z, status, it = self._run(problem, warm=True)
         ok, res = self.check(problem, x, z)
         cold = False
-        if not ok:  # includes a warm-started PRIMAL_INFEASIBLE: seen false on feasible problems
+        # a rejected warm start (including a warm-started PRIMAL_INFEASIBLE, seen false on
+        # feasible problems) is retried cold once; a rejected cold run would only repeat itself
+        if not ok and warm:
             cold = True
             self.cold_retries += 1
             x, z, status, it2 = self._run(problem, warm=False)
