@@ -1,15 +1,16 @@
 """Controllers on the synthetic eq.-(4) model: eq. (17), RES-CLF-QP (eqs. 20, 28), relaxation
 (section V), safe output, weighted QP of [8]."""
 
-import ast
 import dataclasses
-from pathlib import Path
 
+import golden_ticks
 import numpy as np
 import pytest
 from wip_msgs_py.state import FullState
 from wip_wbc.config import WbcConfig
 from wip_wbc.controllers import (
+    QP_CLOSED_FORM,
+    QP_PROXSUITE,
     BalanceCommand,
     Observation,
     PseudoInverseController,
@@ -18,6 +19,7 @@ from wip_wbc.controllers import (
     WeightedQpController,
     make_controller,
 )
+from wip_wbc.qp import QpSettings, QpWorkspace
 from wip_wbc.synthetic import SyntheticModel, integrate
 
 
@@ -72,7 +74,8 @@ def test_res_clf_qp_is_pointwise_min_norm_when_limits_are_slack(model, seed):
     obs = _disturbed_observation(model, seed)
     tick = c.prepare(obs)
     out = c.step(obs, 0.001)
-    assert out.status is WbcStatus.OK
+    assert out.status is WbcStatus.OK and out.qp_solver == QP_CLOSED_FORM
+    assert out.qp_iterations == 0
     # decoupled CLF rows + identity cost: mu_i is each task's closed-form min-norm input
     expected = np.concatenate(
         [clf.min_norm_mu(ev) for clf, ev in zip(c.clfs, tick.clf, strict=True)]
@@ -111,6 +114,25 @@ def _find_scale(model, want, seed=1):
         if out.status is want:
             return c, out, c.relaxation_events - events
     raise AssertionError(f"no limit scale gives {want}")
+
+
+@pytest.mark.parametrize("kind", ["res_clf_qp", "weighted_qp"])
+def test_binding_torque_limits_go_to_proxsuite(model, kind):
+    """At limits that the closed-form optimum exceeds, the tick is solved by proxsuite: the
+    torques stay within the limits, some of them at a limit, and the closed-form candidate
+    (which a tick without binding limits would output) is outside them."""
+    obs = _disturbed_observation(model, 1, 0.3, True)
+    loose = _latched(model, kind, epsilon=0.05, torque_limit_scale=1e4).step(obs, 0.001)
+    assert loose.status is WbcStatus.OK and loose.qp_solver == QP_CLOSED_FORM
+    peak = np.abs(loose.tau) / model.effort_limits
+    for scale in np.geomspace(float(peak.max()), float(peak.max()) / 4.0, 12)[1:]:
+        c = _latched(model, kind, epsilon=0.05, torque_limit_scale=float(scale))
+        out = c.step(obs, 0.001)
+        if out.status is WbcStatus.OK:
+            break
+    assert out.status is WbcStatus.OK and out.qp_solver == QP_PROXSUITE, scale
+    assert not c.limits.within(loose.tau) and out.qp_iterations > 0
+    assert np.all(np.abs(out.tau) <= c.limits.limits * (1 + 1e-6)) and out.active_limits
 
 
 def test_relaxation_keeps_balance_hard_and_limits(model):
@@ -227,7 +249,6 @@ def test_balance_command_propagation_is_consistent():
     assert two.theta_dot == pytest.approx(p.theta_dot, abs=1e-15)
 
 
-GOLDEN = Path(__file__).parent / "data" / "wbc_golden_ticks.npz"
 # Relative differences allowed against the recording: torques and V to 1e-12; q_ddot, mu and the
 # margins (amplified by the conditioning of J_aug^+) to 1e-10.  A run with relaxed ticks (cold
 # restarts, the relaxed QP) is held to 1e-9: its QP solutions are defined to the solver tolerance
@@ -241,49 +262,21 @@ GOLDEN_TOL = {
     "margin": 1e-10,
 }
 GOLDEN_TOL_RELAXED = 1e-9
-GOLDEN_RUNS = ["krang_res", "krang_relax", "krang_w", "planar_res", "planar_pinv"]
 
 
-@pytest.mark.parametrize("run", GOLDEN_RUNS)
+@pytest.mark.parametrize("run", golden_ticks.RUNS)
 def test_ticks_reproduce_recorded_outputs(run):
     """Regression guard of the optimised tick: observations recorded in closed loops (Krang 3-D
     and planar; RES-CLF-QP incl. relaxed ticks at tight limits, weighted QP, eq. 17) replayed
-    through a fresh controller give the torques the straightforward implementation gave."""
-    from wip_msgs_py.paths import config_path
-    from wip_wbc.model import FullBodyModel
-
-    g = np.load(GOLDEN)
-    robot, controller, overrides = g[f"{run}/meta"]
-    base = WbcConfig.from_yaml(config_path("wbc.yaml"))
-    params = {f: getattr(base, f) for f in base.__dataclass_fields__}
-    params.update(ast.literal_eval(str(overrides)), controller=str(controller))
-    cfg = WbcConfig(**params)
-    model = FullBodyModel.load(str(robot))
-    c = make_controller(model, cfg)
-    targets: dict[int, dict[str, np.ndarray]] = {}
-    for k, ee, T in zip(
-        g[f"{run}/target_tick"], g[f"{run}/target_ee"], g[f"{run}/target_pose"], strict=True
-    ):
-        targets.setdefault(int(k), {})[str(ee)] = T
+    through a fresh controller give the recorded torques (re-recorded only for intended
+    changes of the numbers: ``tests/golden_ticks.py``)."""
+    g = np.load(golden_ticks.GOLDEN)
     worst = dict.fromkeys(GOLDEN_TOL, 0.0)
     relaxed_run = WbcStatus.RELAXED.value in g[f"{run}/status"]
-    for k in range(g[f"{run}/q"].shape[0]):
-        x, psi, x0, y0 = g[f"{run}/xyz"][k]
-        state = FullState(x, psi, x0, y0, g[f"{run}/q"][k], g[f"{run}/nu"][k], model.planar)
-        obs = Observation(state, BalanceCommand(*g[f"{run}/balance"][k]), targets.get(k, {}))
-        out = c.step(obs, cfg.control_period_s)
+    for k, out in golden_ticks.replay(g, run):
         assert out.status.value == g[f"{run}/status"][k], k
-        got = {
-            "tau": out.tau,
-            "gamma": out.gamma,
-            "q_ddot": out.q_ddot,
-            "mu": out.mu,
-            "V": np.array(list(out.clf_V.values())),
-            "margin": np.array(list(out.clf_margin.values())),
-        }
-        for f, v in got.items():
-            ref = g[f"{run}/{f}"][k]
-            worst[f] = max(worst[f], float(np.abs(v - ref).max() / max(1.0, np.abs(ref).max())))
+        for f, v in golden_ticks.outputs(out).items():
+            worst[f] = max(worst[f], golden_ticks.relative_difference(v, g[f"{run}/{f}"][k]))
     print(f"\n{run}: worst relative differences {worst}")
     for f, tol in GOLDEN_TOL.items():
         assert worst[f] <= (GOLDEN_TOL_RELAXED if relaxed_run else tol), (f, worst[f])
@@ -360,3 +353,36 @@ def test_config_file_matches_defaults_and_iteration_limits_reach_the_solvers(mod
     )
     for ws in (res.workspace, res.relaxed_workspace, weighted.workspace):
         assert (ws._qp.settings.max_iter, ws._qp.settings.max_iter_in) == (7, 9)
+
+
+@pytest.mark.parametrize("run", ["krang_res", "krang_w", "planar_res"])
+def test_closed_form_ticks_are_the_qp_optimum(run):
+    """A tick solved in closed form (the optimum without the torque rows satisfies them) has the
+    optimum of the whole QP: a cold proxsuite at eps_abs 1e-12 finds the same solution and no
+    lower cost (recorded closed-loop observations, Krang 3-D and planar, both QPs).  The
+    warm-started proxsuite of the recording (eps_abs 1e-9, verified) was up to 8.8e-3 off in
+    mu on these planar ticks."""
+    g = np.load(golden_ticks.GOLDEN)
+    c = golden_ticks.controller(g, run)
+    dt = c.config.control_period_s
+    tight = QpSettings(eps_abs=1e-12, max_iter=10000, max_iter_in=1500)
+    closed = worst = 0
+    for obs in golden_ticks.observations(g, run, c.model.planar):
+        tick = c.prepare(obs)
+        out = c.step(obs, dt)
+        if out.qp_solver != QP_CLOSED_FORM:
+            continue
+        closed += 1
+        if isinstance(c, ResClfQpController):
+            problem, x = c.build_problem(tick), out.mu
+        else:
+            problem, x = c.build_problem(tick, dt), out.q_ddot
+        ref = QpWorkspace(problem.n_var, problem.n_in, tight).solve(problem).x
+
+        def cost(v, p=problem):
+            return 0.5 * v @ p.H @ v + p.g @ v
+
+        assert cost(x) <= cost(ref) + 1e-12 * max(1.0, abs(cost(ref)))
+        worst = max(worst, float(np.abs(x - ref).max()) / max(1.0, float(np.abs(ref).max())))
+    print(f"\n{run}: {closed} closed-form ticks, worst relative difference {worst:.2e}")
+    assert closed > 0 and worst <= 1e-9

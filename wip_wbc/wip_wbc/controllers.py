@@ -67,6 +67,12 @@ FloatArray = NDArray[np.float64]
 
 BALANCE_TASK = "balance"
 
+QP_CLOSED_FORM = "closed_form"
+"""``WbcOutput.qp_solver`` of a tick whose QP optimum is known in closed form (no torque row
+binds at it, see :meth:`ResClfQpController.min_norm_solution`)."""
+QP_PROXSUITE = "proxsuite"
+"""``WbcOutput.qp_solver`` of a tick solved (and verified) by the proxsuite workspace."""
+
 
 class WbcStatus(enum.Enum):
     """Outcome of one controller tick."""
@@ -208,8 +214,11 @@ class WbcOutput:
         status: OK / RELAXED / ERROR.
         message: human-readable detail (empty when OK).
         slack: per relaxed task, the slack used.
-        qp_iterations: solver iterations (0 without QP).
-        qp_time_s: QP solve wall time [s].
+        qp_iterations: solver iterations (0 without proxsuite).
+        qp_time_s: wall time of the tick's solve ladder [s]: the closed form, and where it does
+            not hold the QP build, proxsuite and its verification (and the relaxed QP).
+        qp_solver: :data:`QP_CLOSED_FORM`, :data:`QP_PROXSUITE` or ``""`` (no QP: eq. 17, an
+            ERROR output).
         tick_time_s: whole step wall time [s].
         theta: eq.-(5) COM angle [rad] at the observed state, from the tick's model evaluation
             (None when the model was not evaluated: non-finite observation or failed
@@ -228,6 +237,7 @@ class WbcOutput:
     slack: dict[str, float] = field(default_factory=dict)
     qp_iterations: int = 0
     qp_time_s: float = 0.0
+    qp_solver: str = ""
     tick_time_s: float = 0.0
     theta: float | None = None
     com_in_frame0: FloatArray | None = None
@@ -262,6 +272,25 @@ class WbcOutput:
     def theta_dot(self) -> float | None:
         """d theta/d q q_dot at the observed state [rad/s]."""
         return None if self.diagnostics is None else self.diagnostics.theta_dot
+
+
+@dataclass(frozen=True)
+class _ClfRows:
+    """The CLF rows of eq. (28) at one tick, per task (see ``ResClfQpController``).
+
+    Attributes:
+        norms2, norms: ``|L_G V|^2`` and ``|L_G V|``.
+        ub: the bound, ``L_G V mu <= ub``.
+        free: mu-independent rows (:meth:`StackClf.mu_independent`); any_free: one of them is.
+        holds: their scalar condition ``0 <= ub`` (meaningful where ``free``).
+    """
+
+    norms2: FloatArray
+    norms: FloatArray
+    ub: FloatArray
+    free: NDArray[np.bool_]
+    any_free: bool
+    holds: NDArray[np.bool_]
 
 
 @dataclass
@@ -499,11 +528,14 @@ class WholeBodyController:
         qp_time_s: float = 0.0,
         gamma: FloatArray | None = None,
         clip: bool = False,
+        tau: FloatArray | None = None,
+        qp_solver: str = "",
     ) -> WbcOutput:
         limits = self._limits(tick.terms)
         if gamma is None:
             gamma = tick.terms.Mq @ q_ddot + tick.terms.kappa_h
-        tau = limits.actuator_torques(gamma, tick.tau0)
+        if tau is None:
+            tau = limits.actuator_torques(gamma, tick.tau0)
         if clip:
             tau = limits.clip(tau)
         if not math.isfinite(float(np.add.reduce(tau)) + float(np.add.reduce(q_ddot))):
@@ -523,6 +555,7 @@ class WholeBodyController:
             slack=slack or {},
             qp_iterations=qp_iterations,
             qp_time_s=qp_time_s,
+            qp_solver=qp_solver,
             tick_time_s=time.perf_counter() - t_start,
             theta=float(tick.terms.theta),
             com_in_frame0=tick.terms.com_in_frame0,
@@ -651,11 +684,9 @@ class ResClfQpController(WholeBodyController):
         # CLF rows of eq. (28), task i's L_G V on its own mu slice
         cs = tick.clf_stack
         lg, task_of_mu = cs.LgV, cs.task_of_mu
-        norms = np.sqrt(np.bincount(task_of_mu, lg * lg, minlength=n_tasks))
-        ub = cs.upper_bounds()
-        free = self.stack_clf.mu_independent(cs, norms)
-        any_free = bool(np.logical_or.reduce(free))
-        if any_free:
+        rows_ = self._clf_rows(tick)
+        norms, ub, free = rows_.norms, rows_.ub, rows_.free
+        if rows_.any_free:
             row_scale = np.ones(n_tasks)
             np.divide(1.0, norms, out=row_scale, where=~free)
         else:
@@ -664,19 +695,53 @@ class ResClfQpController(WholeBodyController):
         C[task_of_mu, self._mu_columns] = lg * row_scale[task_of_mu]
         lo[:n_tasks] = -INF
         np.multiply(ub, row_scale, out=u[:n_tasks])
-        self.last_violated_rows = ()
-        if any_free:  # scalar conditions: satisfied rows dropped, violated ones reported
+        if rows_.any_free:  # scalar conditions: satisfied rows dropped, violated ones reported
             on_free = free[task_of_mu]
             C[task_of_mu[on_free], self._mu_columns[on_free]] = 0.0
-            holds = self.stack_clf.scalar_holds(cs, ub)
-            u[:n_tasks][free & holds] = INF
-            self.last_violated_rows = tuple(
-                st.names[i] for i in np.flatnonzero(free & ~holds).tolist()
-            )
+            u[:n_tasks][free & rows_.holds] = INF
         if relaxed:
             C[self._relaxed_rows, m + np.arange(n_slack)] = -1.0
         H, g, rows, var_labels = self._cost_and_labels(relaxed, limits)
         return QpProblem(H, g, C, lo, u, rows, var_labels)
+
+    def _clf_rows(self, tick: TickData) -> _ClfRows:
+        """The CLF rows of eq. (28) at ``tick`` (see :meth:`build_problem`); sets
+        ``last_violated_rows``."""
+        cs = tick.clf_stack
+        n_tasks = len(self.stack)
+        norms2 = np.bincount(cs.task_of_mu, cs.LgV * cs.LgV, minlength=n_tasks)
+        norms = np.sqrt(norms2)
+        ub = cs.upper_bounds()
+        free = self.stack_clf.mu_independent(cs, norms)
+        any_free = bool(np.logical_or.reduce(free))
+        holds = self.stack_clf.scalar_holds(cs, ub) if any_free else free
+        self.last_violated_rows = (
+            tuple(self._names[i] for i in np.flatnonzero(free & ~holds).tolist())
+            if any_free
+            else ()
+        )
+        return _ClfRows(norms2, norms, ub, free, any_free, holds)
+
+    def min_norm_solution(self, tick: TickData) -> FloatArray | None:
+        """The optimum of eq. (28) without its torque rows, in closed form; None when a
+        mu-independent row is violated (the strict QP is infeasible).
+
+        Cost ``mu^T mu`` and one decay row ``L_G V_i mu_i <= ub_i`` per task on its own slice
+        ``mu_i``: the problem separates, and each ``mu_i`` is the projection of 0 onto its
+        half-space, ``(ub_i / |L_G V_i|^2) L_G V_i`` when ``ub_i < 0`` and 0 otherwise (0 for a
+        dropped mu-independent row).  When this mu also satisfies every torque row, it is the
+        optimum of the whole QP (the QP's feasible set is a subset of this problem's), exactly.
+        """
+        rows = self._clf_rows(tick)
+        if self.last_violated_rows:
+            return None
+        cs = tick.clf_stack
+        active = rows.ub < 0.0
+        if rows.any_free:
+            active &= ~rows.free
+        scale = np.zeros(rows.ub.shape[0])
+        np.divide(rows.ub, rows.norms2, out=scale, where=active)
+        return cs.LgV * scale[cs.task_of_mu]
 
     def _cost_and_labels(
         self, relaxed: bool, limits: TorqueLimits
@@ -727,6 +792,24 @@ class ResClfQpController(WholeBodyController):
         return best + offset <= ub + 1e-9 * max(1.0, abs(ub))
 
     def _control(self, tick: TickData, dt: float, t_start: float) -> WbcOutput:
+        t_solve = time.perf_counter()
+        mu = self.min_norm_solution(tick)
+        if mu is not None:  # the exact optimum when it satisfies the torque rows
+            q_ddot = tick.q_ddot0 + tick.J_pinv @ mu
+            gamma = tick.terms.Mq @ q_ddot + tick.terms.kappa_h
+            limits = self._limits(tick.terms)
+            tau = limits.actuator_torques(gamma, tick.tau0)
+            if limits.within(tau):
+                return self._output(
+                    tick,
+                    q_ddot,
+                    WbcStatus.OK,
+                    t_start,
+                    qp_time_s=time.perf_counter() - t_solve,
+                    gamma=gamma,
+                    tau=tau,
+                    qp_solver=QP_CLOSED_FORM,
+                )
         m = tick.stack.dim
         problem = self.build_problem(tick, relaxed=False)
         try:
@@ -773,8 +856,9 @@ class ResClfQpController(WholeBodyController):
             message,
             slack=slack,
             qp_iterations=sol.iterations,
-            qp_time_s=sol.solve_time_s,
+            qp_time_s=time.perf_counter() - t_solve,
             gamma=gamma,
+            qp_solver=QP_PROXSUITE,
         )
 
 
@@ -811,8 +895,8 @@ class WeightedQpController(WholeBodyController):
         self._diagonal: tuple[float, FloatArray] | None = None  # (dt, its diagonal cost block)
         self._labels: tuple[tuple[str, ...], tuple[str, ...]] | None = None
 
-    def build_problem(self, tick: TickData, dt: float) -> QpProblem:
-        """Weighted cost blocks and torque-limit rows (variables: q_ddot)."""
+    def cost(self, tick: TickData, dt: float) -> tuple[FloatArray, FloatArray]:
+        """The weighted cost ``1/2 q_ddot^T H q_ddot + g^T q_ddot`` (class docstring, halved)."""
         st = tick.stack
         n = st.J_aug.shape[1]
         WJ = self.task_weights[:, None] * st.J_aug
@@ -826,6 +910,15 @@ class WeightedQpController(WholeBodyController):
             - self.w_posture * post
             + self.w_speed * dt * tick.q_dot
         )
+        return H, g
+
+    def build_problem(
+        self, tick: TickData, dt: float, cost: tuple[FloatArray, FloatArray] | None = None
+    ) -> QpProblem:
+        """Weighted cost blocks (:meth:`cost`, or ``cost`` when given) and torque-limit rows
+        (variables: q_ddot)."""
+        H, g = self.cost(tick, dt) if cost is None else cost
+        n = H.shape[0]
         limits = self._limits(tick.terms)
         C, lo, u = limits.inequalities(tick.terms.Mq, tick.terms.kappa_h, tick.tau0)
         if self._labels is None:
@@ -834,15 +927,35 @@ class WeightedQpController(WholeBodyController):
         return QpProblem(H, g, C, lo, u, *self._labels)
 
     def _control(self, tick: TickData, dt: float, t_start: float) -> WbcOutput:
-        sol = self.workspace.solve(self.build_problem(tick, dt))
-        q_ddot = sol.x
+        t_solve = time.perf_counter()
+        H, g = self.cost(tick, dt)
+        # the unconstrained minimiser -H^-1 g (H = J^T W J + w I is positive definite) is the
+        # QP's optimum, exactly, when it satisfies every torque row
+        _, q_ddot, info = dposv(H, -g)
+        if info == 0:
+            gamma = tick.terms.Mq @ q_ddot + tick.terms.kappa_h
+            limits = self._limits(tick.terms)
+            tau = limits.actuator_torques(gamma, tick.tau0)
+            if limits.within(tau):
+                return self._output(
+                    tick,
+                    q_ddot,
+                    WbcStatus.OK,
+                    t_start,
+                    qp_time_s=time.perf_counter() - t_solve,
+                    gamma=gamma,
+                    tau=tau,
+                    qp_solver=QP_CLOSED_FORM,
+                )
+        sol = self.workspace.solve(self.build_problem(tick, dt, (H, g)))
         return self._output(
             tick,
-            q_ddot,
+            sol.x,
             WbcStatus.OK,
             t_start,
             qp_iterations=sol.iterations,
-            qp_time_s=sol.solve_time_s,
+            qp_time_s=time.perf_counter() - t_solve,
+            qp_solver=QP_PROXSUITE,
         )
 
 

@@ -442,6 +442,10 @@ class TorqueLimits:
             return float("inf")
         return float(np.sum(np.minimum(c * lo, c * hi)))
 
+    def within(self, tau: FloatArray) -> bool:
+        """True when every ``|tau_j| <= u_m,j`` (no tolerance)."""
+        return not _any(np.abs(tau) > self.limits)
+
     def clip(self, tau: FloatArray) -> FloatArray:
         """Element-wise saturation of actuator torques."""
         return np.clip(tau, -self.limits, self.limits)

@@ -368,6 +368,7 @@ class WbcNode(Node):
                 solve_time_us=out.qp_time_s * 1e6,
                 tick_time_us=out.tick_time_s * 1e6,
                 qp_iterations=out.qp_iterations,
+                qp_solver=out.qp_solver,
                 active_torque_limits=",".join(out.active_limits),
                 relaxation_events=getattr(self.controller, "relaxation_events", 0),
             )
