@@ -19,7 +19,7 @@ from wip_wbc.controllers import (
     WeightedQpController,
     make_controller,
 )
-from wip_wbc.qp import QpSettings, QpWorkspace
+from wip_wbc.qp import NoSolutionFound, QpSettings, QpWorkspace
 from wip_wbc.synthetic import SyntheticModel, integrate
 
 
@@ -355,6 +355,13 @@ def test_config_file_matches_defaults_and_iteration_limits_reach_the_solvers(mod
         assert (ws._qp.settings.max_iter, ws._qp.settings.max_iter_in) == (7, 9)
 
 
+TIGHT_REFERENCE = QpSettings(
+    eps_abs=1e-12, max_iter=10000, max_iter_in=1500, check_duality_gap=False
+)
+"""A cold reference solve.  The duality-gap check is for stale warm starts; at 1e-12 absolute it
+does not converge on the weighted QP's cost (~1e2)."""
+
+
 @pytest.mark.parametrize("run", ["krang_res", "krang_w", "planar_res"])
 def test_closed_form_ticks_are_the_qp_optimum(run):
     """A tick solved in closed form (the optimum without the torque rows satisfies them) has the
@@ -365,7 +372,6 @@ def test_closed_form_ticks_are_the_qp_optimum(run):
     g = np.load(golden_ticks.GOLDEN)
     c = golden_ticks.controller(g, run)
     dt = c.config.control_period_s
-    tight = QpSettings(eps_abs=1e-12, max_iter=10000, max_iter_in=1500)
     closed = worst = 0
     for obs in golden_ticks.observations(g, run, c.model.planar):
         tick = c.prepare(obs)
@@ -377,7 +383,7 @@ def test_closed_form_ticks_are_the_qp_optimum(run):
             problem, x = c.build_problem(tick), out.mu
         else:
             problem, x = c.build_problem(tick, dt), out.q_ddot
-        ref = QpWorkspace(problem.n_var, problem.n_in, tight).solve(problem).x
+        ref = QpWorkspace(problem.n_var, problem.n_in, TIGHT_REFERENCE).solve(problem).x
 
         def cost(v, p=problem):
             return 0.5 * v @ p.H @ v + p.g @ v
@@ -386,3 +392,26 @@ def test_closed_form_ticks_are_the_qp_optimum(run):
         worst = max(worst, float(np.abs(x - ref).max()) / max(1.0, float(np.abs(ref).max())))
     print(f"\n{run}: {closed} closed-form ticks, worst relative difference {worst:.2e}")
     assert closed > 0 and worst <= 1e-9
+
+
+def test_proxsuite_ticks_match_a_tight_reference():
+    """Ticks at binding torque limits (the recorded tight-limit Krang run), solved by the
+    warm-started proxsuite workspace (eps_abs 1e-9, duality-gap check), have mu within 1e-8 of a
+    cold eps_abs 1e-12 solve of the same QP (6.9e-7 without the duality-gap check)."""
+    g = np.load(golden_ticks.GOLDEN)
+    c = golden_ticks.controller(g, "krang_relax")
+    compared = worst = 0
+    for obs in golden_ticks.observations(g, "krang_relax", c.model.planar):
+        tick = c.prepare(obs)
+        out = c.step(obs, c.config.control_period_s)
+        if out.qp_solver != QP_PROXSUITE or out.status is not WbcStatus.OK:
+            continue
+        problem = c.build_problem(tick)
+        try:
+            ref = QpWorkspace(problem.n_var, problem.n_in, TIGHT_REFERENCE).solve(problem).x
+        except NoSolutionFound:  # the tight reference itself did not converge on this tick
+            continue
+        compared += 1
+        worst = max(worst, float(np.abs(out.mu - ref).max()))
+    print(f"\nkrang_relax: {compared} proxsuite ticks compared, worst |mu - ref| {worst:.2e}")
+    assert compared >= 10 and worst <= 1e-8

@@ -207,6 +207,12 @@ class QpSettings:
         eps_rel: proxsuite relative tolerance.
         max_iter: proxsuite's limit on its outer (proximal) iterations.
         max_iter_in: proxsuite's limit on the inner iterations of each outer one.
+        check_duality_gap: also stop only when the duality gap is below ``eps_abs`` (and
+            ``eps_rel``).  Without it proxsuite stops on the primal and dual residuals alone, and
+            a warm start from the previous tick's solution passed in 0 iterations with a
+            multiplier left on a row that had become inactive: on recorded ticks mu was 6.9e-7
+            (binding torque limits) and 8.8e-3 (planar) from a cold eps_abs 1e-12 reference,
+            3.7e-10 with the check.
         verify_primal_tol: accepted bound violation, relative to ``1 + max |bound|``.
         verify_dual_tol: accepted stationarity residual, relative to the size of the terms.
     """
@@ -218,6 +224,7 @@ class QpSettings:
     # ran to proxsuite's limits instead (1000 outer: 80-600 ms, twice with the cold retry).
     max_iter: int = 50
     max_iter_in: int = 50
+    check_duality_gap: bool = True
     verify_primal_tol: float = 1e-6
     verify_dual_tol: float = 1e-6
 
@@ -240,6 +247,9 @@ class QpWorkspace:
         s.eps_rel = self.settings.eps_rel
         s.max_iter = self.settings.max_iter
         s.max_iter_in = self.settings.max_iter_in
+        s.check_duality_gap = self.settings.check_duality_gap
+        s.eps_duality_gap_abs = self.settings.eps_abs
+        s.eps_duality_gap_rel = self.settings.eps_rel
         s.verbose = False
         s.compute_timings = False
         self._initialised = False
