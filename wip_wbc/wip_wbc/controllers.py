@@ -40,7 +40,7 @@ import math
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -274,8 +274,7 @@ class WbcOutput:
         return None if self.diagnostics is None else self.diagnostics.theta_dot
 
 
-@dataclass(frozen=True)
-class _ClfRows:
+class _ClfRows(NamedTuple):
     """The CLF rows of eq. (28) at one tick, per task (see ``ResClfQpController``).
 
     Attributes:
@@ -306,9 +305,9 @@ class TickData:
         J_pinv: J_aug^+ (n, m).
         N: null-space projector I - J^+ J (n, n), computed on first use.
         q_ddot0: q_ddot at mu = 0 (eq. 17 plus null-space posture).
-        A_mu: Mq J^+ (n, m): d Gamma / d mu.
-        gamma0: Gamma at mu = 0.
         clf_stack: every task's CLF evaluation as arrays (stack order).
+        A_mu: Mq J^+ (n, m): d Gamma / d mu, computed on first use (the QP's torque rows).
+        gamma0: Gamma at mu = 0, computed on first use.
     """
 
     terms: ModelTerms
@@ -318,9 +317,17 @@ class TickData:
     tau0: float
     J_pinv: FloatArray
     q_ddot0: FloatArray
-    A_mu: FloatArray
-    gamma0: FloatArray
     clf_stack: StackClfEvaluation
+
+    @functools.cached_property
+    def A_mu(self) -> FloatArray:
+        """Mq J^+: d Gamma / d mu."""
+        return self.terms.Mq @ self.J_pinv
+
+    @functools.cached_property
+    def gamma0(self) -> FloatArray:
+        """Gamma at mu = 0 (eq. 17 with the null-space posture)."""
+        return self.terms.Mq @ self.q_ddot0 + self.terms.kappa_h
 
     @functools.cached_property
     def clf(self) -> list[ClfEvaluation]:
@@ -495,14 +502,10 @@ class WholeBodyController:
         post = self.posture_acceleration(state.q, q_dot)
         # q_ddot0 = J^+ (z_ddot^des - J_dot q_dot) + N q_ddot^post, with N v = v - J^+ J v
         q_ddot0 = J_pinv @ (st.desired_acc_aug - st.jdot_qdot_aug - J @ post) + post
-        A_mu = terms.Mq @ J_pinv
-        gamma0 = terms.Mq @ q_ddot0 + terms.kappa_h
         evals = self.stack_clf.evaluate(
             st.error_aug, st.error_dot_aug, st.desired_acc_aug - st.ref_acc_aug
         )
-        return TickData(
-            terms, st, state.q, q_dot, obs.balance.tau0, J_pinv, q_ddot0, A_mu, gamma0, evals
-        )
+        return TickData(terms, st, state.q, q_dot, obs.balance.tau0, J_pinv, q_ddot0, evals)
 
     def _pseudo_inverse(self, J: FloatArray) -> FloatArray:
         """``J^+ = J^T (J J^T + d I)^-1`` (d = ``pinv_damping``, 0: exact) by one Cholesky
@@ -708,7 +711,7 @@ class ResClfQpController(WholeBodyController):
         """The CLF rows of eq. (28) at ``tick`` (see :meth:`build_problem`); sets
         ``last_violated_rows``."""
         cs = tick.clf_stack
-        n_tasks = len(self.stack)
+        n_tasks = self.stack_clf.n_tasks
         norms2 = np.bincount(cs.task_of_mu, cs.LgV * cs.LgV, minlength=n_tasks)
         norms = np.sqrt(norms2)
         ub = cs.upper_bounds()
@@ -736,11 +739,11 @@ class ResClfQpController(WholeBodyController):
         if self.last_violated_rows:
             return None
         cs = tick.clf_stack
-        active = rows.ub < 0.0
         if rows.any_free:
-            active &= ~rows.free
-        scale = np.zeros(rows.ub.shape[0])
-        np.divide(rows.ub, rows.norms2, out=scale, where=active)
+            scale = np.zeros(rows.ub.shape[0])
+            np.divide(rows.ub, rows.norms2, out=scale, where=(rows.ub < 0.0) & ~rows.free)
+        else:  # every |L_G V|^2 > 0
+            scale = np.minimum(rows.ub, 0.0) / rows.norms2
         return cs.LgV * scale[cs.task_of_mu]
 
     def _cost_and_labels(
