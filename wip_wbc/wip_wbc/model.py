@@ -213,6 +213,7 @@ class FullBodyModel:
         self._q_cols = np.array([n_root - 1, *self._body_v])  # q_dot columns of v
         self._body_q_index = _index(self._body_q)
         self._body_v_index = _index(self._body_v)
+        self._pitch_index, self._n_base = self.layout.pitch_index, self.layout.n_base
         self.effort_limits: FloatArray = np.array(
             [pm.effortLimit[i] for i in (*self._wheel_v, *self._body_v)]
         )
@@ -266,12 +267,12 @@ class FullBodyModel:
         """Set ``q_full`` (root zeroed except q1), ``v_full = S nu`` and ``v_rel``."""
         self._check(state)
         q = state.q
-        data.q_full[self.layout.pitch_index] = q[0]
+        pitch, n_base = self._pitch_index, self._n_base
+        data.q_full[pitch] = q[0]
         data.q_full[self._body_q_index] = q[1:]
         nu = state.nu
         np.dot(self._projection.S, nu, out=data.v_full)
-        n_base = self.layout.n_base
-        data.v_rel[self.layout.pitch_index] = nu[n_base]  # root and wheel entries stay zero
+        data.v_rel[pitch] = nu[n_base]  # root and wheel entries stay zero
         data.v_rel[self._body_v_index] = nu[n_base + 1 :]
 
     def compute(self, data: FullBodyData, state: FullState, tau0: float = 0.0) -> ModelTerms:

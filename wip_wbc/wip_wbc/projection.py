@@ -28,6 +28,7 @@ the psi-row generalised force.)
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 from wip_msgs_py.state import FloatArray
@@ -78,8 +79,7 @@ class WipLayout:
         return self.n_base + self.n
 
 
-@dataclass(frozen=True)
-class WheelElimination:
+class WheelElimination(NamedTuple):
     """Eq. (4): ``Mq q_ddot + kappa_h = Gamma``; ``[x_ddot, psi_ddot] = map q_ddot + offset``."""
 
     Mq: FloatArray
@@ -121,11 +121,12 @@ class Projection:
         self._S_ext = np.zeros((lay.nv_full, lay.nv + 1))
         self._S_ext[:, :-1] = S
         self._St = np.ascontiguousarray(S.T)
+        self._n_base, self._planar = lay.n_base, lay.planar
 
     def s_dot_nu(self, nu: FloatArray, out: FloatArray) -> FloatArray:
         """``S_dot nu`` into ``out`` [m/s^2]: ``x_dot psi_dot`` in the y0 row (psi = 0)."""
         out[:] = 0.0
-        if not self.layout.planar:
+        if not self._planar:
             out[self.layout.y0_index] = nu[0] * nu[1]
         return out
 
@@ -150,7 +151,7 @@ class Projection:
         ``a_b = map q_ddot + offset`` (``map = -A^-1 C``, ``offset = -A^-1 h``), which substituted
         into the q rows gives ``Mq q_ddot + kappa_h = Gamma`` (``kappa_h`` includes tau0).
         """
-        nb, R = self.layout.n_base, self.layout.wheel_radius
+        nb, R = self._n_base, self.layout.wheel_radius
         if nb == 1:
             row = R * block[0] + block[1]  # [A | C | h]: x row * R + q1 row
             solved = row[None, 1:] / -row[0]
