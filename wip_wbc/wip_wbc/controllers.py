@@ -565,6 +565,27 @@ class WholeBodyController:
             diagnostics=TickDiagnostics(self._names, tick, q_ddot, tau, limits),
         )
 
+    def _closed_form_output(
+        self, tick: TickData, q_ddot: FloatArray, t_start: float, t_solve: float
+    ) -> WbcOutput | None:
+        """The OK output of a QP optimum found without the torque rows, when its torques are
+        within the limits (it is then the QP's optimum); None otherwise."""
+        gamma = tick.terms.Mq @ q_ddot + tick.terms.kappa_h
+        limits = self._limits(tick.terms)
+        tau = limits.actuator_torques(gamma, tick.tau0)
+        if not limits.within(tau):
+            return None
+        return self._output(
+            tick,
+            q_ddot,
+            WbcStatus.OK,
+            t_start,
+            qp_time_s=time.perf_counter() - t_solve,
+            gamma=gamma,
+            tau=tau,
+            qp_solver=QP_CLOSED_FORM,
+        )
+
     def safe_output(self, tick: TickData, t_start: float, message: str) -> WbcOutput:
         """ERROR output: eq. (17) torque (mu = 0) saturated to the limits (zero if non-finite)."""
         return self._output(tick, tick.q_ddot0, WbcStatus.ERROR, t_start, message, clip=True)
@@ -798,21 +819,9 @@ class ResClfQpController(WholeBodyController):
         t_solve = time.perf_counter()
         mu = self.min_norm_solution(tick)
         if mu is not None:  # the exact optimum when it satisfies the torque rows
-            q_ddot = tick.q_ddot0 + tick.J_pinv @ mu
-            gamma = tick.terms.Mq @ q_ddot + tick.terms.kappa_h
-            limits = self._limits(tick.terms)
-            tau = limits.actuator_torques(gamma, tick.tau0)
-            if limits.within(tau):
-                return self._output(
-                    tick,
-                    q_ddot,
-                    WbcStatus.OK,
-                    t_start,
-                    qp_time_s=time.perf_counter() - t_solve,
-                    gamma=gamma,
-                    tau=tau,
-                    qp_solver=QP_CLOSED_FORM,
-                )
+            out = self._closed_form_output(tick, tick.q_ddot0 + tick.J_pinv @ mu, t_start, t_solve)
+            if out is not None:
+                return out
         m = tick.stack.dim
         problem = self.build_problem(tick, relaxed=False)
         try:
@@ -936,20 +945,9 @@ class WeightedQpController(WholeBodyController):
         # QP's optimum, exactly, when it satisfies every torque row
         _, q_ddot, info = dposv(H, -g)
         if info == 0:
-            gamma = tick.terms.Mq @ q_ddot + tick.terms.kappa_h
-            limits = self._limits(tick.terms)
-            tau = limits.actuator_torques(gamma, tick.tau0)
-            if limits.within(tau):
-                return self._output(
-                    tick,
-                    q_ddot,
-                    WbcStatus.OK,
-                    t_start,
-                    qp_time_s=time.perf_counter() - t_solve,
-                    gamma=gamma,
-                    tau=tau,
-                    qp_solver=QP_CLOSED_FORM,
-                )
+            out = self._closed_form_output(tick, q_ddot, t_start, t_solve)
+            if out is not None:
+                return out
         sol = self.workspace.solve(self.build_problem(tick, dt, (H, g)))
         return self._output(
             tick,
