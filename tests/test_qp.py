@@ -75,6 +75,25 @@ def test_verification_rejects_wrong_solution():
     assert not ok
 
 
+def test_verification_scales_complementarity_by_each_rows_bound():
+    """A stale candidate: stationary and feasible, but with its multiplier on a row of bound
+    1e-3 that is not active (x* = 0 is the optimum).  Its complementarity (8.6e-5) passed when
+    scaled by the largest bound (860, a torque row); row by row it is rejected, and the optimum
+    is accepted."""
+    a = np.array([0.6, 0.8])  # unit row, bound 1e-3
+    C = np.vstack((a, [1.0, 1.0]))
+    p = QpProblem(np.eye(2), np.zeros(2), C, np.array([-INF, -860.0]), np.array([1e-3, 860.0]))
+    ws = QpWorkspace(2, 2)
+    zs = 0.0088
+    x, z = -a * zs, np.array([zs, 0.0])
+    res = residuals(p, x, z)
+    assert res.primal == 0.0 and res.dual < 1e-15
+    assert 1e-5 < res.complementarity < 1e-6 * (1 + zs) * 861.0  # inside the global scale
+    assert not ws.check(p, x, z)[0]
+    assert ws.check(p, np.zeros(2), np.zeros(2))[0]
+    np.testing.assert_allclose(ws.solve(p).x, [0.0, 0.0], atol=1e-9)
+
+
 def test_residuals_match_their_definition():
     """The vectorised KKT residuals against their textbook definition, for arbitrary candidates
     (multipliers of both signs, some on infinite bounds, infeasible rows)."""

@@ -122,6 +122,7 @@ class _KktBuffers:
         self.Cx = np.empty(k)
         self.d = np.empty(2 * k)  # [u - C x, C x - l]: the distances to the bounds
         self.w = np.empty(2 * k)
+        self.bounds = np.empty(2 * k)  # [|u|; |l|] of the row-by-row complementarity check
 
 
 def _kkt(problem: QpProblem, x: FloatArray, z: FloatArray, b: _KktBuffers) -> Residuals:
@@ -293,9 +294,12 @@ class QpWorkspace:
         """Verify a candidate: finite, primal feasible and KKT stationary within tolerance.
 
         Tolerances are relative: primal ``verify_primal_tol (1 + max finite |bound|)``, dual
-        ``verify_dual_tol (1 + max(|H x|, |g|, |C^T z|))``; complementarity (each multiplier
-        times its row's distance to the bound it pushes on, which also rejects a multiplier on
-        an infinite bound) within ``dual_tol * primal_scale``.
+        ``tol_d = verify_dual_tol (1 + max(|H x|, |g|, |C^T z|))``; complementarity row by row:
+        each multiplier times its row's distance to the bound it pushes on within
+        ``tol_d (1 + |that bound|)`` (1 for an infinite bound, so a multiplier on one is
+        rejected).  Scaled by the largest bound instead (the torque limits, ~860), it accepted
+        a stale warm start whose multiplier sat on a CLF row of bound ~1e-3 that had become
+        inactive, mu 8.8e-3 from the optimum.
         """
         if not math.isfinite(float(np.add.reduce(x) + np.add.reduce(z))):
             return False, Residuals(np.inf, np.inf, np.inf, np.inf)
@@ -310,12 +314,16 @@ class QpWorkspace:
         scale_d = 1.0 + float(_max(terms[: 3 * n]))  # max(|H x|, |C^T z|, |g|)
         tol_p = self.settings.verify_primal_tol * scale_p
         tol_d = self.settings.verify_dual_tol * scale_d
-        ok = (
-            res.primal <= tol_p
-            and res.dual <= tol_d
-            and res.complementarity <= tol_d * scale_p
-            and res.sign <= tol_d
-        )
+        ok = res.primal <= tol_p and res.dual <= tol_d and res.sign <= tol_d
+        if ok and res.complementarity > tol_d:  # row by row, against each row's own bound
+            k = z.shape[0]
+            bound = b.bounds
+            np.abs(problem.u, out=bound[:k])
+            np.abs(problem.l, out=bound[k:])
+            bound[bound >= INF] = 0.0
+            bound += 1.0
+            np.divide(b.w, bound, out=bound)  # the signed products of _kkt, scaled
+            ok = max(float(_max(bound[:k])), -float(_min(bound[k:]))) <= tol_d
         return ok, res
 
     def solve(self, problem: QpProblem) -> QpSolution:
