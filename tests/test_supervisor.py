@@ -8,6 +8,7 @@ import subprocess
 import sys
 import textwrap
 import time
+from pathlib import Path
 
 from wip_sim_bridge.supervisor import ChildFailedError, ChildSpec, Supervisor
 
@@ -65,18 +66,49 @@ PARENT = textwrap.dedent(
 )
 
 
+def _proc_report(pids: list[int]) -> str:
+    """State, signal masks and wait channel of each process (for a failure message)."""
+    keys = ("State", "SigPnd", "ShdPnd", "SigBlk", "SigIgn", "SigCgt", "Threads")
+    out = []
+    for pid in pids:
+        try:
+            status = Path(f"/proc/{pid}/status").read_text().splitlines()
+            cmd = Path(f"/proc/{pid}/cmdline").read_text().replace("\0", " ")[:80]
+            wchan = Path(f"/proc/{pid}/wchan").read_text()
+        except OSError:
+            out.append(f"{pid}: gone")
+            continue
+        fields = " ".join(ln.replace("\t", "") for ln in status if ln.startswith(keys))
+        out.append(f"{pid} ({cmd}): {fields} wchan {wchan}")
+    return "; ".join(out)
+
+
 def _start_parent() -> tuple[subprocess.Popen[str], list[int]]:
+    """The supervisor process and its two children's pids, once both children run Python's
+    timeit (past fork and exec)."""
     parent = subprocess.Popen([sys.executable, "-c", PARENT], stdout=subprocess.PIPE, text=True)
     assert parent.stdout is not None
     pids = [int(p) for p in parent.stdout.readline().split()]
     assert len(pids) == 2 and all(_alive(p) for p in pids)
+    deadline = time.monotonic() + 10.0  # before exec a child's command line is the parent's
+    while time.monotonic() < deadline and not all(
+        "\0-m\0timeit\0" in Path(f"/proc/{p}/cmdline").read_text() for p in pids
+    ):
+        time.sleep(0.01)
     return parent, pids
 
 
 def test_sigint_to_parent_stops_children():
+    """(Failed 2 of 3 full-suite runs on 12-16, never alone; the cause is not known, so a
+    timeout reports the processes' states.)"""
     parent, pids = _start_parent()
     parent.send_signal(signal.SIGINT)
-    parent.wait(timeout=15)
+    try:
+        parent.wait(timeout=15)
+    except subprocess.TimeoutExpired:
+        report = _proc_report([parent.pid, *pids])
+        parent.kill()
+        raise AssertionError(f"supervisor still running 15 s after SIGINT: {report}") from None
     assert _wait_dead(pids) == []
 
 
