@@ -43,6 +43,29 @@ def test_children_stopped_on_normal_exit():
     assert _wait_dead(pids) == []
 
 
+def test_children_take_sigint_even_when_it_is_ignored_here():
+    """A supervisor that inherited SIGINT ignored still stops its children with SIGINT (exit
+    code 1 from timeit's KeyboardInterrupt, or -2 before Python's handler is in), not only by
+    the SIGTERM after the grace period."""
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        sup = Supervisor([SLEEPER], grace_s=20.0)
+        with sup:
+            pid = sup.processes["sleeper"].pid
+            deadline = time.monotonic() + 10.0  # past exec: SIGINT before it may be lost
+            while "\0-m\0timeit\0" not in Path(f"/proc/{pid}/cmdline").read_text():
+                assert time.monotonic() < deadline
+                time.sleep(0.01)
+            with open(f"/proc/{pid}/status") as f:
+                ignored = int(next(ln for ln in f if ln.startswith("SigIgn")).split()[1], 16)
+            assert not ignored & (1 << (signal.SIGINT - 1))
+            t0 = time.monotonic()
+        assert sup.processes["sleeper"].returncode in (1, -signal.SIGINT)
+        assert time.monotonic() - t0 < 10.0
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
 def test_early_exit_is_reported():
     with Supervisor([ChildSpec("quick", "timeit", ("-n", "1", "-r", "1", "pass"))]) as sup:
         sup.processes["quick"].wait(timeout=10)
@@ -54,9 +77,12 @@ def test_early_exit_is_reported():
             raise AssertionError("an exited child was not reported")
 
 
+# The supervisor as launched from a terminal: SIGINT raises KeyboardInterrupt even where the
+# test runs with SIGINT ignored (a shell's background job), which the parent would inherit.
 PARENT = textwrap.dedent(
     """
-    import sys, time
+    import signal, sys, time
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     from wip_sim_bridge.supervisor import ChildSpec, Supervisor
     spec = ChildSpec("s", "timeit", ("-n", "1", "-r", "1", "import time; time.sleep(30)"))
     with Supervisor([spec, ChildSpec("t", spec.module, spec.args)]) as sup:
@@ -99,8 +125,8 @@ def _start_parent() -> tuple[subprocess.Popen[str], list[int]]:
 
 
 def test_sigint_to_parent_stops_children():
-    """(Failed 2 of 3 full-suite runs on 12-16, never alone; the cause is not known, so a
-    timeout reports the processes' states.)"""
+    """(Failed in suites run as a shell's background job, where SIGINT is ignored and the
+    parent inherited that: the report on timeout showed it; PARENT now installs the handler.)"""
     parent, pids = _start_parent()
     parent.send_signal(signal.SIGINT)
     try:

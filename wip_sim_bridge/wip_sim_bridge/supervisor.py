@@ -22,9 +22,13 @@ from types import TracebackType
 _PR_SET_PDEATHSIG = 1
 
 
-def _die_with_parent() -> None:  # runs in the child between fork and exec
+def _prepare_child() -> None:
+    """Runs in the child between fork and exec: die with the parent, and take SIGINT with its
+    default disposition even where the supervisor inherited it ignored (a shell's background
+    job, ``nohup ... &``), so that :meth:`Supervisor.stop`'s SIGINT reaches the node."""
     libc = ctypes.CDLL(None, use_errno=True)
     libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
 @dataclass(frozen=True)
@@ -86,7 +90,7 @@ class Supervisor:
             env=env,
             stdout=out,
             stderr=subprocess.STDOUT,
-            preexec_fn=_die_with_parent,
+            preexec_fn=_prepare_child,
         )
 
     def check_alive(self) -> None:
