@@ -708,9 +708,9 @@ class ResClfQpController(WholeBodyController):
         # CLF rows of eq. (28), task i's L_G V on its own mu slice
         cs = tick.clf_stack
         lg, task_of_mu = cs.LgV, cs.task_of_mu
-        rows_ = self._clf_rows(tick)
-        norms, ub, free = rows_.norms, rows_.ub, rows_.free
-        if rows_.any_free:
+        clf_rows = self._clf_rows(tick)
+        norms, ub, free = clf_rows.norms, clf_rows.ub, clf_rows.free
+        if clf_rows.any_free:
             row_scale = np.ones(n_tasks)
             np.divide(1.0, norms, out=row_scale, where=~free)
         else:
@@ -719,10 +719,10 @@ class ResClfQpController(WholeBodyController):
         C[task_of_mu, self._mu_columns] = lg * row_scale[task_of_mu]
         lo[:n_tasks] = -INF
         np.multiply(ub, row_scale, out=u[:n_tasks])
-        if rows_.any_free:  # scalar conditions: satisfied rows dropped, violated ones reported
+        if clf_rows.any_free:  # scalar conditions: satisfied rows dropped, violated ones reported
             on_free = free[task_of_mu]
             C[task_of_mu[on_free], self._mu_columns[on_free]] = 0.0
-            u[:n_tasks][free & rows_.holds] = INF
+            u[:n_tasks][free & clf_rows.holds] = INF
         if relaxed:
             C[self._relaxed_rows, m + np.arange(n_slack)] = -1.0
         H, g, rows, var_labels = self._cost_and_labels(relaxed, limits)
@@ -801,10 +801,9 @@ class ResClfQpController(WholeBodyController):
         """
         limits = self._limits(tick.terms)
         i = self.stack.names.index(BALANCE_TASK)
-        cs = tick.clf_stack
-        norms = np.sqrt(np.bincount(cs.task_of_mu, cs.LgV * cs.LgV, minlength=len(self.stack)))
-        if self.stack_clf.mu_independent(cs, norms)[i]:  # no Gamma changes the row
-            return bool(self.stack_clf.scalar_holds(cs, cs.upper_bounds())[i])
+        clf_rows = self._clf_rows(tick)
+        if clf_rows.free[i]:  # no Gamma changes the row
+            return bool(clf_rows.holds[i])
         tt, ev = tick.stack.tasks[i], tick.clf[i]
         row, ub = ev.constraint()
         W = np.linalg.solve(tick.terms.Mq.T, tt.jacobian.T @ row)  # c = row J Mq^-1
