@@ -187,13 +187,16 @@ def test_from_lumped_duck_typed_planar_wheel_split() -> None:
         wheel_mass=9.32,
         n_wheels=1,
         wheel_spin_inertia=0.352,
+        wheel_diametral_inertia=0.17,
         wheel_radius=0.275,
-        axle_track=0.715,
+        axle_track=0.0,
     )
     params, th = WipParameters.from_lumped(lumped)
     assert th == 0.0 and params.com_distance_m == pytest.approx(0.6)
     assert params.wheel_mass_kg == pytest.approx(4.66)
     assert params.wheel_inertia_axial_kgm2 == pytest.approx(0.176)
+    assert params.wheel_inertia_diametral_kgm2 == pytest.approx(0.085)
+    assert params.axle_track_m == WipParameters().axle_track_m  # unused by the planar model
     assert params.total_mass_kg == pytest.approx(159.32)
 
 

@@ -153,31 +153,29 @@ class WipParameters:
         return params, theta
 
     @classmethod
-    def from_lumped(
-        cls, lumped: Any, wheel_inertia_diametral_kgm2: float | None = None
-    ) -> tuple[WipParameters, float]:
+    def from_lumped(cls, lumped: Any) -> tuple[WipParameters, float]:
         """``from_lumped_body`` on a ``wip_wbc.model.LumpedBody``-like object (duck-typed).
 
         Reads ``body_mass``, ``com_in_frame0``, ``inertia_about_com_in_frame0``, ``wheel_mass``,
-        ``n_wheels``, ``wheel_spin_inertia``, ``wheel_radius``, ``axle_track``.  A planar model's
-        single lumped wheel (``n_wheels == 1``) is split into two equal wheels.  The diametral
-        wheel inertia defaults to half the spin inertia (thin disc).
+        ``n_wheels``, ``wheel_spin_inertia``, ``wheel_diametral_inertia``, ``wheel_radius``,
+        ``axle_track``.  A planar model's single lumped wheel (``n_wheels == 1``) is split into
+        two equal wheels, and its zero axle track is replaced by the default ``axle_track_m``
+        (the planar model does not use it).
 
         Returns:
             ``(params, theta_rad)`` as ``from_lumped_body``.
         """
         share = 0.5 if int(lumped.n_wheels) == 1 else 1.0
-        spin = float(lumped.wheel_spin_inertia) * share
-        diam = 0.5 * spin if wheel_inertia_diametral_kgm2 is None else wheel_inertia_diametral_kgm2
+        track = float(lumped.axle_track)
         return cls.from_lumped_body(
             body_mass_kg=float(lumped.body_mass),
             com_position_frame0_m=lumped.com_in_frame0,
             inertia_com_frame0_kgm2=lumped.inertia_about_com_in_frame0,
             wheel_mass_kg=float(lumped.wheel_mass) * share,
-            wheel_inertia_axial_kgm2=spin,
-            wheel_inertia_diametral_kgm2=diam,
+            wheel_inertia_axial_kgm2=float(lumped.wheel_spin_inertia) * share,
+            wheel_inertia_diametral_kgm2=float(lumped.wheel_diametral_inertia) * share,
             wheel_radius_m=float(lumped.wheel_radius),
-            axle_track_m=float(lumped.axle_track),
+            axle_track_m=track if track > 0.0 else cls.axle_track_m,
         )
 
 

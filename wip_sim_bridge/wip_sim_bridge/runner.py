@@ -60,8 +60,6 @@ _TICK_KEYS = (
 )
 """The first :class:`RunLog` keys of a tick, in the runner's row order (per end effector and
 scene keys follow)."""
-PLANAR_AXLE_TRACK_M = 0.715
-"""Axle track given to the planar robot's simplified model (unused by its planar dynamics)."""
 
 
 # --------------------------------------------------------------------------- configuration
@@ -362,10 +360,7 @@ class Runner:
 
         # simplified model, plan, high level
         if spec.simplified_model == "lumped":
-            lb = self.model.lumped_body(truth)
-            if lb.axle_track <= 0.0:  # planar robot: no track; the planar model does not use it
-                lb = replace(lb, axle_track=PLANAR_AXLE_TRACK_M)
-            self.wip_params, _ = WipParameters.from_lumped(lb)
+            self.wip_params, _ = WipParameters.from_lumped(self.model.lumped_body(truth))
         else:
             self.wip_params = p.wip_file_params
         planner_settings = replace(p.planner, final_time_s=spec.experiment.plan_final_time_s)

@@ -85,17 +85,7 @@ class LqrStationKeeping:
         from wip_planner.model import WipModel
         from wip_planner.params import WipParameters
 
-        lb = model.lumped_body(state0)  # type: ignore[arg-type]
-        params, _theta0 = WipParameters.from_lumped_body(
-            lb.body_mass,
-            lb.com_in_frame0,
-            lb.inertia_about_com_in_frame0,
-            lb.wheel_mass,
-            lb.wheel_spin_inertia,
-            0.5 * lb.wheel_spin_inertia,
-            lb.wheel_radius,
-            lb.axle_track if lb.axle_track > 0.0 else 0.715,
-        )
+        params, _theta0 = WipParameters.from_lumped(model.lumped_body(state0))  # type: ignore[arg-type]
         self.theta_eq = 0.0  # the fixed point: whole-body COM above the axle (eq. 5)
         self.planar = model.planar
         wm = WipModel(params, planar=self.planar)

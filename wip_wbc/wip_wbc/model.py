@@ -125,6 +125,8 @@ class LumpedBody:
         inertia_about_com_in_frame0: body inertia about its COM, frame-0 axes [kg m^2].
         wheel_mass: mass of one wheel [kg]; n_wheels: 2 (3-D) or 1 (planar, lumped).
         wheel_spin_inertia: one wheel's inertia about the axle [kg m^2].
+        wheel_diametral_inertia: one wheel's inertia about a diameter [kg m^2] (planar: the
+            lumped wheel pair's about the roll axis, which the planar model does not use).
         wheel_radius, axle_track: R, L [m].
     """
 
@@ -134,6 +136,7 @@ class LumpedBody:
     wheel_mass: float
     n_wheels: int
     wheel_spin_inertia: float
+    wheel_diametral_inertia: float
     wheel_radius: float
     axle_track: float
 
@@ -357,7 +360,7 @@ class FullBodyModel:
             if joint not in self._wheel_joints:
                 body += pd.oMi[joint].act(pm.inertias[joint])
         wheel = pm.inertias[next(iter(self._wheel_joints))]
-        axle = np.array([0.0, 1.0, 0.0])
+        axle, diameter = np.array([0.0, 1.0, 0.0]), np.array([1.0, 0.0, 0.0])
         return LumpedBody(
             body_mass=float(body.mass),
             com_in_frame0=body.lever.copy(),
@@ -365,6 +368,7 @@ class FullBodyModel:
             wheel_mass=float(wheel.mass),
             n_wheels=len(self._wheel_joints),
             wheel_spin_inertia=float(axle @ wheel.inertia @ axle),
+            wheel_diametral_inertia=float(diameter @ wheel.inertia @ diameter),
             wheel_radius=self.wheel_radius,
             axle_track=self.axle_track,
         )
