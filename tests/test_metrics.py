@@ -6,7 +6,9 @@ import math
 
 import numpy as np
 import pytest
-from wip_sim_bridge.metrics import compute_metrics, judge, settle_time
+from wip_planner.model import WipModel
+from wip_planner.params import WipParameters
+from wip_sim_bridge.metrics import compute_metrics, judge, settle_time, x_ddot_model_gain
 from wip_sim_bridge.runner import RunLog
 
 
@@ -60,6 +62,7 @@ def _log(n: int = 101, **meta: object) -> RunLog:
         "effort_limits": [300.0, 600.0],
         "clamp_count": 2,
         "success_thresholds": {"goal_tolerance_m": 0.02, "ee_pos_max_dev_m": 0.02},
+        "wip_params": WipParameters().as_dict(),
     }
     m.update(meta)
     return RunLog(m, a)
@@ -131,3 +134,20 @@ def test_judge_thresholds() -> None:
         "ee_pos_held": True,
     }
     assert not judge({**base, "ticks": 9}, {}, False, False)["no_fall"]
+
+
+def test_x_ddot_model_gain_recovers_a_scaled_coupling() -> None:
+    """A planar run whose x_ddot is 1.1 times the simplified model's at the run's own theta,
+    theta_dot and theta_ddot: the metric gives 1.1."""
+    dt = 1e-3
+    t = np.arange(2001) * dt
+    theta, theta_dot, theta_ddot = 0.05 * np.sin(3 * t), 0.15 * np.cos(3 * t), -0.45 * np.sin(3 * t)
+    wip = WipModel(WipParameters(), planar=True)
+    X = np.stack([np.zeros_like(t), theta, np.zeros_like(t), theta_dot], axis=1)
+    x_ddot = 1.1 * wip.f(X, theta_ddot[:, None])[:, 2]  # planar x_ddot needs no x, x_dot
+    x_dot = np.concatenate(([0.0], np.cumsum(0.5 * (x_ddot[1:] + x_ddot[:-1]) * dt)))
+    log = _log()
+    log.arrays.update(t=t, x=np.zeros_like(t), x_dot=x_dot, theta=theta, theta_dot=theta_dot)
+    assert x_ddot_model_gain(log) == pytest.approx(1.1, rel=1e-5)
+    log.arrays.update(x_dot=np.zeros_like(t), theta=np.zeros_like(t), theta_dot=np.zeros_like(t))
+    assert math.isnan(x_ddot_model_gain(log))  # no x acceleration at all

@@ -19,6 +19,13 @@ Definitions (all on the ground truth; frame 0 = axle midpoint, heading x, z up):
 * ``clf_satisfied_ratio``: fraction of all ticks whose predicted CLF margins (eq. 27) are all
   <= 0 (an ERROR tick counts as not satisfied); ``qp_relaxed_ticks`` / ``qp_error_ticks``:
   ticks that needed the section-V relaxation / fell back to the safe output.
+* ``x_ddot_model_gain``: how the full robot's x responds to theta_ddot compared with the simplified
+  model the high level plans and tracks with: the least-squares gain k of
+  ``x_ddot_robot ~ k x_ddot_model(X, theta_ddot_robot)`` over the run, both accelerations from
+  central differences of the logged x_dot and theta_dot, ``x_ddot_model`` the simplified model's
+  (``wip_params`` of the run) at the logged state (1 = the lumped model's coupling; with the body
+  joints locked it is exactly 1, ``tests/test_simplified_vs_full.py``).  ``nan`` for runs of
+  fewer than 3 ticks or without x accelerations.
 * ``wbc_tick_us_median``: median wall time of the low-level step; ``high_tick_us_median``:
   median wall time of a high-level answer.
 * ``success``: no fall and every threshold of the experiment's ``success`` section met
@@ -57,6 +64,28 @@ def _rms(v: FloatArray) -> float:
 
 def _max(v: FloatArray) -> float:
     return float(np.max(v)) if v.size else 0.0
+
+
+def x_ddot_model_gain(log: Any) -> float:
+    """``x_ddot_model_gain`` of the module docstring."""
+    from wip_planner.model import WipModel
+    from wip_planner.params import WipParameters
+
+    a, meta = log.arrays, log.meta
+    t = a["t"]
+    if t.size < 3:
+        return math.nan
+    planar = bool(meta.get("planar", False))
+    wip = WipModel(WipParameters.from_dict(meta["wip_params"]), planar=planar)
+    v = np.stack([a["x_dot"], a["theta_dot"]], axis=1)
+    x_ddot, theta_ddot = ((v[2:] - v[:-2]) / (t[2:] - t[:-2])[:, None]).T
+    mid = slice(1, -1)
+    names = ("x", "theta", "x_dot", "theta_dot") if planar else wip.state_names
+    X = np.stack([a[n][mid] for n in names], axis=1)
+    u = theta_ddot[:, None] if planar else np.stack([theta_ddot, np.zeros_like(theta_ddot)], 1)
+    model_x_ddot = wip.f(X, u)[:, wip.index("x_dot")]
+    denominator = float(model_x_ddot @ model_x_ddot)
+    return float(model_x_ddot @ x_ddot) / denominator if denominator > 0.0 else math.nan
 
 
 def compute_metrics(log: Any) -> dict[str, Any]:
@@ -124,6 +153,7 @@ def compute_metrics(log: Any) -> dict[str, Any]:
     out["clf_satisfied_ratio"] = float(np.mean(a["clf_ok"])) if t.size else 0.0
     out["qp_relaxed_ticks"] = int(np.sum(status == 1))
     out["qp_error_ticks"] = int(np.sum(status == 2))
+    out["x_ddot_model_gain"] = x_ddot_model_gain(log)
     out["wbc_tick_us_median"] = float(np.median(a["wbc_tick_s"]) * 1e6) if t.size else math.nan
     hl = a["high_tick_s"][a["high_tick_s"] > 0]
     out["high_tick_us_median"] = float(np.median(hl) * 1e6) if hl.size else math.nan

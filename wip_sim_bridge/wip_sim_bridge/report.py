@@ -502,6 +502,7 @@ COLUMNS = [
     ("clf_satisfied_ratio", "CLF ok", "{:.3f}"),
     ("qp_relaxed_ticks", "relaxed", "{}"),
     ("qp_error_ticks", "error", "{}"),
+    ("x_ddot_model_gain", "ẍ / model ẍ", "{:.2f}"),
     ("wbc_tick_us_median", "wbc tick [µs]", "{:.0f}"),
 ]
 
