@@ -2,16 +2,18 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
 import pytest
 from wip_planner.ddp import BoxDdp
+from wip_planner.model import WipModel
 from wip_planner.params import WipParameters, load_yaml_section
 from wip_planner.planner import DdpPlanner, PlannerSettings
 from wip_planner.simulate import simulate_simplified
 from wip_tvlqr.mpc import MpcController, MpcSettings
-from wip_tvlqr.tvlqr import TvlqrSettings
+from wip_tvlqr.tvlqr import TvlqrSettings, tvlqr_along_plan
 
 CONFIG = Path(__file__).resolve().parents[1] / "config"
 
@@ -83,3 +85,41 @@ def test_yaml_defaults() -> None:
     assert TvlqrSettings.from_dict(tv["tvlqr"]) == TvlqrSettings()
     with pytest.raises(KeyError, match="horizon"):
         MpcSettings.from_dict({"horizon": 3})
+
+
+class _StrongerXCoupling(WipModel):
+    """The simplified model with its x_ddot scaled by ``gain``: a plant whose x responds to
+    theta_ddot more strongly than the controllers' model says, as the full robot's does
+    (``x_ddot_model_gain`` of the experiments: 1.05-1.10 on the planar robot)."""
+
+    def __init__(self, model: WipModel, gain: float) -> None:
+        super().__init__(model.params, planar=model.planar)
+        self.gain = gain
+
+    def f_components(self, X, u, ns=math):
+        out = super().f_components(X, u, ns)
+        out[2] = out[2] * self.gain  # planar x_ddot
+        return out
+
+
+def test_a_5_percent_x_dynamics_mismatch_makes_the_mpc_chatter_but_not_the_tvlqr(planar_plan):
+    """Why [8]'s MPC falls on the full planar robot (README): its 0.1 s horizon with terminal
+    weights of 1e5 turns a 5 % model mismatch in x_ddot into a theta_ddot command that swings by
+    about +-13 rad/s^2 every few ticks; TVLQR along the same plan stays smooth.  Measured: std of
+    theta_ddot over 1-3 s 0.09 (MPC) / 0.007 (TVLQR) on the model itself, 13.1 / 0.024 with
+    the mismatch."""
+    model, plan = planar_plan
+    gains = tvlqr_along_plan(model, plan, TvlqrSettings())
+
+    def command_std(gain: float, high: str) -> float:
+        plant = _StrongerXCoupling(model, gain)
+        if high == "mpc":
+            policy, period = MpcController(model, plan, MpcSettings()).control, 0.01
+        else:
+            policy, period = gains.control, 0.1
+        log = simulate_simplified(plant, policy, np.zeros(4), 3.0, period, 0.01)
+        return float(log.U[100:, 0].std())
+
+    assert command_std(1.0, "mpc") < 0.5
+    assert command_std(1.05, "mpc") > 5.0
+    assert command_std(1.05, "tvlqr") < 0.5
