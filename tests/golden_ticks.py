@@ -28,7 +28,7 @@ from wip_msgs_py.paths import config_path
 from wip_msgs_py.state import FullState
 from wip_wbc.config import WbcConfig
 from wip_wbc.controllers import (
-    BalanceCommand,
+    BalanceReference,
     Observation,
     WbcOutput,
     WholeBodyController,
@@ -72,7 +72,7 @@ def observations(g: np.lib.npyio.NpzFile, run: str, planar: bool) -> Iterator[Ob
     for k in range(g[f"{run}/q"].shape[0]):
         x, psi, x0, y0 = g[f"{run}/xyz"][k]
         state = FullState(x, psi, x0, y0, g[f"{run}/q"][k], g[f"{run}/nu"][k], planar)
-        yield Observation(state, BalanceCommand(*g[f"{run}/balance"][k]), targets.get(k, {}))
+        yield Observation(state, BalanceReference(*g[f"{run}/balance"][k]), targets.get(k, {}))
 
 
 def replay(g: np.lib.npyio.NpzFile, run: str) -> Iterator[tuple[int, WbcOutput]]:

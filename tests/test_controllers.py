@@ -11,7 +11,7 @@ from wip_wbc.config import WbcConfig
 from wip_wbc.controllers import (
     QP_CLOSED_FORM,
     QP_PROXSUITE,
-    BalanceCommand,
+    BalanceReference,
     Observation,
     PseudoInverseController,
     ResClfQpController,
@@ -36,10 +36,10 @@ def _disturbed_observation(model, seed=0, scale=0.15, balance_on_reference=False
     v = rng.normal(size=model.n) * 0.5
     state = model.state(q, v)
     if not balance_on_reference:
-        return Observation(state, BalanceCommand(theta=0.1, theta_dot=0.0))
+        return Observation(state, BalanceReference(theta=0.1, theta_dot=0.0))
     terms = model.compute(model.create_data(), state)
     theta_dot = float(terms.theta_jacobian @ v)
-    return Observation(state, BalanceCommand(theta=terms.theta, theta_dot=theta_dot))
+    return Observation(state, BalanceReference(theta=terms.theta, theta_dot=theta_dot))
 
 
 def _latched(model, kind, **cfg):
@@ -172,7 +172,7 @@ def test_non_finite_observation_gives_zero_torque_error(model, kind):
     assert out.status is WbcStatus.ERROR and np.all(out.tau == 0.0)
     out = c.step(
         Observation(
-            model.state(model.q_stance, np.zeros(model.n)), BalanceCommand(theta_ddot=np.inf)
+            model.state(model.q_stance, np.zeros(model.n)), BalanceReference(theta_ddot=np.inf)
         ),
         0.001,
     )
@@ -195,13 +195,14 @@ def _step_response(model, kind, epsilon, gains, seconds=0.6, dt=0.001):
     data = model.create_data()
     theta0 = model.compute(data, model.state(model.q_stance, np.zeros(model.n))).theta
     q, v = model.q_stance.copy(), np.zeros(model.n)
-    c.step(Observation(model.state(q, v), BalanceCommand(theta=theta0)), dt)
+    c.step(Observation(model.state(q, v), BalanceReference(theta=theta0)), dt)
     target = c.hand_target("left_hand")
     target[0, 3] += 0.03
     V = []
     for _ in range(int(seconds / dt)):
         out = c.step(
-            Observation(model.state(q, v), BalanceCommand(theta=theta0), {"left_hand": target}), dt
+            Observation(model.state(q, v), BalanceReference(theta=theta0), {"left_hand": target}),
+            dt,
         )
         V.append(out.clf_V["left_hand_position"])
         q, v = integrate(model, data, q, v, out.gamma, dt)
@@ -229,7 +230,7 @@ def test_controller_classes_share_interface(model):
     theta = model.compute(model.create_data(), state).theta
     for cls in (PseudoInverseController, ResClfQpController, WeightedQpController):
         c = cls(model, WbcConfig(controller=cls.name))
-        out = c.step(Observation(state, BalanceCommand(theta=theta)), 0.001)
+        out = c.step(Observation(state, BalanceReference(theta=theta)), 0.001)
         assert out.tau.shape == (len(model.actuated_joint_names),)
         assert out.status is WbcStatus.OK
 
@@ -237,7 +238,7 @@ def test_controller_classes_share_interface(model):
 def test_balance_command_propagation_is_consistent():
     """theta_ddot_ref is the second derivative of the propagated theta_ref (eq. 21 normal form)
     and propagating in two steps equals one step."""
-    cmd = BalanceCommand(theta=0.02, theta_dot=-0.3, theta_ddot=4.0, tau0=1.5)
+    cmd = BalanceReference(theta=0.02, theta_dot=-0.3, theta_ddot=4.0, tau0=1.5)
     assert cmd.propagate(0.0) is cmd
     h, d = 0.037, 1e-4
     p, pp, pm = cmd.propagate(h), cmd.propagate(h + d), cmd.propagate(h - d)

@@ -439,7 +439,7 @@ class Runner:
     # ----------------------------------------------------------------- loop
     def run(self) -> RunLog:
         """Run ``duration_s`` of simulated time (stops at a fall); return the log."""
-        from wip_wbc.controllers import BalanceCommand, Observation
+        from wip_wbc.controllers import BalanceReference, Observation
 
         spec, sim, model = self.spec, self.sim, self.model
         n_ticks = round(spec.experiment.duration_s / self.dt)
@@ -482,7 +482,7 @@ class Runner:
                 hl_theta, hl_theta_dot = float(X[i_theta]), float(X[i_theta_dot])
             h = t - hl_t
             tau0 = 0.0 if planar else float(u[1])
-            cmd = BalanceCommand(
+            cmd = BalanceReference(
                 theta=hl_theta + hl_theta_dot * h + 0.5 * float(u[0]) * h * h,
                 theta_dot=hl_theta_dot + float(u[0]) * h,
                 theta_ddot=float(u[0]),

@@ -5,7 +5,7 @@ Each tick: read the sensors -> estimate the state (or take the ground truth) -> 
 reference answers the simplified state -> ``controller.step`` -> apply the efforts -> advance
 the physics by one control period.
 
-The balance reference is any callable ``(SimplifiedState, t) -> BalanceCommand``.  The default,
+The balance policy is any callable ``(SimplifiedState, t) -> BalanceReference``.  The default,
 :class:`LqrStationKeeping`, is the infinite-horizon LQR of the simplified model at its fixed
 point (``wip_planner`` model, ``scipy`` CARE) holding x and psi, sending a self-consistent
 (theta_r, theta_dot_r, theta_ddot_r) reference (see the class).
@@ -24,7 +24,7 @@ from numpy.typing import NDArray
 
 from wip_wbc.config import WbcConfig
 from wip_wbc.controllers import (
-    BalanceCommand,
+    BalanceReference,
     Observation,
     WbcOutput,
     WbcStatus,
@@ -35,7 +35,7 @@ from wip_wbc.estimator import SimplifiedState, StateEstimator, simplified_state
 from wip_wbc.model import FullBodyModel
 
 FloatArray = NDArray[np.float64]
-BalanceReference = Callable[[SimplifiedState, float], BalanceCommand]
+BalancePolicy = Callable[[SimplifiedState, float], BalanceReference]
 
 V_FLOOR = 4e-4
 """Below this V_eps (about a 1 mm or 1 mrad error at eps = 0.05, Q = I) the sampled decay check of a
@@ -49,7 +49,7 @@ class LqrStationKeeping:
     u = -K (X - X_eq) is the LQR of the simplified model linearised at rest (``wip_planner``
     model, ``scipy`` CARE), evaluated on the measured simplified state.  Its theta_ddot is the
     acceleration of a reference COM angle that this object integrates itself with
-    :meth:`BalanceCommand.propagate` of its previous command (theta_ddot = u held),
+    :meth:`BalanceReference.propagate` of its previous command (theta_ddot = u held),
 
         theta_r(t + h) = theta_r + h theta_dot_r + h^2/2 u,
         theta_dot_r(t + h) = theta_dot_r + h u,
@@ -101,9 +101,9 @@ class LqrStationKeeping:
         self.x_ref, self.psi_ref = float(x_ref), float(psi_ref)
         self.u_max = np.array(u_max[: B.shape[1]])
         self.resync_rad = float(resync_rad)
-        self._last: tuple[float, BalanceCommand] | None = None  # (t, command sent at t)
+        self._last: tuple[float, BalanceReference] | None = None  # (t, command sent at t)
 
-    def __call__(self, X: SimplifiedState, t: float) -> BalanceCommand:
+    def __call__(self, X: SimplifiedState, t: float) -> BalanceReference:
         """Command for the measured simplified state ``X`` at time ``t`` [s]."""
         if self.planar:
             dX = np.array([X.x - self.x_ref, X.theta - self.theta_eq, X.x_dot, X.theta_dot])
@@ -125,7 +125,7 @@ class LqrStationKeeping:
             ref = previous.propagate(t - t_prev)
             if abs(ref.theta - X.theta) <= self.resync_rad:
                 theta_r, theta_dot_r = ref.theta, ref.theta_dot
-        command = BalanceCommand(
+        command = BalanceReference(
             theta=theta_r,
             theta_dot=theta_dot_r,
             theta_ddot=float(u[0]),
@@ -163,7 +163,7 @@ class ClosedLoop:
     Args:
         robot: "krang" | "krang_planar".
         config: controller parameters (``config.control_period_s`` is the lockstep period).
-        balance: balance reference (default: :class:`LqrStationKeeping` at the start state).
+        balance: balance policy (default: :class:`LqrStationKeeping` at the start state).
         use_estimator: feed the controller the estimator's state (True) or the ground truth.
         physics_dt: MuJoCo step [s].
         initial_pitch_offset: added to the simulator's balanced base pitch at the start [rad].
@@ -171,7 +171,7 @@ class ClosedLoop:
 
     robot: str
     config: WbcConfig = field(default_factory=WbcConfig)
-    balance: BalanceReference | None = None
+    balance: BalancePolicy | None = None
     use_estimator: bool = True
     physics_dt: float = 0.001
     initial_pitch_offset: float = 0.0

@@ -83,8 +83,10 @@ class WbcStatus(enum.Enum):
 
 
 @dataclass(frozen=True)
-class BalanceCommand:
-    """High-level balance command (``/wip/balance_command``).
+class BalanceReference:
+    """What the balance task tracks: the high level's ``/wip/balance_command`` in the
+    controller's terms (:class:`wip_msgs_py.values.BalanceCommand` is the message value: stamped
+    and finite-checked; this one has no stamp, and a non-finite value makes the tick an ERROR).
 
     Attributes:
         theta, theta_dot, theta_ddot: COM-angle references [rad, rad/s, rad/s^2].
@@ -96,7 +98,7 @@ class BalanceCommand:
     theta_ddot: float = 0.0
     tau0: float = 0.0
 
-    def propagate(self, h: float) -> BalanceCommand:
+    def propagate(self, h: float) -> BalanceReference:
         """The reference ``h`` seconds after the command's stamp, theta_ddot (and tau0) held.
 
         A command answers the state at its stamp ``t_k`` with ``theta_k, theta_dot_k`` and
@@ -110,7 +112,7 @@ class BalanceCommand:
         """
         if h == 0.0:
             return self
-        return BalanceCommand(
+        return BalanceReference(
             theta=self.theta + h * self.theta_dot + 0.5 * h * h * self.theta_ddot,
             theta_dot=self.theta_dot + h * self.theta_ddot,
             theta_ddot=self.theta_ddot,
@@ -130,7 +132,7 @@ class Observation:
     """
 
     state: FullState
-    balance: BalanceCommand = field(default_factory=BalanceCommand)
+    balance: BalanceReference = field(default_factory=BalanceReference)
     hand_targets: Mapping[str, FloatArray] = field(default_factory=dict)
 
 

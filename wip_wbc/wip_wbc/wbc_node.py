@@ -8,7 +8,7 @@ estimates the full state, publishes ``/wip/com_state`` (stamped with the state; 
 state at or after each multiple of ``com_state_period_s``, and at high-level boundaries), picks
 the balance command (the one with that stamp; at a ``balance_period_s`` boundary it waits up to
 ``balance_wait_s`` wall seconds for it, otherwise the newest before the stamp, propagated to it
-with theta_ddot held: ``BalanceCommand.propagate``), runs the
+with theta_ddot held: ``BalanceReference.propagate``), runs the
 controller and publishes ``/wbc/effort_command`` stamped with the state it answers, plus
 ``/wip/markers`` and ``/diagnostics`` (solve time, QP status, active torque limits, CLF margin
 V_dot + c V per task, slack used, rejected inputs).  The 1 kHz topics (``/joint_states``,
@@ -41,7 +41,7 @@ from wip_msgs_py.validation import InvalidInputError
 
 from wip_msgs_py import names
 from wip_wbc.config import WbcConfig, flatten_parameters
-from wip_wbc.controllers import BalanceCommand, Observation, WbcStatus, make_controller
+from wip_wbc.controllers import BalanceReference, Observation, WbcStatus, make_controller
 from wip_wbc.estimator import StateEstimator
 
 NODE_PARAMETERS: dict[str, tuple[Any, str]] = {
@@ -126,7 +126,7 @@ class WbcNode(Node):
         self._frame0 = str(p["frame0_id"])
         self._limiter = BurstLimiter(float(p["log_quiet_period_s"]))
         self._joiner = StampJoiner(("joints", "imu"))
-        self._balance = StampBuffer[BalanceCommand](256)
+        self._balance = StampBuffer[BalanceReference](256)
         self._pending: list[tuple[int, Any, Any]] = []
         # Estimate of the head pending state (stamp, FullState): computed once per stamp, and
         # whether its /wip/com_state went out early (while waiting at a high-level boundary).
@@ -224,7 +224,9 @@ class WbcNode(Node):
             return
         self._balance.push(
             cmd.stamp_ns,
-            BalanceCommand(cmd.theta_rad, cmd.theta_dot_rad_s, cmd.theta_ddot_rad_s2, cmd.tau0_nm),
+            BalanceReference(
+                cmd.theta_rad, cmd.theta_dot_rad_s, cmd.theta_ddot_rad_s2, cmd.tau0_nm
+            ),
         )
         self._process()
 
@@ -249,11 +251,11 @@ class WbcNode(Node):
 
     # --- processing --------------------------------------------------------------------------
 
-    def _balance_for(self, stamp_ns: int) -> tuple[BalanceCommand | None, bool]:
+    def _balance_for(self, stamp_ns: int) -> tuple[BalanceReference | None, bool]:
         """(command, ready): the reference at ``stamp_ns``, or None to keep waiting.
 
         The command stamped ``stamp_ns`` is used as is; otherwise the newest one before it,
-        propagated to ``stamp_ns`` (:meth:`BalanceCommand.propagate`, theta_ddot held).
+        propagated to ``stamp_ns`` (:meth:`BalanceReference.propagate`, theta_ddot held).
         """
         exact = self._balance.get(stamp_ns)
         if exact is not None:
@@ -324,12 +326,12 @@ class WbcNode(Node):
         self._estimate_for = (stamp_ns, est)
         return est
 
-    def _tick(self, stamp_ns: int, est: Any, cmd: BalanceCommand | None) -> None:
+    def _tick(self, stamp_ns: int, est: Any, cmd: BalanceReference | None) -> None:
         self._last_estimate = est
         self._last_state_ns = stamp_ns
         self._stale_reported = False
         out = self.controller.step(
-            Observation(est, cmd if cmd is not None else BalanceCommand(), self._new_targets),
+            Observation(est, cmd if cmd is not None else BalanceReference(), self._new_targets),
             self.config.control_period_s,
         )
         self._new_targets = {}
