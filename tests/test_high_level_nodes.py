@@ -254,3 +254,31 @@ def test_goal_publisher_waits_for_the_planner_not_any_subscriber():
         assert got[0].pose.position.x == 1.0 and got[0].header.frame_id == names.ODOM_FRAME
     finally:
         rclpy.try_shutdown(context=ctx)
+
+
+@pytest.mark.dds
+@pytest.mark.parametrize(
+    ("module", "parameter", "message"),
+    [
+        ("wip_wbc.wbc_node", "controller:=foo", "controller must be one of"),
+        ("wip_wbc.wbc_node", "control_period_s:=abc", "expecting type 'DOUBLE'"),
+        ("wip_tvlqr.tvlqr_node", "model_file:=missing.yaml", "config file not found"),
+    ],
+)
+def test_a_bad_parameter_is_one_fatal_line_and_exit_code_1(
+    module: str, parameter: str, message: str
+) -> None:
+    """What ``ros2 run`` users see for a wrong parameter: a FATAL log line naming it, exit code
+    1, no Python traceback (``run_node``)."""
+    import subprocess
+    import sys
+
+    out = subprocess.run(
+        [sys.executable, "-m", module, "--ros-args", "-p", parameter],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert out.returncode == 1, out.stderr
+    assert "[FATAL]" in out.stderr and "cannot start" in out.stderr and message in out.stderr
+    assert "Traceback" not in out.stderr, out.stderr

@@ -22,6 +22,7 @@ from collections.abc import Callable
 
 import rclpy
 from rclpy.context import Context
+from rclpy.exceptions import NameValidationException, ParameterException
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
@@ -34,6 +35,9 @@ from wip_msgs_py.validation import InvalidInputError
 EXECUTOR_ENV = "WIP_ROS_EXECUTOR"
 """Environment variable choosing the executor of every node: ``events`` (default) or ``single``."""
 EXECUTORS = ("events", "single")
+CONFIGURATION_ERRORS = (ValueError, KeyError, OSError, ParameterException, NameValidationException)
+"""What a node's constructor raises for a bad parameter, parameter file or model file:
+:func:`run_node` logs it as FATAL and exits with code 1, without a traceback."""
 
 
 def _stderr_has_fd() -> bool:
@@ -94,13 +98,20 @@ def run_node(
     ``spin(executor, node)`` defaults to :func:`spin_forever`.  SIGINT shuts the context down;
     a ``take`` racing with it raises ``RuntimeError`` (swallowed only when the context is already
     down), and a ``KeyboardInterrupt`` can land in that handler or in the clean-up: each case
-    exits cleanly (code 0) instead of with a traceback.
+    exits cleanly (code 0) instead of with a traceback.  A configuration error while the node
+    is built (:data:`CONFIGURATION_ERRORS`: a wrong parameter type or value, an unknown key, a
+    missing file) is logged as FATAL under the program's name and exits with code 1.
     """
     rclpy.init(args=args)
     node = None
     try:
         try:
-            node = factory()
+            try:
+                node = factory()
+            except CONFIGURATION_ERRORS as exc:
+                logger = rclpy.logging.get_logger(os.path.basename(sys.argv[0]) or "node")
+                logger.fatal(f"cannot start: {type(exc).__name__}: {exc}")
+                raise SystemExit(1) from None
             executor = make_executor()
             executor.add_node(node)
             if spin is None:
