@@ -354,6 +354,19 @@ def test_cli_info_and_reindex(tmp_path, capsys):
         cli_main(["bogus"])
 
 
+def test_cli_errors_are_one_line_and_exit_code_1(tmp_path, capsys):
+    """A missing bag, or an output directory that already holds files: one line on stderr naming
+    the problem, exit code 1, no traceback."""
+    missing = tmp_path / "missing"
+    for command in ("info", "reindex"):
+        assert cli_main([command, str(missing)]) == 1
+        assert capsys.readouterr().err == f"bag {command}: no bag at {missing}\n"
+    taken = tmp_path / "taken"
+    _write_bag(taken, n=2)
+    assert cli_main(["record", "-a", "-o", str(taken)]) == 1
+    assert f"bag record: bag directory {taken} exists and is not empty" in capsys.readouterr().err
+
+
 def test_every_contract_type_has_a_parseable_definition():
     from wip_msgs_py.names import TOPIC_TYPE_NAMES
 

@@ -102,6 +102,14 @@ def main(args: list[str] | None = None) -> int:
         argv, ros_args = argv[:i], argv[i:]
     ns = build_parser().parse_args(argv)
     ns.ros_args = ["bag", *ros_args] if ros_args else None
+    try:
+        return _run(ns)
+    except (OSError, ValueError, LookupError) as exc:  # no bag, an existing output, bad values
+        print(f"bag {ns.command}: {exc}", file=sys.stderr)
+        return 1
+
+
+def _run(ns: argparse.Namespace) -> int:
     if ns.command == "record":
         from .record import run
 
