@@ -10,7 +10,8 @@ configuration and any pitch, speeds and controls both models must agree:
   the yz product of inertia about the axle, which couple yaw to x and to pitch.  So its mass
   matrix must equal the full one on (x, theta) exactly and on psi up to ``m c_y^2``, and the
   dropped couplings must be exactly ``-m c_y`` (x, psi) and ``I_yz - m c_y c_z`` (psi, pitch).
-  Krang's start pose has c_y = 1.8 cm (the reference arms are not mirror images).
+  Krang's start pose has c_y = 1.8 cm: its arms are not mirror images, and the description
+  itself puts the body COM 0.7 cm to the left at the zero pose.
 
 In closed loop the whole-body controller moves the body joints to realise theta_ddot while it
 holds the hands, and the robot's x_ddot then differs from the lumped model's; see
