@@ -9,6 +9,11 @@ wbc_node:
     stale_timeout_s: 0.05       # state older than this (sim time) -> output stops, ERROR [s]
     com_state_period_s: 0.01    # /wip/com_state for the first state of each such period (and
                                 # at every high-level boundary); 0 = every state [s]
+    # a rigid payload (tool, tray) in the controller's model (eqs. 1-5); '' = none
+    payload_frame: ""           # e.g. left_hand
+    payload_mass_kg: 0.0
+    payload_com_m: [0.0, 0.0, 0.0]                                # in payload_frame [m]
+    payload_inertia_kgm2: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]  # about its COM, 3x3
     # eq. (16) gains [kp, kd] per task kind (or per task name, e.g. left_hand_position)
     gains:
       balance: [100.0, 20.0]

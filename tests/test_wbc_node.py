@@ -19,6 +19,7 @@ from wip_msgs_py.qos import topic_specs
 from wip_msgs_py.sync_ros import spin_until
 from wip_msgs_py.values import BalanceCommand, ImuReading
 from wip_sim_bridge.simulator import SimOptions, Simulator
+from wip_wbc.model import FullBodyModel
 from wip_wbc.wbc_node import WbcNode
 
 from wip_msgs_py import conversions as cv
@@ -251,3 +252,28 @@ def test_balance_command_propagated_inside_the_period_and_com_state_from_the_tic
         com = cv.com_state_from_msg(h.coms[-1])
         assert com.theta == out.theta and com.theta_dot == out.theta_dot
         assert math.isfinite(out.theta) and out.com_in_frame0.shape == (3,)
+
+
+def test_payload_parameters_put_the_payload_in_the_controllers_model():
+    """``payload_*``: a 2 kg tool 0.1 m along the hand's z is part of eqs. 1-5 (the lumped body
+    gains its mass); a bad value is refused when the node starts."""
+    com, inertia = [0.0, 0.0, 0.1], [float(v) for v in (1e-3 * np.eye(3)).reshape(-1)]
+    h = Harness(
+        payload_frame="hand", payload_mass_kg=2.0, payload_com_m=com, payload_inertia_kgm2=inertia
+    )
+    try:
+        state = h.sim.full_state()
+        bare = FullBodyModel.load("krang_planar").lumped_body(state)
+        assert h.wbc.model.lumped_body(state).body_mass == pytest.approx(bare.body_mass + 2.0)
+        assert h.wbc.controller.model is h.wbc.model
+    finally:
+        h.close()
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    try:
+        bad = {"robot": "krang_planar", "payload_frame": "hand", "payload_mass_kg": -1.0}
+        overrides = [Parameter(k, value=v) for k, v in bad.items()]
+        with pytest.raises(ValueError, match="positive mass"):
+            WbcNode(context=ctx, parameter_overrides=overrides)
+    finally:
+        rclpy.try_shutdown(context=ctx)

@@ -56,6 +56,13 @@ NODE_PARAMETERS: dict[str, tuple[Any, str]] = {
         "(and at every balance_period_s boundary); 0 = every state [s]",
     ),
     "frame0_id": ("frame0", "frame id meaning the controller's frame 0 for hand targets"),
+    "payload_frame": ("", "frame a rigid payload is attached to ('' = none), e.g. left_hand"),
+    "payload_mass_kg": (0.0, "payload mass [kg]"),
+    "payload_com_m": ([0.0, 0.0, 0.0], "payload COM in payload_frame [m]"),
+    "payload_inertia_kgm2": (
+        [0.0] * 9,
+        "payload inertia about its COM in payload_frame axes, 3x3 row-major [kg m^2]",
+    ),
     "log_quiet_period_s": (1.0, "one log line per burst of rejected inputs [wall s]"),
 }
 
@@ -112,6 +119,13 @@ class WbcNode(Node):
         wbc_params = {k: v for k, v in p.items() if k not in NODE_PARAMETERS}
         self.config = WbcConfig.from_parameters(wbc_params)
         self.model = FullBodyModel.load(str(p["robot"]))
+        if p["payload_frame"]:
+            self.model.attach_payload(
+                str(p["payload_frame"]),
+                float(p["payload_mass_kg"]),
+                np.asarray(p["payload_com_m"], dtype=float),
+                np.asarray(p["payload_inertia_kgm2"], dtype=float),
+            )
         self.controller = make_controller(self.model, self.config)
         self._effort_encoder = JointStateEncoder(self.model.actuated_joint_names, "", ("effort",))
         self.estimator = StateEstimator.for_model(self.model)
