@@ -149,6 +149,10 @@ def test_child_parameters_follow_options(tmp_path):
     assert w["controller"] == "weighted_qp" and w["use_sim_time"] is True
     assert w["control_period_s"] == sc.control_period_s
     assert override("planner")["use_sim_time"] is True
+    # no tray here: no payload; the high level gets the simplified model lumped at the start
+    assert not any(k.startswith("payload") for k in w)
+    wip = override("planner")["wip"]
+    assert wip == override("mpc")["wip"] and wip["com_distance_m"] == pytest.approx(0.505, abs=2e-3)
     # each child gets its config/ file first, then the override, and single-threaded BLAS
     args = sim.args
     assert args[0] == "--ros-args" and args[2].endswith("sim.yaml")
@@ -156,6 +160,27 @@ def test_child_parameters_follow_options(tmp_path):
     assert sim.env["OMP_NUM_THREADS"] == "1"
     rec = next(c for c in first if c.name == "recorder")
     assert rec.args[:2] == ("record", "--all")
+
+
+def test_tray_scenario_gives_the_wbc_its_payload_and_the_high_level_the_lumped_model():
+    """As in the experiments (payload_model tray_and_cup, simplified_model lumped): wbc_node's
+    model built from the payload parameters lumps, at the start state, to the simplified model
+    the planner and TVLQR are given."""
+    from wip_planner.params import WipParameters
+    from wip_sim_bridge.runner import scenario_simulator
+    from wip_wbc.model import FullBodyModel
+
+    sc = load_scenario("tray_cup")
+    params = bringup.node_parameters(bringup.Options(scenario="tray_cup"), sc)
+    w = params["wbc"]
+    assert w["payload_frame"] == "left_hand" and w["payload_mass_kg"] == pytest.approx(0.8)
+    model = FullBodyModel.load("krang")
+    model.attach_payload(
+        w["payload_frame"], w["payload_mass_kg"], w["payload_com_m"], w["payload_inertia_kgm2"]
+    )
+    expected, _ = WipParameters.from_lumped(model.lumped_body(scenario_simulator(sc).full_state()))
+    assert WipParameters.from_dict(params["planner"]["wip"]) == expected
+    assert WipParameters.from_dict(params["tvlqr"]["wip"]) == expected
 
 
 def test_expectations_checked_with_numbers():

@@ -32,8 +32,8 @@ def inprocess_reach(duration_s: float) -> dict[str, float]:
 
     sc = load_scenario("reach").with_overrides(duration_s=duration_s)
     exp = ExperimentSpec("reach", sc, plan_final_time_s=duration_s, duration_s=duration_s)
-    # the nodes' simplified model is the parameter file's (config/wip_model.yaml)
-    log = Runner(RunSpec(exp, "tvlqr", "res_clf_qp", simplified_model="file")).run()
+    # bringup gives the nodes the simplified model lumped from the full one, as here
+    log = Runner(RunSpec(exp, "tvlqr", "res_clf_qp", simplified_model="lumped")).run()
     a = log.arrays
     ees = [k.removeprefix("ee_pos_err_") for k in a if k.startswith("ee_pos_err_")]
     return {

@@ -126,6 +126,8 @@ def high_level_period_s(high_level: str) -> float:
 
 def node_parameters(opts: Options, sc: Scenario) -> dict[str, dict[str, Any]]:
     """Per role, the parameters bringup sets on top of the role's ``config/`` file."""
+    from wip_sim_bridge.runner import start_parameters  # MuJoCo and Pinocchio: not for --help
+
     # the sim publishes its first state once bringup's monitor (and the recorder) subscribe
     observers = [names.MONITOR_STATE_NODE] + (
         [names.RECORDER_NODE] if opts.record_dir is not None else []
@@ -139,9 +141,12 @@ def node_parameters(opts: Options, sc: Scenario) -> dict[str, dict[str, Any]]:
     }
     planar = sc.planar
     out: dict[str, dict[str, Any]] = {"sim": sim}
+    # as in the experiments: the wbc models the tray and cup, the high level plans with the
+    # simplified model lumped from the full one at the start (wip.* win over model_file)
+    payload, wip = start_parameters(sc)
     if opts.high_level != "none":
-        out["planner"] = {"use_sim_time": True, "planar": planar}
-        out[opts.high_level] = {"use_sim_time": True, "planar": planar}
+        out["planner"] = {"use_sim_time": True, "planar": planar, "wip": wip}
+        out[opts.high_level] = {"use_sim_time": True, "planar": planar, "wip": wip}
     if opts.low_level == "responder":
         out["responder"] = {"use_sim_time": True}
     else:
@@ -154,6 +159,7 @@ def node_parameters(opts: Options, sc: Scenario) -> dict[str, dict[str, Any]]:
             # (lockstep: as long as it takes, so runs are reproducible)
             "balance_period_s": high_level_period_s(opts.high_level),
             "balance_wait_s": LOCKSTEP_WAIT_S if opts.mode == "lockstep" else 0.0,
+            **payload,
             **opts.wbc_params,
         }
     return out

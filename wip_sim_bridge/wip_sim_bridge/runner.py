@@ -265,17 +265,64 @@ def wbc_parameter_hash(config: Any) -> str:
     return hashlib.sha1(text.encode()).hexdigest()
 
 
-def attach_payload(model: Any, sim: Simulator, bodies: tuple[str, ...], hand: str) -> float:
-    """Measure the scene bodies ``bodies`` (mass, COM and inertia at the simulator's current
-    state) in the ``hand`` frame and attach them rigidly to the controllers' model
-    (:meth:`FullBodyModel.attach_payload`), so eqs. 1-5 and the simplified model's lumped body
-    carry the payload.  The cup is a free body in the simulation; here it counts as fixed where
-    it rests.  Returns the added mass."""
+def scenario_simulator(sc: Scenario, physics_dt_s: float = 0.001) -> Simulator:
+    """The scenario's scene at its start: robot, tray and cup, initial pose."""
+    return Simulator(
+        SimOptions(
+            robot=sc.robot,
+            physics_dt=physics_dt_s,
+            tray=sc.tray or sc.cup,
+            cup=sc.cup,
+            initial_body_joints=dict(sc.initial_joints) or None,
+            initial_base_pitch=sc.initial_base_pitch,
+        )
+    )
+
+
+def scene_payload_bodies(sc: Scenario, payload_model: str) -> tuple[str, ...]:
+    """The scene bodies of ``PAYLOAD_BODIES[payload_model]`` that the scenario has."""
+    bodies = PAYLOAD_BODIES[payload_model] if (sc.tray or sc.cup) else ()
+    return tuple(b for b in bodies if b != "cup" or sc.cup)
+
+
+def payload_frame(model: Any) -> str:
+    """The hand that carries the tray: the planar robot's one hand, Krang's left."""
+    return "hand" if model.planar else "left_hand"
+
+
+def start_parameters(sc: Scenario) -> tuple[dict[str, Any], dict[str, float]]:
+    """``(wbc_node payload parameters, simplified-model parameters)`` of the scenario's start,
+    as the experiments' controllers have them (``payload_model: tray_and_cup``,
+    ``simplified_model: lumped``): the tray and cup measured in the hand frame, and the
+    simplified model lumped from the full model carrying them.  No tray: no payload."""
+    from wip_planner.params import WipParameters
+    from wip_wbc.model import FullBodyModel
+
+    sim = scenario_simulator(sc)
+    model = FullBodyModel.load(sc.robot)
+    bodies = scene_payload_bodies(sc, "tray_and_cup")
+    payload: dict[str, Any] = {}
+    if bodies:
+        hand = payload_frame(model)
+        total = measure_payload(sim, bodies, hand)
+        payload = {
+            "payload_frame": hand,
+            "payload_mass_kg": float(total.mass),
+            "payload_com_m": [float(v) for v in total.lever],
+            "payload_inertia_kgm2": [float(v) for v in total.inertia.reshape(-1)],
+        }
+        model.attach_payload(hand, float(total.mass), total.lever, total.inertia)
+    params, _ = WipParameters.from_lumped(model.lumped_body(sim.full_state()))
+    return payload, params.as_dict()
+
+
+def measure_payload(sim: Simulator, bodies: tuple[str, ...], hand: str) -> Any:
+    """The scene bodies ``bodies`` as one rigid ``pinocchio.Inertia`` in the ``hand`` frame
+    (mass, COM and inertia about it, at the simulator's current state; the cup is a free body in
+    the simulation and counts as fixed where it rests)."""
     import mujoco
     import pinocchio as pin
 
-    if not bodies:
-        return 0.0
     m, d = sim.model, sim.data
     mujoco.mj_kinematics(m, d)
     mujoco.mj_comPos(m, d)
@@ -288,6 +335,16 @@ def attach_payload(model: Any, sim: Simulator, bodies: tuple[str, ...], hand: st
         I_world = R_i @ np.diag(m.body_inertia[b]) @ R_i.T
         com_h = R_h.T @ (d.xipos[b] - p_h)
         total += pin.Inertia(float(m.body_mass[b]), com_h, R_h.T @ I_world @ R_h)
+    return total
+
+
+def attach_payload(model: Any, sim: Simulator, bodies: tuple[str, ...], hand: str) -> float:
+    """Attach the scene bodies ``bodies`` (:func:`measure_payload`) rigidly to the controllers'
+    model in the ``hand`` frame (:meth:`FullBodyModel.attach_payload`), so eqs. 1-5 and the
+    simplified model's lumped body carry the payload.  Returns the added mass."""
+    if not bodies:
+        return 0.0
+    total = measure_payload(sim, bodies, hand)
     model.attach_payload(hand, float(total.mass), total.lever, total.inertia)
     return float(total.mass)
 
@@ -321,23 +378,11 @@ class Runner:
         sc = spec.experiment.scenario
         self.params = params or ControllerParameters.load(spec.parameter_files)
         p = self.params
-        self.sim = Simulator(
-            SimOptions(
-                robot=sc.robot,
-                physics_dt=spec.physics_dt_s,
-                tray=sc.tray or sc.cup,
-                cup=sc.cup,
-                initial_body_joints=dict(sc.initial_joints) or None,
-                initial_base_pitch=sc.initial_base_pitch,
-            )
-        )
+        self.sim = scenario_simulator(sc, spec.physics_dt_s)
         self.model = FullBodyModel.load(sc.robot)
         self.planar = self.model.planar
-        payload = PAYLOAD_BODIES[spec.experiment.payload_model] if (sc.tray or sc.cup) else ()
-        payload = tuple(b for b in payload if b != "cup" or sc.cup)
-        self.payload_kg = attach_payload(
-            self.model, self.sim, payload, "hand" if self.planar else "left_hand"
-        )
+        payload = scene_payload_bodies(sc, spec.experiment.payload_model)
+        self.payload_kg = attach_payload(self.model, self.sim, payload, payload_frame(self.model))
         self.payload_bodies = payload
         self._data = self.model.create_data()
         self._data_est = self.model.create_data()
