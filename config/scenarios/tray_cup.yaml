@@ -2,7 +2,7 @@
 name: tray_cup
 description: Tray in the left hand with a cup on it; drive to (1, 0.5) heading 0.5 rad.
 robot: krang
-duration_s: 10.0
+duration_s: 20.0           # the plan's t_f (planner.yaml final_time_s): the run ends at the goal
 control_period_s: 0.01
 tray: true
 cup: true
