@@ -9,7 +9,6 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 rclpy = pytest.importorskip("rclpy")
@@ -288,8 +287,11 @@ def test_play_rate_topic_filter_clock_and_latched_qos(ros, tmp_path):
     sent_a = _play_bag(bag)
     got: dict[str, list] = {TOPIC_A: [], TOPIC_B: [], CLOCK: [], "rd": []}
     reliable = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
-    node.create_subscription(
-        String, TOPIC_A, lambda m: got[TOPIC_A].append((time.monotonic(), m.data)), reliable
+    node.create_subscription(  # with its publication time (the player's pace)
+        String,
+        TOPIC_A,
+        lambda m, info: got[TOPIC_A].append((info["source_timestamp"] * 1e-9, m.data)),
+        reliable,
     )
     node.create_subscription(String, TOPIC_B, lambda m: got[TOPIC_B].append(m.data), reliable)
     node.create_subscription(
@@ -338,11 +340,13 @@ def test_play_rate_topic_filter_clock_and_latched_qos(ros, tmp_path):
     assert proc.returncode == 0, out
     assert [d for _, d in got[TOPIC_A]] == [f"a{k}" for k in range(40)] and len(sent_a) == 40
     assert got[TOPIC_B] == []  # filtered out
-    # rate 2: half the recorded 975 ms.  Measured by the median arrival gap: the first samples
-    # can reach a freshly matched reader in one burst (a CI run saw the first-to-last span
-    # 85 ms short while the player kept its pace)
-    arrivals = np.array([t for t, _ in got[TOPIC_A]])
-    span = float(np.median(np.diff(arrivals))) * (len(arrivals) - 1)
+    # rate 2: half the recorded 975 ms, between the first and the last publication.  The
+    # publication stamps measure the player itself: arrival times also carry this process's
+    # scheduling (a freshly matched reader got the first samples in one burst; a busy CI run
+    # delivered most of them in bursts)
+    published = [t for t, _ in got[TOPIC_A]]
+    span = published[-1] - published[0]
+    assert published == sorted(published)
     assert 0.975 / 2 * 0.9 <= span <= 0.975 / 2 * 1.8, span
     ticks = got[CLOCK]
     assert len(ticks) >= 5 and ticks == sorted(ticks)
