@@ -304,14 +304,13 @@ def start_parameters(sc: Scenario) -> tuple[dict[str, Any], dict[str, float]]:
     payload: dict[str, Any] = {}
     if bodies:
         hand = payload_frame(model)
-        total = measure_payload(sim, bodies, hand)
+        total = attach_payload(model, sim, bodies, hand)
         payload = {
             "payload_frame": hand,
             "payload_mass_kg": float(total.mass),
             "payload_com_m": [float(v) for v in total.lever],
             "payload_inertia_kgm2": [float(v) for v in total.inertia.reshape(-1)],
         }
-        model.attach_payload(hand, float(total.mass), total.lever, total.inertia)
     params, _ = WipParameters.from_lumped(model.lumped_body(sim.full_state()))
     return payload, params.as_dict()
 
@@ -338,15 +337,18 @@ def measure_payload(sim: Simulator, bodies: tuple[str, ...], hand: str) -> Any:
     return total
 
 
-def attach_payload(model: Any, sim: Simulator, bodies: tuple[str, ...], hand: str) -> float:
+def attach_payload(model: Any, sim: Simulator, bodies: tuple[str, ...], hand: str) -> Any:
     """Attach the scene bodies ``bodies`` (:func:`measure_payload`) rigidly to the controllers'
     model in the ``hand`` frame (:meth:`FullBodyModel.attach_payload`), so eqs. 1-5 and the
-    simplified model's lumped body carry the payload.  Returns the added mass."""
+    simplified model's lumped body carry the payload.  Returns what was attached (a zero
+    inertia for no bodies)."""
+    import pinocchio as pin
+
     if not bodies:
-        return 0.0
+        return pin.Inertia.Zero()
     total = measure_payload(sim, bodies, hand)
     model.attach_payload(hand, float(total.mass), total.lever, total.inertia)
-    return float(total.mass)
+    return total
 
 
 def rotation_angle(R: FloatArray) -> float:
@@ -382,7 +384,8 @@ class Runner:
         self.model = FullBodyModel.load(sc.robot)
         self.planar = self.model.planar
         payload = scene_payload_bodies(sc, spec.experiment.payload_model)
-        self.payload_kg = attach_payload(self.model, self.sim, payload, payload_frame(self.model))
+        attached = attach_payload(self.model, self.sim, payload, payload_frame(self.model))
+        self.payload_kg = float(attached.mass)
         self.payload_bodies = payload
         self._data = self.model.create_data()
         self._data_est = self.model.create_data()
