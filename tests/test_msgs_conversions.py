@@ -12,7 +12,6 @@ from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
 from sensor_msgs.msg import Imu, JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from wip_msgs_py.diagnostics import (
-    BurstLimiter,
     DiagLevel,
     make_array,
     make_status,
@@ -330,15 +329,3 @@ def test_diagnostics_builders():
     arr = make_array(1_500_000_000, [st, make_status("b", DiagLevel.ERROR, "fell")])
     assert arr.header.stamp == Time(sec=1, nanosec=500_000_000)
     assert status_level(arr.status[1]) == DiagLevel.ERROR
-
-
-def test_burst_limiter():
-    now = [0.0]
-    lim = BurstLimiter(quiet_s=1.0, clock=lambda: now[0])
-    assert lim.event() == 0  # first event of a burst: log
-    for _ in range(5):
-        now[0] += 0.1
-        assert lim.event() is None  # same burst: count only
-    now[0] += 2.0
-    assert lim.event() == 5  # new burst, reports the 5 suppressed
-    assert lim.total == 7

@@ -59,9 +59,10 @@ from rclpy.qos import QoSProfile
 from rclpy.utilities import remove_ros_args
 from std_msgs.msg import String
 from wip_msgs_py.cdr import ImuEncoder, JointStateEncoder, decode_joint_state
-from wip_msgs_py.diagnostics import BurstLimiter, DiagLevel, make_array, make_status
+from wip_msgs_py.diagnostics import DiagLevel, make_array, make_status
 from wip_msgs_py.node_cli import node_arg_parser, parameters_epilog
 from wip_msgs_py.qos import topic_specs
+from wip_msgs_py.rejections import BurstLimiter
 from wip_msgs_py.simtime import NS_PER_S, ns_to_seconds, seconds_to_ns
 from wip_msgs_py.sync import PeriodGate, StampBuffer
 from wip_msgs_py.sync_ros import run_node

@@ -49,9 +49,10 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
 from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import Marker, MarkerArray
-from wip_msgs_py.diagnostics import BurstLimiter, DiagLevel, make_array, make_status
+from wip_msgs_py.diagnostics import DiagLevel, make_array, make_status
 from wip_msgs_py.node_cli import node_arg_parser
 from wip_msgs_py.qos import qos_for
+from wip_msgs_py.rejections import BurstLimiter
 from wip_msgs_py.sync_ros import run_node
 from wip_msgs_py.validation import InvalidInputError
 from wip_msgs_py.values import BalanceCommand

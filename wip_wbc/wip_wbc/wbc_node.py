@@ -32,9 +32,10 @@ import numpy as np
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.utilities import remove_ros_args
-from wip_msgs_py.diagnostics import BurstLimiter, DiagLevel, make_array, make_status
+from wip_msgs_py.diagnostics import DiagLevel, make_array, make_status
 from wip_msgs_py.node_cli import node_arg_parser, parameters_epilog
 from wip_msgs_py.qos import topic_specs
+from wip_msgs_py.rejections import BurstLimiter
 from wip_msgs_py.sync import PeriodGate, StampBuffer, StampJoiner
 from wip_msgs_py.sync_ros import run_node
 from wip_msgs_py.validation import InvalidInputError

@@ -1,0 +1,103 @@
+"""Counting and logging rejected inputs: one log line per burst of each cause (ROS-free).
+
+Every node rejects bad input with one clear log line per cause, counts it, shows the counts on
+``/diagnostics`` and turns its input status WARN while inputs are being rejected
+(``ARCHITECTURE.md``, "Faults and bad input").  :class:`RejectionLog` does the bookkeeping; the
+node logs the lines it returns and publishes :meth:`RejectionLog.values`.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+
+
+class BurstLimiter:
+    """Allow one log line per burst of events.
+
+    An event that comes more than ``quiet_s`` after the previous event starts a new burst and may
+    be logged; events inside a burst are only counted.  :meth:`event` returns the number of events
+    suppressed since the last logged one (>= 0) when this one should be logged, else None.
+    The clock is injectable (wall monotonic by default: logging does not touch lockstep results).
+    """
+
+    def __init__(self, quiet_s: float = 1.0, clock: Callable[[], float] = time.monotonic) -> None:
+        """Create a limiter whose bursts end after ``quiet_s`` seconds without events."""
+        if quiet_s < 0:
+            raise ValueError(f"quiet_s must be >= 0, got {quiet_s}")
+        self._quiet_s = float(quiet_s)
+        self._clock = clock
+        self._last_event_s: float | None = None
+        self._suppressed = 0
+        self.total = 0
+
+    def event(self) -> int | None:
+        """Record one event; return the suppressed count to log now, or None to stay quiet."""
+        now = self._clock()
+        self.total += 1
+        new_burst = self._last_event_s is None or now - self._last_event_s > self._quiet_s
+        self._last_event_s = now
+        if new_burst:
+            suppressed, self._suppressed = self._suppressed, 0
+            return suppressed
+        self._suppressed += 1
+        return None
+
+
+class RejectionLog:
+    """Per-cause counts of rejected inputs, with one log line per burst of each cause.
+
+    A cause is a short stable string naming the input and the reason, e.g.
+    ``"joint_states: wrong_clock"`` or ``"left_hand target: out of reach"``: each cause has its
+    own :class:`BurstLimiter`, so a burst of one cause never hides the first line of another.
+    """
+
+    def __init__(self, quiet_s: float = 1.0, clock: Callable[[], float] = time.monotonic) -> None:
+        """Bursts of a cause end after ``quiet_s`` seconds (of ``clock``) without one."""
+        self._quiet_s = quiet_s
+        self._clock = clock
+        self._limiters: dict[str, BurstLimiter] = {}
+        self.counts: dict[str, int] = {}
+        """Rejections per cause since the start."""
+        self.since_report: dict[str, int] = {}
+        """Rejections per cause since the last :meth:`take_since_report`."""
+        self.last_error = ""
+        """The detail of the newest rejection."""
+
+    @property
+    def total(self) -> int:
+        """Rejections of every cause since the start."""
+        return sum(self.counts.values())
+
+    def record(self, cause: str, detail: str) -> str | None:
+        """Count one rejection of ``cause``; return the line to log now, or None to stay quiet.
+
+        The line is ``"rejected <cause>: <detail>"`` plus, for the first rejection of a new burst,
+        how many of that cause were suppressed since its last line and the cause's total.
+        """
+        self.counts[cause] = self.counts.get(cause, 0) + 1
+        self.since_report[cause] = self.since_report.get(cause, 0) + 1
+        self.last_error = f"{cause}: {detail}"
+        limiter = self._limiters.get(cause)
+        if limiter is None:
+            limiter = self._limiters[cause] = BurstLimiter(self._quiet_s, self._clock)
+        suppressed = limiter.event()
+        if suppressed is None:
+            return None
+        more = f", {suppressed} more since the last line" if suppressed else ""
+        return f"rejected {cause}: {detail} ({self.counts[cause]} in all{more})"
+
+    def take_since_report(self) -> dict[str, int]:
+        """The per-cause counts since the previous call (empty: nothing rejected), reset."""
+        taken, self.since_report = self.since_report, {}
+        return taken
+
+    def values(self, since_report: dict[str, int] | None = None) -> dict[str, object]:
+        """``/diagnostics`` key-values: the total, the count of every cause (``rejected: <cause>``),
+        what was rejected since the last report (when given) and the last error."""
+        out: dict[str, object] = {"rejected_count": self.total}
+        out.update({f"rejected: {cause}": n for cause, n in sorted(self.counts.items())})
+        if since_report is not None:
+            out["rejected_since_last_report"] = sum(since_report.values())
+        out["last_rejection"] = self.last_error
+        return out
