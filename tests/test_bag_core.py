@@ -11,10 +11,17 @@ from pathlib import Path
 
 import pytest
 import yaml
+from mcap.reader import make_reader
 from mcap_ros2._dynamic import serialize_dynamic
+from rosbag2_oracle import metadata_differences, oracle_metadata, rosbags_qos
 from wip_msgs_py.bag import BagReader, BagWriter, iter_messages, qos_profile, read_info
 from wip_msgs_py.bag.cli import main as cli_main
-from wip_msgs_py.bag.metadata import load_qos_profiles, playback_qos, read_metadata
+from wip_msgs_py.bag.metadata import (
+    NO_MESSAGE_START_NS,
+    load_qos_profiles,
+    playback_qos,
+    read_metadata,
+)
 from wip_msgs_py.bag.playback import Playback
 from wip_msgs_py.bag.reader import rebuild_metadata, repair_file
 from wip_msgs_py.bag.schemas import DELIMITER, _load, has_header_first, message_definition
@@ -41,13 +48,17 @@ def _joint_state(i: int) -> bytes:
     )
 
 
+JS_HASH = "RIHS01_" + "ab" * 32
+STR_HASH = "RIHS01_df668c740482bbd48fb39d76a70dfd4bd59db1288021743503259e948f6b1a18"
+
+
 def _write_bag(path: Path, n: int = 500, **kwargs) -> list[tuple[str, bytes, int]]:
     """Write n JointStates (1 kHz) and n/10 Strings; return (topic, data, log_time) in order."""
     sent = []
     enc_str = _encoder(STR)
     with BagWriter(path, **kwargs) as w:
-        w.add_topic("/joint_states", JS, [qos_profile(depth=10)], "RIHS01_" + "ab" * 32)
-        w.add_topic("/robot_description", STR, [LATCHED])
+        w.add_topic("/joint_states", JS, [qos_profile(depth=10)], JS_HASH)
+        w.add_topic("/robot_description", STR, [LATCHED], STR_HASH)
         for i in range(n):
             t = 5 * S + i * 1_000_000
             data = _joint_state(i)
@@ -103,18 +114,33 @@ def test_round_trip_info_and_payloads(tmp_path):
 
 
 def test_metadata_yaml_is_rosbag2_v9(tmp_path):
+    """Field by field, structure and value types, what rosbags' rosbag2 v9 writer writes for
+    the same topics and messages (``offered_qos_profiles`` a sequence of QoS maps, an empty
+    ``custom_data`` null)."""
     bag = tmp_path / "b"
     _write_bag(bag, n=100)
-    raw = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    ours = yaml.safe_load((bag / "metadata.yaml").read_text())
+    assert metadata_differences(ours, oracle_metadata(bag, tmp_path / "oracle")) == []
+    raw = ours["rosbag2_bagfile_information"]
     assert raw["version"] == 9 and raw["storage_identifier"] == "mcap"
     assert raw["relative_file_paths"] == ["b_0.mcap"] and raw["ros_distro"] == "jazzy"
     assert raw["message_count"] == 110 and raw["duration"]["nanoseconds"] == 99 * 1_000_000
+    assert raw["custom_data"] is None  # rosbag2 writes the empty map as ~
     topics = {t["topic_metadata"]["name"]: t for t in raw["topics_with_message_count"]}
     rd = topics["/robot_description"]["topic_metadata"]
-    assert isinstance(rd["offered_qos_profiles"], str)  # rosbag2 stores a YAML string
-    (profile,) = load_qos_profiles(rd["offered_qos_profiles"])
-    assert profile["durability"] == "transient_local" and profile["depth"] == 1
-    assert topics["/joint_states"]["topic_metadata"]["type_description_hash"].startswith("RIHS01_")
+    (profile,) = rd["offered_qos_profiles"]  # a YAML sequence of maps, as rosbag2 v9 decodes
+    assert profile == {
+        "history": "keep_last",
+        "depth": 1,
+        "reliability": "reliable",
+        "durability": "transient_local",
+        "deadline": {"sec": 0, "nsec": 0},
+        "lifespan": {"sec": 0, "nsec": 0},
+        "liveliness": "automatic",
+        "liveliness_lease_duration": {"sec": 0, "nsec": 0},
+        "avoid_ros_namespace_conventions": False,
+    }
+    assert topics["/joint_states"]["topic_metadata"]["type_description_hash"] == JS_HASH
     md = read_metadata(bag)
     assert {t.name: t.message_count for t in md.topics} == {
         "/joint_states": 100,
@@ -165,19 +191,23 @@ def test_truncated_file_yields_prefix_of_complete_chunks(tmp_path):
     assert sum(t.message_count for t in md.topics) == previous
 
 
-def test_repair_rewrites_truncated_file_with_summary(tmp_path):
+def test_reindex_repairs_truncated_file_and_writes_metadata(tmp_path):
+    """``bag reindex`` alone: a complete MCAP file again (original kept) and a metadata.yaml
+    that rosbags opens; ``custom_data`` comes back from the record written at open."""
     bag = tmp_path / "r"
-    sent = _write_bag(bag, n=300, chunk_size=4096)
+    sent = _write_bag(bag, n=300, chunk_size=4096, custom_data={"robot": "krang"})
     mcap = bag / "r_0.mcap"
     mcap.write_bytes(mcap.read_bytes()[:9000])
     (bag / "metadata.yaml").unlink()
     before = [(m.topic, m.data, m.log_time_ns, m.publish_time_ns) for m in iter_messages(bag)]
     assert 0 < len(before) < len(sent)
-    rebuild_metadata(bag, repair=True)
+    assert cli_main(["reindex", str(bag)]) == 0
     assert (bag / "r_0.mcap.truncated").is_file()
     info = read_info(bag)
     assert info.files[0].has_summary and info.files[0].compression == "zstd"
     assert info.message_count == len(before) == read_metadata(bag).message_count
+    assert read_metadata(bag).custom_data == {"robot": "krang"}
+    assert read_metadata(bag).ros_distro == "jazzy"
     after = [(m.topic, m.data, m.log_time_ns, m.publish_time_ns) for m in iter_messages(bag)]
     assert after == before
     (offer,) = {t.name: t for t in info.topics}["/robot_description"].offered_qos_profiles
@@ -186,7 +216,9 @@ def test_repair_rewrites_truncated_file_with_summary(tmp_path):
     rosbags = pytest.importorskip("rosbags.rosbag2")
     with rosbags.Reader(bag) as reader:
         assert reader.message_count == len(before)
-        assert sum(1 for _ in reader.messages()) == len(before)
+        assert [(c.topic, bytes(raw), t) for c, t, raw in reader.messages()] == [
+            (topic, data, t) for topic, data, t, _ in before
+        ]
 
 
 def test_corrupt_chunk_is_rejected_by_crc(tmp_path):
@@ -262,6 +294,78 @@ def test_rosbags_opens_and_decodes_the_bag(tmp_path):
         ]
     assert [d.position[0] for d in decoded] == [float(i) for i in range(50)]
     assert decoded[3].header.stamp.sec == 103
+
+
+def test_reader_reads_a_rosbags_written_bag(tmp_path):
+    """A bag written by rosbags' rosbag2 v9 MCAP writer: topics, types, counts, type hashes
+    (only in its metadata.yaml), offered QoS, payloads, ROS distro."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+
+    bag = tmp_path / "theirs"
+    sent = []
+    with Writer(bag, version=9, storage_plugin=StoragePlugin.MCAP) as w:
+        js = w.add_connection(
+            "/joint_states",
+            JS,
+            msgdef=message_definition(JS),
+            rihs01=JS_HASH,
+            offered_qos_profiles=[rosbags_qos(qos_profile(depth=10))],
+        )
+        rd = w.add_connection(
+            "/robot_description",
+            STR,
+            msgdef=message_definition(STR),
+            rihs01=STR_HASH,
+            offered_qos_profiles=[rosbags_qos(LATCHED)],
+        )
+        for i in range(30):
+            t = 7 * S + i * 1_000_000
+            w.write(js, t, _joint_state(i))
+            sent.append(("/joint_states", _joint_state(i), t))
+        w.write(rd, 8 * S, _encoder(STR)({"data": "<robot/>"}))
+        sent.append(("/robot_description", _encoder(STR)({"data": "<robot/>"}), 8 * S))
+    info = read_info(bag)
+    assert info.counts() == {"/joint_states": 30, "/robot_description": 1}
+    topics = {t.name: t for t in info.topics}
+    assert topics["/joint_states"].type == JS and topics["/robot_description"].type == STR
+    assert topics["/joint_states"].type_description_hash == JS_HASH
+    assert topics["/robot_description"].type_description_hash == STR_HASH
+    assert topics["/robot_description"].offered_qos_profiles == [LATCHED]
+    assert info.start_ns == 7 * S and info.end_ns == 8 * S and info.ros_distro == "rosbags"
+    assert [(m.topic, m.data, m.log_time_ns) for m in iter_messages(bag)] == sent
+    decoded = [d for m, d in BagReader(bag).decoded(["/joint_states"])]
+    assert [d.position[0] for d in decoded] == [float(i) for i in range(30)]
+
+
+def test_mcap_rosbag2_record_is_the_serialized_metadata(tmp_path):
+    """As rosbag2's MCAP plugin: a ``rosbag2`` metadata record whose one entry
+    ``serialized_metadata`` is the YAML of the bag's metadata, written at open (no message yet)
+    and again before the summary (equal to ``metadata.yaml``'s mapping)."""
+    bag = tmp_path / "rec"
+    _write_bag(bag, n=40, custom_data={"robot": "krang", "run": "7"})
+    with (bag / "rec_0.mcap").open("rb") as f:
+        records = [r for r in make_reader(f).iter_metadata() if r.name == "rosbag2"]
+    assert [sorted(r.metadata) for r in records] == [["serialized_metadata"]] * 2
+    first, last = (yaml.safe_load(r.metadata["serialized_metadata"]) for r in records)
+    info = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    assert last == info
+    assert first == {
+        **info,
+        "duration": {"nanoseconds": 0},
+        "starting_time": {"nanoseconds_since_epoch": NO_MESSAGE_START_NS},
+        "message_count": 0,
+        "topics_with_message_count": [],
+        "files": [
+            {
+                "path": "rec_0.mcap",
+                "starting_time": {"nanoseconds_since_epoch": NO_MESSAGE_START_NS},
+                "duration": {"nanoseconds": 0},
+                "message_count": 0,
+            }
+        ],
+    }
+    assert first["custom_data"] == {"robot": "krang", "run": "7"}
+    assert first["ros_distro"] == "jazzy" and first["version"] == 9
 
 
 # --- playback schedule -------------------------------------------------------------------------
@@ -349,7 +453,23 @@ def test_cli_info_and_reindex(tmp_path, capsys):
     text = capsys.readouterr().out
     assert "cli_0.mcap" in text and "Messages:          22" in text
     assert "/joint_states" in text and "Count: 20" in text and JS in text
-    assert "Duration:          0.019000000s" in text
+    assert "Duration:          0.019000000s" in text and "ROS Distro:        jazzy" in text
+    assert "Start:             Jan 01 1970 00:00:05.000000000 UTC (5.000000000)" in text
+
+
+@pytest.mark.parametrize("compression", ["zstd", "lz4", "none"])
+def test_info_prints_compression_as_the_metadata_says(tmp_path, capsys, compression):
+    """rosbag2's metadata counts MCAP chunk compression as none (``compression_format: ''``):
+    ``bag info`` says so, and names the chunks' compression on its own line."""
+    bag = tmp_path / compression
+    _write_bag(bag, n=20, compression=compression)
+    md = read_metadata(bag)
+    assert (md.compression_format, md.compression_mode) == ("", "")
+    assert cli_main(["info", str(bag)]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert "Compression:       none" in lines and f"Chunk compression: {compression}" in lines
+    assert cli_main(["info", str(bag), "--metadata-yaml"]) == 0
+    assert "Compression:       none" in capsys.readouterr().out.splitlines()
     with pytest.raises(SystemExit):
         cli_main(["bogus"])
 

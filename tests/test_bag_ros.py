@@ -1,4 +1,5 @@
-"""``bag record`` / ``bag play`` over DDS (loopback): counts at >= 1 kHz, SIGKILL, QoS, timing."""
+"""``bag record`` / ``bag play`` over DDS (loopback): counts at >= 1 kHz, SIGKILL, QoS, timing,
+and a recorded stack run checked against rosbag2 Jazzy's format (:mod:`rosbag2_oracle`)."""
 
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ import time
 from pathlib import Path
 
 import pytest
+import yaml
 
 rclpy = pytest.importorskip("rclpy")
 
@@ -18,11 +20,12 @@ from rclpy.duration import Duration  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
 from rclpy.serialization import serialize_message  # noqa: E402
+from rosbag2_oracle import metadata_differences, oracle_metadata, rosbags_qos  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import String  # noqa: E402
+from test_stack import RESPONDER, run_bringup  # noqa: E402
 from wip_msgs_py.bag import BagReader, BagWriter, qos_profile, read_info, read_metadata  # noqa: E402
-from wip_msgs_py.bag.cli import main as cli_main  # noqa: E402
 from wip_msgs_py.bag.rosglue import iter_deserialized  # noqa: E402
 from wip_msgs_py.qos import clock_qos, default_qos, latched_qos, state_qos  # noqa: E402
 
@@ -176,7 +179,10 @@ def test_record_counts_equal_publisher_counters_at_1khz(ros, tmp_path):
     assert replay[5].msg.position[0] == 5.0 and replay[5].stamp_ns == 10 * S + 5_000_000
 
 
-def test_sigkill_leaves_readable_prefix_and_metadata_can_be_rebuilt(ros, tmp_path):
+def test_sigkill_leaves_a_bag_that_bag_reindex_alone_makes_readable(ros, tmp_path):
+    """A recorder killed with SIGKILL: the complete chunks are a prefix of what was sent, and
+    the one command ``bag reindex <bag>`` gives a bag that rosbags opens (complete MCAP file and
+    a metadata.yaml equal, field by field, to rosbags' own for the same topics and messages)."""
     node, _ = ros
     js = node.create_publisher(JointState, JOINT_STATES, state_qos())
     payloads = [_joint_state(k, n_joints=4) for k in range(1500)]
@@ -216,13 +222,71 @@ def test_sigkill_leaves_readable_prefix_and_metadata_can_be_rebuilt(ros, tmp_pat
     md = read_metadata(bag)
     assert md.message_count == len(got) and md.topics[0].name == JOINT_STATES
     assert md.topics[0].offered_qos_profiles[0]["reliability"] == "reliable"
-    # --repair: a complete MCAP file again, which tools that need the summary open
-    assert cli_main(["reindex", "--repair", str(bag)]) == 0
-    assert read_info(bag).files[0].has_summary
+    assert md.topics[0].type_description_hash.startswith("RIHS01_")
+    assert read_info(bag).files[0].has_summary  # a complete MCAP file again
     assert [m.data for m in BagReader(bag).messages()] == got
+    ours = yaml.safe_load((bag / "metadata.yaml").read_text())
+    assert metadata_differences(ours, oracle_metadata(bag, tmp_path / "oracle")) == []
     rosbags = pytest.importorskip("rosbags.rosbag2")
     with rosbags.Reader(bag) as reader:
         assert reader.message_count == len(got)
+        assert [bytes(raw) for _, _, raw in reader.messages()] == got
+
+
+def test_record_resolves_relative_topic_names_in_its_namespace(ros, tmp_path):
+    """``bag record joint_states`` in namespace NS records ``NS/joint_states``, under that fully
+    qualified name (rosbag2's)."""
+    node, _ = ros
+    js = node.create_publisher(JointState, f"{NS}/joint_states", state_qos())
+    payloads = [_joint_state(k, n_joints=2) for k in range(20)]
+    bag = tmp_path / "ns"
+    with Recorder(bag, "joint_states", "--ros-args", "-r", f"__ns:={NS}") as rec:
+        _wait_matched([js])
+        _publish_paced([[(js, p)] for p in payloads], 200.0)
+        assert js.wait_for_all_acked(Duration(seconds=10))
+        log = rec.stop()
+    assert rec.proc.returncode == 0, log
+    assert read_info(bag).counts() == {f"{NS}/joint_states": 20}
+    assert [m.data for m in BagReader(bag).messages()] == payloads
+
+
+def _absolute(name: str) -> str:
+    return "/" + name.lstrip("/")
+
+
+def test_recorded_stack_run_is_a_rosbag2_jazzy_bag(tmp_path):
+    """A lockstep sim + responder run recorded by bringup's recorder (``bag record --all``):
+    every topic of its metadata.yaml equals, field by field (structure, value types, values),
+    what rosbags' rosbag2 v9 writer writes for the same topics, types, type hashes, offered
+    QoS and messages; rosbags opens the bag and reads the same topics, QoS and payloads."""
+    d = tmp_path / "run"
+    args = ("--scenario", "push", "--duration", "0.3", "--record", str(d / "bag"))
+    s = run_bringup(d, *RESPONDER, *args)
+    assert s["children_exit_codes"] == {"responder": 0, "sim": 0, "recorder": 0}, s["_output"]
+    bag = d / "bag"
+    assert sorted(p.name for p in bag.iterdir()) == ["bag_0.mcap", "metadata.yaml"]
+    ours = yaml.safe_load((bag / "metadata.yaml").read_text())
+    assert metadata_differences(ours, oracle_metadata(bag, tmp_path / "oracle")) == []
+    md = read_metadata(bag)
+    topics = {t.name: t for t in md.topics}
+    stack = {names.JOINT_STATES, names.IMU, names.ODOM, names.CLOCK, names.EFFORT_COMMAND}
+    stack |= {names.ROBOT_DESCRIPTION, names.DIAGNOSTICS}
+    assert {_absolute(n) for n in stack} <= set(topics), sorted(topics)  # fully qualified
+    assert all(t.message_count for n, t in topics.items() if n in {_absolute(x) for x in stack})
+    assert all(t.offered_qos_profiles and t.type_description_hash for t in md.topics)
+    rosbags = pytest.importorskip("rosbags.rosbag2")
+    with rosbags.Reader(bag) as reader:
+        assert reader.message_count == md.message_count
+        for c in reader.connections:
+            t = topics[c.topic]
+            assert (c.msgtype, c.digest, c.msgcount) == (
+                t.type,
+                t.type_description_hash,
+                t.message_count,
+            )
+            assert c.ext.offered_qos_profiles == [rosbags_qos(p) for p in t.offered_qos_profiles]
+        theirs = sorted((t, c.topic, bytes(raw)) for c, t, raw in reader.messages())
+    assert theirs == sorted((m.log_time_ns, m.topic, m.data) for m in BagReader(bag).messages())
 
 
 def test_record_with_sim_time_stamps_with_clock(ros, tmp_path):

@@ -82,14 +82,15 @@ def build_parser() -> argparse.ArgumentParser:
         help="report metadata.yaml instead of reading the MCAP summary",
     )
 
-    re_ = sub.add_parser("reindex", help="rebuild metadata.yaml from the .mcap file(s)")
-    re_.add_argument("bag", help="bag directory")
-    re_.add_argument(
-        "--repair",
-        action="store_true",
-        help="also rewrite .mcap files without summary (killed recorder) into "
-        "complete files; originals kept as <name>.mcap.truncated",
+    re_ = sub.add_parser(
+        "reindex",
+        help="make a bag readable again from its .mcap files (after a killed recorder)",
+        description="Like 'ros2 bag reindex': rebuild BAG/metadata.yaml from the .mcap files. "
+        "A file without summary (recorder killed, disk full) is first rewritten into a complete "
+        "MCAP file holding its complete chunks (the original is kept as <name>.mcap.truncated), "
+        "so rosbag2, rosbags and this tool all open the bag afterwards.",
     )
+    re_.add_argument("bag", help="bag directory")
     return parser
 
 
@@ -127,7 +128,7 @@ def _run(ns: argparse.Namespace) -> int:
     if ns.command == "reindex":
         from .reader import rebuild_metadata
 
-        print(f"wrote {rebuild_metadata(ns.bag, repair=ns.repair)}")
+        print(f"wrote {rebuild_metadata(ns.bag)}")
         return 0
     return 2  # pragma: no cover - argparse rejects unknown commands
 

@@ -7,11 +7,17 @@ import datetime
 from .reader import BagInfo
 
 
+def _seconds(t_ns: int) -> str:
+    """``t_ns`` [ns] as exact decimal seconds (a float would round the nanoseconds off)."""
+    s, ns = divmod(int(t_ns), 1_000_000_000)
+    return f"{s}.{ns:09d}"
+
+
 def _stamp(t_ns: int) -> str:
     if t_ns == 0:
         return "0"
-    dt = datetime.datetime.fromtimestamp(t_ns / 1e9, tz=datetime.UTC)
-    return f"{dt.strftime('%b %d %Y %H:%M:%S.%f')} UTC ({t_ns / 1e9:.9f})"
+    dt = datetime.datetime.fromtimestamp(t_ns // 1_000_000_000, tz=datetime.UTC)
+    return f"{dt.strftime('%b %d %Y %H:%M:%S')}.{t_ns % 1_000_000_000:09d} UTC ({_seconds(t_ns)})"
 
 
 def _size(n: int) -> str:
@@ -23,7 +29,13 @@ def _size(n: int) -> str:
 
 
 def format_info(info: BagInfo) -> str:
-    """The text ``bag info`` prints: files, duration, start, end, per-topic type and count."""
+    """The text ``bag info`` prints: files, ROS distro, compression, duration, start, end,
+    per-topic type and count.
+
+    ``Compression`` is rosbag2's (``compression_format`` and ``compression_mode`` of the
+    metadata: a compressed file or compressed messages); ``Chunk compression`` is the MCAP
+    storage's own, per chunk, which rosbag2's metadata does not count as compression.
+    """
     lines = []
     for i, f in enumerate(info.files):
         note = (
@@ -36,8 +48,14 @@ def format_info(info: BagInfo) -> str:
         label = "Files:" if i == 0 else ""
         lines.append(f"{label:<19}{f.path.name} ({_size(f.size_bytes)}){note}")
     lines.append(f"{'Storage id:':<19}mcap")
-    lines.append(f"{'Compression:':<19}{info.files[0].compression if info.files else ''}")
-    lines.append(f"{'Duration:':<19}{info.duration_ns / 1e9:.9f}s")
+    lines.append(f"{'ROS Distro:':<19}{info.ros_distro or 'unknown'}")
+    # rosbag2-level compression as the metadata says it; MCAP chunk compression is below it
+    fmt = info.compression_format
+    lines.append(f"{'Compression:':<19}{f'{fmt} ({info.compression_mode})' if fmt else 'none'}")
+    if not info.from_metadata_yaml:  # only the files know their chunks
+        chunks = sorted({f.compression or "none" for f in info.files})
+        lines.append(f"{'Chunk compression:':<19}{', '.join(chunks)}")
+    lines.append(f"{'Duration:':<19}{_seconds(info.duration_ns)}s")
     lines.append(f"{'Start:':<19}{_stamp(info.start_ns)}")
     lines.append(f"{'End:':<19}{_stamp(info.end_ns)}")
     lines.append(f"{'Messages:':<19}{info.message_count}")

@@ -5,6 +5,9 @@ summary section is read through its indexes; a file without one (recorder killed
 scanned from the start, chunk by chunk, verifying each chunk's CRC, and the scan stops at the
 first incomplete or corrupt record, so what it yields is exactly the complete chunks: a prefix,
 in write order, of what was recorded.
+
+:func:`rebuild_metadata` (``bag reindex``) turns such a bag back into one that every rosbag2
+reader opens: complete MCAP files and a ``metadata.yaml`` built from them.
 """
 
 from __future__ import annotations
@@ -17,6 +20,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, NamedTuple
 
+import yaml
 from mcap.exceptions import McapError
 from mcap.reader import SeekingReader
 from mcap.records import Channel, Chunk, Header, Message, Metadata, Schema
@@ -32,6 +36,7 @@ from .metadata import (
     read_metadata,
     write_metadata,
 )
+from .writer import LIBRARY
 
 # What a truncated or partly written tail can raise while scanning.
 _TAIL_ERRORS: tuple[type[BaseException], ...] = (
@@ -82,6 +87,9 @@ class FileInfo:
     complete: bool
     """False when the scan stopped at an incomplete or corrupt record."""
     compression: str = ""
+    """MCAP chunk compression (storage level: rosbag2's metadata says no compression)."""
+    recorded_metadata: BagMetadata | None = None
+    """The bag's metadata as the file's last ``rosbag2`` record holds it (None without one)."""
 
 
 @dataclass
@@ -96,6 +104,11 @@ class BagInfo:
     message_count: int
     from_metadata_yaml: bool = False
     custom_data: dict[str, str] = field(default_factory=dict)
+    ros_distro: str = ""
+    compression_format: str = ""
+    """rosbag2-level (file or message) compression, as the metadata says; MCAP chunks are
+    compressed below it (:attr:`FileInfo.compression`)."""
+    compression_mode: str = ""
 
     @property
     def duration_ns(self) -> int:
@@ -108,22 +121,38 @@ class BagInfo:
 
     def to_metadata(self) -> BagMetadata:
         """``metadata.yaml`` contents equivalent to this info."""
-        return BagMetadata(
-            topics=self.topics,
-            files=[
-                FileMetadata(
-                    path=os.path.relpath(f.path, self.path),
-                    starting_time_ns=f.start_ns,
-                    duration_ns=max(0, f.end_ns - f.start_ns),
-                    message_count=f.message_count,
+        md = BagMetadata.of_files(
+            self.topics,
+            [
+                FileMetadata.spanning(
+                    os.path.relpath(f.path, self.path), f.start_ns, f.end_ns, f.message_count
                 )
                 for f in self.files
             ],
-            starting_time_ns=self.start_ns,
-            duration_ns=self.duration_ns,
-            message_count=self.message_count,
-            custom_data=self.custom_data,
+            self.custom_data,
+            self.ros_distro,
         )
+        md.compression_format = self.compression_format
+        md.compression_mode = self.compression_mode
+        return md
+
+
+def _recorded_metadata(records: Iterable[Metadata]) -> BagMetadata | None:
+    """The bag metadata of the last ``rosbag2`` record (``serialized_metadata``; an older
+    record holding only ``ROS_DISTRO`` gives that), None without a readable one."""
+    found = None
+    for record in records:
+        if record.name != "rosbag2":
+            continue
+        text = record.metadata.get("serialized_metadata")
+        if text is not None:
+            try:
+                found = BagMetadata.from_dict(yaml.safe_load(text))
+            except (yaml.YAMLError, KeyError, TypeError, ValueError, AttributeError):
+                continue
+        elif "ROS_DISTRO" in record.metadata:
+            found = BagMetadata([], [], ros_distro=record.metadata["ROS_DISTRO"])
+    return found
 
 
 def _read_summary(path: Path) -> Summary | None:
@@ -311,6 +340,9 @@ class BagReader:
                 message_count=md.message_count,
                 from_metadata_yaml=True,
                 custom_data=md.custom_data,
+                ros_distro=md.ros_distro,
+                compression_format=md.compression_format,
+                compression_mode=md.compression_mode,
             )
         topics: dict[str, TopicMetadata] = {}
         files: list[FileInfo] = []
@@ -319,6 +351,9 @@ class BagReader:
         counted = [f for f in files if f.message_count]
         start = min((f.start_ns for f in counted), default=0)
         end = max((f.end_ns for f in counted), default=0)
+        # the bag-level fields: metadata.yaml overrides what the files record, as in rosbag2
+        recorded = next((f.recorded_metadata for f in files if f.recorded_metadata), None)
+        md = self.metadata or recorded or BagMetadata([], [], ros_distro="")
         return BagInfo(
             path=self.path,
             files=files,
@@ -326,7 +361,10 @@ class BagReader:
             start_ns=start,
             end_ns=end,
             message_count=sum(f.message_count for f in files),
-            custom_data=self.metadata.custom_data if self.metadata else {},
+            custom_data=md.custom_data,
+            ros_distro=md.ros_distro,
+            compression_format=md.compression_format,
+            compression_mode=md.compression_mode,
         )
 
     def _topic(
@@ -342,10 +380,14 @@ class BagReader:
                 offered_qos_profiles=load_qos_profiles(md.get("offered_qos_profiles", "")),
                 type_description_hash=md.get("topic_type_hash", ""),
             )
-            if self.metadata is not None:  # metadata.yaml may know publishers seen later
-                for known in self.metadata.topics:
-                    if known.name == t.name and known.offered_qos_profiles:
-                        t.offered_qos_profiles = known.offered_qos_profiles
+            # metadata.yaml may know publishers seen later, and a type hash that the channel
+            # does not carry (writers other than rosbag2's MCAP plugin store it only there)
+            for known in self.metadata.topics if self.metadata is not None else []:
+                if known.name == t.name:
+                    t.offered_qos_profiles = known.offered_qos_profiles or t.offered_qos_profiles
+                    t.type_description_hash = t.type_description_hash or (
+                        known.type_description_hash
+                    )
             topics[channel.topic] = t
         return t
 
@@ -359,6 +401,8 @@ class BagReader:
                 t.message_count += stats.channel_message_counts.get(cid, 0)
             compression = next((c.compression for c in summary.chunk_indexes), "")
             n = stats.message_count
+            with path.open("rb") as f:
+                recorded = _recorded_metadata(SeekingReader(f).iter_metadata())
             return FileInfo(
                 path,
                 size,
@@ -368,6 +412,7 @@ class BagReader:
                 True,
                 True,
                 compression,
+                recorded,
             )
         scan = _Scan(path)
         n, start, end = 0, None, None
@@ -376,7 +421,17 @@ class BagReader:
             n += 1
             start = msg.log_time if start is None else min(start, msg.log_time)
             end = msg.log_time if end is None else max(end, msg.log_time)
-        return FileInfo(path, size, n, start or 0, end or 0, False, scan.complete, scan.compression)
+        return FileInfo(
+            path,
+            size,
+            n,
+            start or 0,
+            end or 0,
+            False,
+            scan.complete,
+            scan.compression,
+            _recorded_metadata(scan.metadata),
+        )
 
 
 def read_info(path: str | os.PathLike[str]) -> BagInfo:
@@ -401,8 +456,9 @@ def repair_file(path: str | os.PathLike[str], keep_original: bool = True) -> boo
     The complete chunks are copied (same schemas, channels, metadata records, compression) into
     a new file with summary, indexes and footer, which replaces ``path``; the original is kept
     as ``<name>.truncated`` unless ``keep_original`` is False.  Tools that need the summary
-    (``rosbags``, most viewers) can then open the bag.  Returns False when the file already has
-    a summary (nothing done).
+    (``rosbags``, most viewers) can then open the bag.  The ``rosbag2`` record written when the
+    file was opened is copied as it is, like every other metadata record.  Returns False when
+    the file already has a summary (nothing done).
     """
     path = Path(path)
     if _read_summary(path) is not None:
@@ -438,7 +494,7 @@ def repair_file(path: str | os.PathLike[str], keep_original: bool = True) -> boo
                 header = scan.header
                 writer.start(
                     profile=header.profile if header else "ros2",
-                    library=header.library if header else "wip_msgs_py.bag",
+                    library=header.library if header else LIBRARY,
                 )
                 for md in scan.metadata:
                     writer.add_metadata(md.name, dict(md.metadata))
@@ -447,7 +503,7 @@ def repair_file(path: str | os.PathLike[str], keep_original: bool = True) -> boo
             )
         if writer is None:  # no complete chunk: an empty but valid file
             writer = Writer(f)
-            writer.start(profile="ros2", library="wip_msgs_py.bag")
+            writer.start(profile="ros2", library=LIBRARY)
         for channel in scan.channels.values():
             ensure_channel(channel)
         writer.finish()
@@ -457,18 +513,27 @@ def repair_file(path: str | os.PathLike[str], keep_original: bool = True) -> boo
     return True
 
 
-def rebuild_metadata(path: str | os.PathLike[str], repair: bool = False) -> Path:
-    """Rebuild ``metadata.yaml`` of a bag directory from its ``.mcap`` file(s); return its path.
+def rebuild_metadata(path: str | os.PathLike[str]) -> Path:
+    """``bag reindex``: make a bag directory readable again from its ``.mcap`` files alone; return
+    the path of the ``metadata.yaml`` it wrote.
 
-    Works on a bag whose recorder was killed: the scan counts the complete chunks.  With
-    ``repair``, files without a summary are first rewritten by :func:`repair_file`.
+    rosbag2's ``ros2 bag reindex`` semantics (``metadata.yaml`` rebuilt from the storage files,
+    replacing any old one), plus what a killed recorder needs: every file without a summary
+    is first made complete by :func:`repair_file` (its complete chunks; the original is kept as
+    ``<name>.mcap.truncated``), so readers that need the summary open the bag too.  Topics,
+    counts and times come from the files; ``custom_data`` and ``ros_distro`` from their
+    ``rosbag2`` record.
     """
     bag_dir = Path(path)
     if bag_dir.is_file():
         bag_dir = bag_dir.parent
-    if repair:
-        for f in sorted(bag_dir.glob("*.mcap")):
-            repair_file(f)
-    reader = BagReader(bag_dir)
-    reader.files = sorted(bag_dir.glob("*.mcap"))  # the files on disk, not the old yaml's list
+    if not bag_dir.is_dir():
+        raise FileNotFoundError(f"no bag at {bag_dir}")
+    files = sorted(bag_dir.glob("*.mcap"))
+    if not files:
+        raise FileNotFoundError(f"no .mcap file in {bag_dir}")
+    for f in files:
+        repair_file(f)
+    reader = BagReader(files[0])  # opened on a file: the metadata.yaml it replaces is not read
+    reader.files = files
     return write_metadata(bag_dir, reader.info().to_metadata())

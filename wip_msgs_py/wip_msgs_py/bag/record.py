@@ -1,7 +1,10 @@
 """``bag record``: subscribe to topics with raw (CDR) callbacks and write a rosbag2 MCAP bag.
 
 * Topics: the given names, or every topic with ``--all`` (minus ``--exclude``).  A topic is
-  subscribed as soon as a publisher appears (graph polled every ``discovery_period_s``).
+  subscribed as soon as a publisher appears (graph polled every ``discovery_period_s``).  Given
+  names are resolved like the recorder node's own topics (a relative ``joint_states`` under
+  namespace ``/robot1`` is ``/robot1/joint_states``; remapping applies); the bag holds fully
+  qualified names, as rosbag2's.
 * QoS: adapted to the publishers' offers like rosbag2 (reliable if every publisher is reliable,
   transient_local if every publisher is transient_local, so latched topics such as
   ``/robot_description`` and ``/wip/plan`` are received), keep-last with a deep queue
@@ -15,7 +18,7 @@
   (one wait-set per burst instead of one per message).
 * Stop: SIGINT/SIGTERM set a flag; the recorder then drains what is still queued, finishes the
   MCAP file and writes ``metadata.yaml``.  SIGKILL leaves the completed chunks (see
-  :mod:`.writer`); rebuild ``metadata.yaml`` with ``bag reindex``.
+  :mod:`.writer`); ``bag reindex <bag>`` makes that bag readable by every reader again.
 """
 
 from __future__ import annotations
@@ -46,7 +49,8 @@ class Recorder(Node):
     """Node that records topics into a :class:`.writer.BagWriter`.
 
     :param writer: an open bag writer.
-    :param topics: topic names to record; None records every topic.
+    :param topics: topic names to record (relative ones resolved with the node's namespace);
+        None records every topic.
     :param exclude: regular expression of topic names not to record.
     :param depth: keep-last depth of each subscription.
     :param use_sim_time: stamp log times with ``/clock``.
@@ -69,7 +73,7 @@ class Recorder(Node):
             start_parameter_services=False,
         )
         self.writer = writer
-        self._wanted = None if topics is None else set(topics)
+        self._wanted = None if topics is None else {self.resolve_topic_name(t) for t in topics}
         self._exclude = re.compile(exclude) if exclude else None
         self._depth = int(depth)
         self._sim = use_sim_time

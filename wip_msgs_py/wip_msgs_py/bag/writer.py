@@ -1,9 +1,11 @@
 """Write rosbag2-compatible MCAP bags from serialized (CDR) messages (ROS-free).
 
 A bag is a directory ``<bag>/`` holding ``<bag>_0.mcap`` and, after a clean :meth:`BagWriter.close`,
-``metadata.yaml``.  The MCAP file uses the ``ros2`` profile, ``ros2msg`` schemas (complete
-definitions, see :mod:`.schemas`) and ``cdr`` channels whose metadata carries
-``offered_qos_profiles`` and ``topic_type_hash`` like rosbag2's MCAP plugin.
+``metadata.yaml``: the names and layout ``ros2 bag record`` gives a bag.  The MCAP file uses the
+``ros2`` profile, ``ros2msg`` schemas (complete definitions, see :mod:`.schemas`) and ``cdr``
+channels whose metadata carries ``offered_qos_profiles`` and ``topic_type_hash``, and it holds
+the bag's metadata as a ``rosbag2`` metadata record (``serialized_metadata``), written when the
+file is opened and again before its summary, like rosbag2's MCAP plugin (see :mod:`.metadata`).
 
 Crash safety: messages are grouped in chunks (compressed, with a CRC of the uncompressed data).
 Every chunk is handed to the operating system as soon as it is complete, through an unbuffered
@@ -11,7 +13,7 @@ stream; a chunk is completed when it exceeds ``chunk_size`` bytes or when ``flus
 of wall time has passed since the last one.  A process killed with SIGKILL therefore loses at
 most the open chunk; every chunk before it is readable by :class:`.reader.BagReader` (which
 checks CRCs and stops at the first incomplete record) and ``metadata.yaml`` can be rebuilt
-with :func:`.reader.rebuild_metadata`.
+with :func:`.reader.rebuild_metadata` (``bag reindex``), which also makes the file complete again.
 """
 
 from __future__ import annotations
@@ -32,6 +34,7 @@ from .metadata import (
     FileMetadata,
     TopicMetadata,
     dump_qos_profiles,
+    serialize_metadata,
     write_metadata,
 )
 from .schemas import has_header_first, header_stamp_ns, message_definition, normalize_type_name
@@ -133,8 +136,6 @@ class BagWriter:
             index_types=IndexType.ALL,
             enable_crcs=True,
         )
-        self._writer.start(profile="ros2", library=LIBRARY)
-        self._writer.add_metadata("rosbag2", {"ROS_DISTRO": ROS_DISTRO})
         self._schemas: dict[str, int] = {}
         self._topics: dict[str, _Topic] = {}
         self._flush_interval_s = float(flush_interval_s)
@@ -143,6 +144,8 @@ class BagWriter:
         self._custom_data = dict(custom_data or {})
         self._closed = False
         self.message_count = 0
+        self._writer.start(profile="ros2", library=LIBRARY)
+        self._write_metadata_record()
 
     # --- topics -----------------------------------------------------------------------------
     def add_topic(
@@ -258,21 +261,25 @@ class BagWriter:
         """``metadata.yaml`` contents for what has been written so far."""
         firsts = [t.first_ns for t in self._topics.values() if t.first_ns is not None]
         lasts = [t.last_ns for t in self._topics.values() if t.last_ns is not None]
-        start = min(firsts) if firsts else 0
-        duration = (max(lasts) - start) if lasts else 0
-        return BagMetadata(
-            topics=[t.meta for t in self._topics.values()],
-            files=[FileMetadata(self.file_name, start, duration, self.message_count)],
-            starting_time_ns=start,
-            duration_ns=duration,
-            message_count=self.message_count,
-            custom_data=self._custom_data,
+        file = FileMetadata.spanning(
+            self.file_name, min(firsts, default=0), max(lasts, default=0), self.message_count
+        )
+        return BagMetadata.of_files(
+            [t.meta for t in self._topics.values()], [file], self._custom_data, ROS_DISTRO
+        )
+
+    def _write_metadata_record(self) -> None:
+        self._writer.add_metadata(
+            "rosbag2", {"serialized_metadata": serialize_metadata(self.metadata())}
         )
 
     def close(self) -> Path:
-        """Finish the MCAP file (summary, indexes, footer), fsync, and write ``metadata.yaml``."""
+        """Write the last chunk and the final ``rosbag2`` record, finish the MCAP file (summary,
+        indexes, footer), fsync, and write ``metadata.yaml``."""
         if not self._closed:
             self._closed = True
+            self._writer.flush()
+            self._write_metadata_record()
             self._writer.finish()
             self._stream.fsync()
             self._stream.close()
