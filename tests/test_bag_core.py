@@ -16,12 +16,7 @@ from mcap_ros2._dynamic import serialize_dynamic
 from rosbag2_oracle import metadata_differences, oracle_metadata, rosbags_qos
 from wip_msgs_py.bag import BagReader, BagWriter, iter_messages, qos_profile, read_info
 from wip_msgs_py.bag.cli import main as cli_main
-from wip_msgs_py.bag.metadata import (
-    NO_MESSAGE_START_NS,
-    load_qos_profiles,
-    playback_qos,
-    read_metadata,
-)
+from wip_msgs_py.bag.metadata import load_qos_profiles, playback_qos, read_metadata
 from wip_msgs_py.bag.playback import Playback
 from wip_msgs_py.bag.reader import rebuild_metadata, repair_file
 from wip_msgs_py.bag.schemas import DELIMITER, _load, has_header_first, message_definition
@@ -30,6 +25,7 @@ JS = "sensor_msgs/msg/JointState"
 STR = "std_msgs/msg/String"
 S = 1_000_000_000
 LATCHED = qos_profile(durability="transient_local", depth=1)
+NO_MESSAGE_START_NS = 2**63 - 1  # rosbag2's starting_time before any message: nanoseconds::max()
 
 
 def _encoder(type_name: str):
