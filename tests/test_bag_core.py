@@ -481,6 +481,11 @@ def test_cli_errors_are_one_line_and_exit_code_1(tmp_path, capsys):
     _write_bag(taken, n=2)
     assert cli_main(["record", "-a", "-o", str(taken)]) == 1
     assert f"bag record: bag directory {taken} exists and is not empty" in capsys.readouterr().err
+    new = tmp_path / "new"
+    assert cli_main(["record", "bad name", "-o", str(new), "--max-duration", "0.1"]) == 1
+    err = capsys.readouterr().err
+    assert err.startswith("bag record: Invalid topic name: ") and "'bad name'" in err, err
+    assert len(err.splitlines()) == 1 and not new.exists()
 
 
 def test_every_contract_type_has_a_parseable_definition():

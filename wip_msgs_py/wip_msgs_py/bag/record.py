@@ -33,11 +33,13 @@ from typing import Any
 
 import rclpy
 from rclpy.clock import Clock, ClockType
+from rclpy.exceptions import InvalidTopicNameException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
+from rclpy.validate_topic_name import validate_topic_name
 
 from wip_msgs_py import names
 
@@ -200,6 +202,11 @@ def run(ns: argparse.Namespace) -> int:
     """Run the recorder with parsed ``bag record`` arguments until SIGINT/SIGTERM."""
     if not ns.all and not ns.topics:
         raise SystemExit("bag record: give topic names or --all")
+    for name in ns.topics:  # before the bag exists: a typo is one error line, not an empty bag
+        try:
+            validate_topic_name(name)
+        except InvalidTopicNameException as exc:
+            raise ValueError(f"{str(exc).splitlines()[0].rstrip(':')}: {name!r}") from None
     output = Path(ns.output) if ns.output else Path(default_bag_name())
     writer = BagWriter(
         output,
