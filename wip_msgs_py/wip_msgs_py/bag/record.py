@@ -1,7 +1,10 @@
 """``bag record``: subscribe to topics with raw (CDR) callbacks and write a rosbag2 MCAP bag.
 
 * Topics: the given names, or every topic with ``--all`` (minus ``--exclude``).  A topic is
-  subscribed as soon as a publisher appears (graph polled every ``discovery_period_s``).
+  subscribed as soon as a publisher appears (graph polled every ``discovery_period_s``).  Given
+  names are resolved like the recorder node's own topics (a relative ``joint_states`` under
+  namespace ``/robot1`` is ``/robot1/joint_states``; remapping applies); the bag holds fully
+  qualified names, as rosbag2's.
 * QoS: adapted to the publishers' offers like rosbag2 (reliable if every publisher is reliable,
   transient_local if every publisher is transient_local, so latched topics such as
   ``/robot_description`` and ``/wip/plan`` are received), keep-last with a deep queue
@@ -15,7 +18,7 @@
   (one wait-set per burst instead of one per message).
 * Stop: SIGINT/SIGTERM set a flag; the recorder then drains what is still queued, finishes the
   MCAP file and writes ``metadata.yaml``.  SIGKILL leaves the completed chunks (see
-  :mod:`.writer`); rebuild ``metadata.yaml`` with ``bag reindex``.
+  :mod:`.writer`); ``bag reindex <bag>`` makes that bag readable by every reader again.
 """
 
 from __future__ import annotations
@@ -30,11 +33,13 @@ from typing import Any
 
 import rclpy
 from rclpy.clock import Clock, ClockType
+from rclpy.exceptions import InvalidTopicNameException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
+from rclpy.validate_topic_name import validate_topic_name
 
 from wip_msgs_py import names
 
@@ -46,7 +51,8 @@ class Recorder(Node):
     """Node that records topics into a :class:`.writer.BagWriter`.
 
     :param writer: an open bag writer.
-    :param topics: topic names to record; None records every topic.
+    :param topics: topic names to record (relative ones resolved with the node's namespace);
+        None records every topic.
     :param exclude: regular expression of topic names not to record.
     :param depth: keep-last depth of each subscription.
     :param use_sim_time: stamp log times with ``/clock``.
@@ -69,7 +75,7 @@ class Recorder(Node):
             start_parameter_services=False,
         )
         self.writer = writer
-        self._wanted = None if topics is None else set(topics)
+        self._wanted = None if topics is None else {self.resolve_topic_name(t) for t in topics}
         self._exclude = re.compile(exclude) if exclude else None
         self._depth = int(depth)
         self._sim = use_sim_time
@@ -196,6 +202,11 @@ def run(ns: argparse.Namespace) -> int:
     """Run the recorder with parsed ``bag record`` arguments until SIGINT/SIGTERM."""
     if not ns.all and not ns.topics:
         raise SystemExit("bag record: give topic names or --all")
+    for name in ns.topics:  # before the bag exists: a typo is one error line, not an empty bag
+        try:
+            validate_topic_name(name)
+        except InvalidTopicNameException as exc:
+            raise ValueError(f"{str(exc).splitlines()[0].rstrip(':')}: {name!r}") from None
     output = Path(ns.output) if ns.output else Path(default_bag_name())
     writer = BagWriter(
         output,
