@@ -23,6 +23,7 @@ from std_msgs.msg import String
 from wip_msgs_py.diagnostics import DiagLevel, status_level, status_values
 from wip_msgs_py.qos import clock_qos, latched_qos, state_qos
 from wip_msgs_py.sync_ros import spin_until
+from wip_sim_bridge.faults import BalanceModel, Divergence, SimulationDivergedError
 from wip_sim_bridge.sim_node import SimNode
 
 from wip_msgs_py import conversions as cv
@@ -39,6 +40,7 @@ class FakeSimulator:
     """Double integrator per joint behind the Simulator API."""
 
     actuated_joint_names = JOINTS
+    n_wheels = 2
     effort_limits = np.array([10.0, 10.0, 5.0])
     urdf_text = '<robot name="fake"><link name="base_link"/></robot>'
 
@@ -54,6 +56,7 @@ class FakeSimulator:
         self.pitch = 0.0
         self.nan_state = False
         self.nan_odom = False
+        self.diverge_at_step: int | None = None  # physics step whose integration diverges
         self.pushes: list[tuple] = []
 
     @property
@@ -73,6 +76,11 @@ class FakeSimulator:
 
     def step(self, n_steps: int = 1) -> None:
         self.step_calls.append(n_steps)
+        if self.diverge_at_step is not None and self._steps + n_steps > self.diverge_at_step:
+            t_bad = self.diverge_at_step * self.physics_dt
+            raise SimulationDivergedError(
+                Divergence(t_bad, self.time_s, "mjWARN_BADQACC", 2, JOINTS[2], "huge QACC")
+            )
         for _ in range(n_steps):
             self.v = self.v + self.effort * self.physics_dt
             self.q = self.q + self.v * self.physics_dt
@@ -102,6 +110,12 @@ class FakeSimulator:
 
     def base_pitch(self) -> float:
         return self.pitch
+
+    def bias_torques(self) -> np.ndarray:
+        return np.zeros(3)
+
+    def balance_model(self) -> BalanceModel:
+        return BalanceModel(150.0, 0.5, 0.0, 90.0, 13.0, 9.0, 0.2, 0.275, 0.7, np.ones(1), 9.81)
 
     def fallen(self, pitch_limit_rad: float) -> bool:
         return abs(self.pitch) > pitch_limit_rad
@@ -389,8 +403,12 @@ def test_robot_description_latched(harness):
         late.destroy_node()
 
 
-def test_realtime_mode_paced_and_watchdog(harness):
-    h = harness(mode="realtime", command_timeout=0.03, command_hold=0.05)
+@pytest.mark.parametrize("fallback", ["balance", "zero"])
+def test_realtime_mode_paced_and_watchdog(harness, fallback):
+    """Fresh commands applied, then held (WARN) up to command_timeout + command_hold, then the
+    fallback (ERROR): the balance controller at every physics step, or zero effort once per
+    control period; a fresh command clears it (OK) and is applied."""
+    h = harness(mode="realtime", command_timeout=0.03, command_hold=0.05, command_fallback=fallback)
     assert h.spin(lambda: len(h.states) >= 2, 5.0)
     assert h.sim.step_count == 0  # waits at t = 0 for the first command (re-publishing)
     t0 = time.monotonic()
@@ -398,15 +416,72 @@ def test_realtime_mode_paced_and_watchdog(harness):
     assert h.spin(lambda: h.sim.step_count >= 5, 5.0)
     assert time.monotonic() - t0 >= 0.035  # paced by the wall clock (10 ms), not free-running
     assert np.all(h.fake.applied[0] == [1.0, 2.0, 3.0])
-    # no further commands: held while younger than command_timeout + command_hold, then zero
-    assert h.spin(lambda: h.sim.watchdog_zero_trips > 0, 5.0)
-    assert h.sim.watchdog_trips == 1
+    # no further commands: held while younger than command_timeout + command_hold, then fallback
+    wd = h.sim.watchdog
+    assert h.spin(lambda: wd.fallback_trips > 0 and wd.fallback_steps >= 3, 5.0)
+    assert wd.hold_trips == 1 and str(wd.state) == "fallback"
     applied = np.array(h.fake.applied)
     held = int(np.sum(np.all(applied == [1.0, 2.0, 3.0], axis=1)))
     assert held == 4 + 5  # ages 0 .. 0.03 s fresh (4 periods), 0.04 .. 0.08 s held (5)
-    assert np.all(applied[held:] == 0.0)
+    assert h.fake.step_calls[:held] == [SUBSTEPS] * held
+    after = applied[held:]
+    if fallback == "zero":
+        assert np.all(after == 0.0)
+        assert set(h.fake.step_calls[held:]) == {SUBSTEPS}
+    else:  # the servo: one effort per physics step, within the limits, not the held command
+        assert set(h.fake.step_calls[held:]) == {1} and len(after) >= 3 * SUBSTEPS
+        assert np.all(np.isfinite(after)) and np.all(np.abs(after) <= FakeSimulator.effort_limits)
+        assert np.all(np.any(after != [1.0, 2.0, 3.0], axis=1))
+        assert np.any(after[:, :2] != 0.0)  # the wheels brake the motion the command made
+    assert h.spin(
+        lambda: status_level(h.latest_status(names.DIAG_SIM_WATCHDOG)) == DiagLevel.ERROR, 5.0
+    )
+    watchdog = status_values(h.latest_status(names.DIAG_SIM_WATCHDOG))
+    assert watchdog["state"] == "fallback" and watchdog["fallback"] == fallback
+    # a fresh command clears the watchdog and is applied
+    h.send(h.sim.sim_time_ns, [0.5, 0.5, 0.5])
+    assert h.spin(lambda: str(wd.state) == "ok", 5.0)
+    assert h.spin(lambda: np.all(h.fake.applied[-1] == [0.5, 0.5, 0.5]), 5.0)
+    assert wd.fallback_trips == 1
     stamps = h.stamps()  # one state per control period, none skipped or repeated
     assert np.all(np.diff(sorted(set(stamps))) == PERIOD_NS)
+
+
+def test_diverged_physics_stops_stepping_with_error(harness):
+    """The simulator raises SimulationDivergedError in the third control period: nothing more
+    is published, the stepping status turns ERROR with the cause and the sim time and stays
+    so (re-published while nothing moves), later commands change nothing."""
+    h = harness(republish_period=0.05)
+    h.fake.diverge_at_step = 2 * SUBSTEPS + 5
+    h.answer = True
+    h.send(0, h.answer_effort)
+    assert h.spin(lambda: _stepping_error(h), 5.0)
+    h.answer = False
+    assert h.sim.step_count == 2 and max(h.stamps()) == 2 * PERIOD_NS
+    st = h.latest_status(names.DIAG_SIM_STEPPING)
+    assert st.message.startswith("physics diverged at t=0.0250 s: mjWARN_BADQACC on joint")
+    values = status_values(st)
+    assert values["divergence_warning"] == "mjWARN_BADQACC"
+    assert values["divergence_joint"] == JOINTS[2]
+    assert float(values["divergence_time_s"]) == pytest.approx(0.025)
+    assert h.sim.divergence is not None
+    n_states = len(h.states)
+    n_errors = sum(
+        status_level(st) == DiagLevel.ERROR
+        for d in h.diags
+        for st in d.status
+        if st.name == names.DIAG_SIM_STEPPING
+    )
+    h.send(2 * PERIOD_NS, h.answer_effort)
+    h.spin(lambda: False, 0.4)
+    assert h.sim.step_count == 2 and len(h.states) == n_states
+    again = sum(
+        status_level(st) == DiagLevel.ERROR
+        for d in h.diags
+        for st in d.status
+        if st.name == names.DIAG_SIM_STEPPING
+    )
+    assert again >= n_errors + 3  # the ERROR is re-published every republish_period
 
 
 def test_scheduled_push_applied_at_its_control_step(harness):

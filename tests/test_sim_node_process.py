@@ -198,3 +198,85 @@ def test_real_krang_in_process_effort_applied_by_name_and_clamped():
         sim.destroy_node()
         peer.destroy_node()
         rclpy.try_shutdown(context=ctx)
+
+
+@pytest.mark.dds
+def test_mujoco_divergence_is_an_error_and_a_stop_not_a_teleport():
+    """A scheduled 1e8 N push at t = 0.05 s makes MuJoCo report "Nan, Inf or huge value in
+    QACC".  sim_node logs one ERROR, reports it on /diagnostics (stepping ERROR: the warning,
+    joint and sim time) and stops stepping: no state or /odom after it, every /odom finite and
+    where the robot was (MuJoCo's own reset would put it back at the start and step on)."""
+    proc = subprocess.Popen(
+        [
+            *SIM_CMD,
+            *("--ros-args", "--params-file", str(config_path("sim.yaml"))),
+            *("-p", "robot:=krang", "-p", "odom_period:=0.0", "-p", "republish_period:=0.1"),
+            *("-p", "push_start_times:=[0.05]", "-p", "push_forces:=[1.0e8, 0.0, 0.0]"),
+            *("-p", "push_durations:=[0.01]"),
+        ],
+        env=dict(os.environ),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    node = rclpy.create_node("divergence_peer", context=ctx)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    states: list[JointState] = []
+    odoms: list[Odometry] = []
+    stepping: list[tuple[DiagLevel, str, dict]] = []
+
+    def on_diag(msg: DiagnosticArray) -> None:
+        for st in msg.status:
+            if st.name == names.DIAG_SIM_STEPPING:
+                stepping.append((status_level(st), st.message, status_values(st)))
+
+    try:
+        pub = node.create_publisher(JointState, names.EFFORT_COMMAND, state_qos())
+        node.create_subscription(JointState, names.JOINT_STATES, states.append, state_qos(100))
+        node.create_subscription(Odometry, names.ODOM, odoms.append, state_qos(100))
+        node.create_subscription(DiagnosticArray, names.DIAGNOSTICS, on_diag, state_qos(100))
+        assert spin_until(ex, lambda: states and pub.get_subscription_count() > 0, 30.0)
+        actuated = list(states[0].name)
+        answered: set[int] = set()
+
+        def answer_and_check() -> bool:
+            for m in states:
+                stamp = cv.time_msg_to_ns(m.header.stamp)
+                if stamp not in answered:
+                    answered.add(stamp)
+                    pub.publish(cv.effort_command_msg(stamp, actuated, np.zeros(len(actuated))))
+            return any(level == DiagLevel.ERROR for level, _, _ in stepping)
+
+        assert spin_until(ex, answer_and_check, 30.0), "no stepping ERROR"
+        _, message, values = next(s for s in stepping if s[0] == DiagLevel.ERROR)
+        assert "mjWARN_BADQACC" in message and "Nan, Inf or huge value in QACC" in message
+        assert values["divergence_warning"] == "mjWARN_BADQACC"
+        assert 0.05 <= float(values["divergence_time_s"]) < 0.06
+        # stepping stopped at the last good state: a few more commands change nothing
+        last = max(answered)
+        for _ in range(3):
+            pub.publish(cv.effort_command_msg(last, actuated, np.zeros(len(actuated))))
+        spin_until(ex, lambda: False, 0.5)
+        stamps = sorted({cv.time_msg_to_ns(m.header.stamp) for m in states})
+        assert stamps == [k * 10_000_000 for k in range(6)], stamps  # 0 .. 0.05 s
+        assert {cv.time_msg_to_ns(m.header.stamp) for m in odoms} <= set(stamps)
+        positions = np.array([[m.pose.pose.position.x, m.pose.pose.position.y] for m in odoms])
+        assert np.all(np.isfinite(positions)) and np.all(np.abs(positions) < 0.01)
+        assert stepping[-1][0] == DiagLevel.ERROR  # and it stays reported
+        assert proc.poll() is None
+    finally:
+        ex.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+        proc.send_signal(signal.SIGINT)
+        try:
+            out, _ = proc.communicate(timeout=15)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            out, _ = proc.communicate()
+    assert proc.returncode == 0, out
+    errors = [line for line in out.splitlines() if "ERROR" in line and "diverged" in line]
+    assert len(errors) == 1, out

@@ -6,6 +6,7 @@ import mujoco
 import numpy as np
 import pytest
 from wip_msgs_py.state import FullState
+from wip_sim_bridge.faults import SimulationDivergedError
 from wip_sim_bridge.scene import WHEEL_JOINTS, build_model, heading_and_pitch
 from wip_sim_bridge.simulator import SimOptions, Simulator
 from wip_wbc.model import FullBodyModel
@@ -324,3 +325,95 @@ def test_base_kinematics_follow_every_new_state(sim):
     check()
     sim.reset()
     check()
+
+
+def _moved_away(sim: Simulator) -> FullState:
+    """The robot 3 m ahead and 1 m to the side of the start (3-D; planar 3 m), rolling: a pose
+    that a reset to the start would visibly teleport it from."""
+    sim.reset()
+    s = sim.full_state()
+    nu = s.nu.copy()
+    nu[0] = 0.5
+    planar = sim.options.robot == "krang_planar"
+    moved = FullState(3.0, s.psi, 3.0, 0.0 if planar else 1.0, s.q, nu, planar)
+    sim.set_full_state(moved)
+    sim.step(10)
+    return sim.full_state()
+
+
+def test_divergence_stops_at_the_last_good_state_instead_of_teleporting(sim):
+    """A 1e8 N push makes MuJoCo flag "Nan, Inf or huge value in QACC".  Its own reaction, a
+    reset to the model's reference pose, would teleport the robot 3 m back and step on; the
+    simulator instead raises, stays at the last good state, names the warning, joint and time,
+    and refuses to step until reset."""
+    before = _moved_away(sim)
+    t_before = sim.time_s
+    odom_before = sim.read_sensors().odom_position.copy()
+    sim.apply_external_force("base_link", np.array([1e8, 0.0, 0.0]), 0.01)
+    with pytest.raises(SimulationDivergedError, match="mjWARN_BADQACC") as info:
+        sim.step(10)
+    div = info.value.divergence
+    assert sim.divergence is div
+    assert div.warning == "mjWARN_BADQACC" and "Nan, Inf or huge value in QACC" in div.text
+    # the physics step MuJoCo flagged, within the call; the state kept is the call's start
+    assert t_before <= div.time_s < t_before + 0.01 and div.kept_time_s == t_before
+    assert div.joint in {sim.model.joint(j).name for j in range(sim.model.njnt)}
+    # the last good state, bit for bit: no teleport to the start, nothing non-finite
+    assert sim.time_s == t_before
+    np.testing.assert_array_equal(sim.read_sensors().odom_position, odom_before)
+    after = sim.full_state()
+    assert after.x0 == before.x0 and after.y0 == before.y0 and after.x0 > 2.9
+    np.testing.assert_array_equal(after.nu, before.nu)
+    with pytest.raises(SimulationDivergedError):
+        sim.step(1)  # no stepping on from a diverged simulation
+    assert sim.time_s == t_before
+    sim.reset()
+    assert sim.divergence is None
+    sim.step(10)
+    assert sim.time_s == pytest.approx(0.01)
+
+
+def test_absurd_state_diverges_on_its_joint(sim):
+    """A body joint spun at 1e11 rad/s (beyond MuJoCo's 1e10 bound): a bad qvel on that joint."""
+    s = _moved_away(sim)
+    nu = s.nu.copy()
+    nu[-1] = 1e11
+    sim.set_full_state(FullState(s.x, s.psi, s.x0, s.y0, s.q, nu, s.planar))
+    with pytest.raises(SimulationDivergedError) as info:
+        sim.step(5)
+    div = info.value.divergence
+    assert div.warning == "mjWARN_BADQVEL"
+    assert div.joint == sim.actuated_joint_names[-1]
+    assert div.dof == sim.model.joint(div.joint).dofadr[0]
+    assert sim.full_state().nu[-1] == 1e11  # the state the call began with
+
+
+def test_balance_model_matches_the_full_models_lumped_body(sim):
+    """The fallback's two-body WIP from MuJoCo equals Pinocchio's lumped body of section II-B
+    (the high level's simplified model) at the default pose and at a bent one: mass, COM
+    distance and angle (eq. 5), pitch inertia about the axle, the wheels."""
+    from wip_planner.params import WipParameters
+
+    model = FullBodyModel.load(sim.options.robot)
+    rng = np.random.default_rng(3)
+    for bend in (0.0, 0.3):
+        sim.reset()
+        s = sim.full_state()
+        q = s.q.copy()
+        q[1:] += bend * rng.uniform(-1.0, 1.0, q.size - 1)
+        sim.set_full_state(FullState(s.x, s.psi, s.x0, s.y0, q, s.nu, s.planar))
+        state = sim.full_state()
+        bm = sim.balance_model()
+        params, theta = WipParameters.from_lumped(model.lumped_body(state))
+        assert bm.body_mass_kg == pytest.approx(params.body_mass_kg, rel=1e-9)
+        assert bm.com_distance_m == pytest.approx(params.com_distance_m, rel=1e-9)
+        assert state.q[0] + bm.com_offset_rad == pytest.approx(theta, abs=1e-9)
+        pitch_inertia = params.body_mass_kg * params.com_distance_m**2 + (
+            params.body_inertia_pitch_kgm2
+        )
+        assert bm.pitch_inertia_kgm2 == pytest.approx(pitch_inertia, rel=1e-6)
+        assert bm.wheel_mass_kg == pytest.approx(2 * params.wheel_mass_kg, rel=1e-9)
+        assert bm.wheel_inertia_kgm2 == pytest.approx(2 * params.wheel_inertia_axial_kgm2, rel=1e-9)
+        assert bm.wheel_radius_m == sim.wheel_radius
+        assert bm.joint_inertia_kgm2.shape == (len(sim.actuated_joint_names) - sim.n_wheels,)
+        assert np.all(bm.joint_inertia_kgm2 > 0.0)

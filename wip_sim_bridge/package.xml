@@ -8,8 +8,10 @@
   <license>BSD-3-Clause</license>
 
   <exec_depend>wip_msgs_py</exec_depend>
+  <exec_depend>wip_wbc</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>
   <exec_depend>launch</exec_depend>

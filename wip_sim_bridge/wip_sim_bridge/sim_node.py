@@ -11,12 +11,23 @@ Stepping modes (parameter ``mode``):
   (``control_period / physics_dt`` substeps), then the state at ``t + control_period`` is
   published.  Until the first command arrives the initial state is re-published every
   ``republish_period`` wall seconds, so nodes may start in any order.
+  A silent low level stops the sim: nothing moves, so the robot cannot fall; after
+  ``command_timeout`` wall seconds of waiting the stepping status turns WARN.
 - ``realtime``: like lockstep, the initial state is re-published until the first command
   arrives; from then on a wall-clock timer steps one control period every ``control_period``
-  seconds and applies the newest valid command.  Watchdog: when the newest command is older than
-  ``command_timeout`` (sim seconds between its stamp and the current state), the last command is
-  held (WARN) for at most ``command_hold`` more sim seconds; after that zero effort is applied and
-  the watchdog reports ERROR, until a fresh command arrives (OK again).
+  seconds and applies the newest valid command.  Watchdog (:mod:`wip_sim_bridge.faults`): when
+  the newest command is older than ``command_timeout`` (sim seconds between its stamp and the
+  current state), the last command is held (WARN) for at most ``command_hold`` more sim
+  seconds; after that the robot-side fallback takes over and the watchdog reports ERROR, until
+  a fresh command arrives (OK again).  ``command_fallback: balance`` (default): the body joints
+  are held where they are and the robot balances on its wheels at the physics rate
+  (:class:`wip_sim_bridge.faults.FallbackController`), standing indefinitely;
+  ``command_fallback: zero``: zero effort (it falls within about half a second).
+
+A diverged physics step (MuJoCo's "Nan, Inf or huge value in QACC", or in qpos / qvel) stops
+stepping: the sim logs one ERROR, the stepping status turns ERROR with the cause and the sim
+time (re-published every ``republish_period``), and nothing is published any more: ``/odom``
+and the states end at the last good state instead of MuJoCo's reset to its reference pose.
 
 ``/joint_states`` and ``/imu/data`` go out with every state, published serialized (and
 ``/wbc/effort_command`` taken serialized) through :mod:`wip_msgs_py.cdr`, with the same
@@ -71,12 +82,20 @@ from wip_msgs_py.values import OdometryState
 
 from wip_msgs_py import conversions as cv
 from wip_msgs_py import names
+from wip_sim_bridge.faults import (
+    CommandWatchdog,
+    FallbackController,
+    SimulationDivergedError,
+    WatchdogState,
+)
 
 if TYPE_CHECKING:
+    from collections.abc import Callable
+
     from wip_sim_bridge.simulator import Simulator
 
 MODES = ("lockstep", "realtime")
-WATCHDOG_OK, WATCHDOG_HOLD, WATCHDOG_ZERO = "ok", "hold", "zero"
+FALLBACKS = ("balance", "zero")
 START_SETTLE_NS = 300_000_000
 """wait_for_nodes: wall time the subscriptions must stay matched before the first state."""
 
@@ -95,7 +114,13 @@ PARAMETERS: dict[str, tuple[object, str]] = {
     ),
     "command_hold": (
         0.1,
-        "realtime: sim seconds a stale command is held (WARN) before zero effort and ERROR",
+        "realtime: sim seconds a stale command is held (WARN) before the fallback and ERROR",
+    ),
+    "command_fallback": (
+        "balance",
+        "realtime: what the robot does once the command is older than command_timeout + "
+        "command_hold: balance (body joints held, balancing on the wheels) or zero (zero "
+        "effort: it falls)",
     ),
     "rtf_window": (1.0, "wall seconds over which the reported real-time factor is measured"),
     "min_real_time_factor": (
@@ -219,6 +244,15 @@ class SimNode(Node):
         self._command_hold_s = float(p["command_hold"])
         if not (self._command_timeout_s > 0 and self._command_hold_s >= 0):
             raise ValueError("command_timeout must be > 0 and command_hold >= 0")
+        if p["command_fallback"] not in FALLBACKS:
+            raise ValueError(
+                f"command_fallback must be one of {FALLBACKS}, got {p['command_fallback']!r}"
+            )
+        self._fallback_mode: str = p["command_fallback"]
+        self.watchdog = CommandWatchdog(
+            seconds_to_ns(self._command_timeout_s), seconds_to_ns(self._command_hold_s)
+        )
+        """realtime: the effort-command watchdog (states, trip counters)."""
         self._rtf_window_ns = max(1, seconds_to_ns(float(p["rtf_window"])))
         self._min_rtf = float(p["min_real_time_factor"])
         self._diag_period_ns = max(1, seconds_to_ns(p["diagnostics_period"]))
@@ -251,6 +285,9 @@ class SimNode(Node):
             p["push_start_times"] or [], p["push_forces"] or [], p["push_durations"] or []
         )
         self._actuated: tuple[str, ...] = tuple(simulator.actuated_joint_names)
+        self._fallback = FallbackController(
+            self._actuated, simulator.n_wheels, simulator.effort_limits, float(p["physics_dt"])
+        )
 
         qos = {t: s.qos for t, s in topic_specs().items()}
         qos.update(topic_qos or {})
@@ -284,7 +321,6 @@ class SimNode(Node):
         self._first_command_received = False
         self._future = StampBuffer[FloatArray](capacity=16)
         self._latest_cmd: tuple[int, FloatArray] | None = None  # realtime: (stamp, effort)
-        self._watchdog_state = WATCHDOG_OK  # realtime: OK, HOLD (WARN) or ZERO (ERROR)
         self._rtf_samples: deque[tuple[int, int]] = deque()  # (wall ns, sim ns) in the window
         self._rtf_first: tuple[int, int] | None = None  # (wall ns, sim ns) at the first command
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
@@ -294,14 +330,13 @@ class SimNode(Node):
         self.rejected_count = 0
         self.stale_count = 0
         self.clamped_commands = 0
-        self.watchdog_trips = 0  # transitions into HOLD
-        self.watchdog_zero_trips = 0  # transitions into ZERO
-        self.watchdog_zero_steps = 0  # control periods stepped with zero effort by the watchdog
         self._rejected_since_diag = 0
         self._last_error = ""
         self._last_clamped_now = 0
         self._fallen = False
         self._failed = ""
+        self.divergence = None
+        """The simulator's ``Divergence`` once the physics diverged (stepping stopped)."""
         self._reject_log = BurstLimiter(p["log_quiet_period"], self._wall_s)
         self._clamp_log = BurstLimiter(p["log_quiet_period"], self._wall_s)
 
@@ -400,7 +435,11 @@ class SimNode(Node):
 
     # --- stepping ------------------------------------------------------------------------------
 
-    def _advance(self, effort: FloatArray) -> None:
+    def _advance(
+        self, effort: FloatArray | None, servo: Callable[[], FloatArray] | None = None
+    ) -> None:
+        """Step one control period with ``effort`` held, or with ``servo()`` applied at every
+        physics step; then publish the state (the diagnostics when due)."""
         if self._failed:
             return
         if self._end_ns and self._t_ns >= self._end_ns:
@@ -411,7 +450,6 @@ class SimNode(Node):
                 )
                 self._publish_diagnostics()
             return
-        clamped = int(self._sim.apply_effort(np.asarray(effort, dtype=float)))
         while self._pushes and self._pushes[0][0] <= self._t_ns:
             _, force, duration_s = self._pushes.pop(0)
             self._sim.apply_external_force(self._push_body, force, duration_s)
@@ -419,6 +457,24 @@ class SimNode(Node):
                 f"push on {self._push_body}: {force.tolist()} N for {duration_s} s "
                 f"at t={ns_to_seconds(self._t_ns):.3f} s"
             )
+        try:
+            if servo is None:
+                clamped = int(self._sim.apply_effort(np.asarray(effort, dtype=float)))
+                self._sim.step(self._substeps)
+            else:
+                clamped = 0
+                for _ in range(self._substeps):
+                    clamped = max(clamped, int(self._sim.apply_effort(servo())))
+                    self._sim.step(1)
+        except SimulationDivergedError as exc:
+            self.divergence = exc.divergence
+            self._failed = str(exc)
+            self.get_logger().error(
+                f"{exc}: stepping stopped; the state of t={ns_to_seconds(self._t_ns):.3f} s "
+                "stays the last one published"
+            )
+            self._publish_diagnostics()
+            return
         self._last_clamped_now = clamped
         if clamped:
             self.clamped_commands += 1
@@ -428,7 +484,6 @@ class SimNode(Node):
                     f"effort clamped on {clamped} joint(s) at t={ns_to_seconds(self._t_ns):.3f} s "
                     f"({self._sim.clamp_count} clamps in all)"
                 )
-        self._sim.step(self._substeps)
         self._step_count += 1
         self._t_ns = self._step_count * self._period_ns
         self._last_advance_wall_ns = time.monotonic_ns()
@@ -493,6 +548,9 @@ class SimNode(Node):
     def _on_lockstep_timer(self) -> None:
         if not self._started:
             return
+        if self._failed:
+            self._publish_diagnostics()  # the ERROR stays visible to late subscribers
+            return
         if not self._first_command_received:
             self._publish_state()  # same stamp: late starters get the initial state
             self._publish_diagnostics()
@@ -504,51 +562,48 @@ class SimNode(Node):
         return self._mode == "lockstep" and waited_s > self._command_timeout_s
 
     def _on_realtime_timer(self) -> None:
-        if not self._first_command_received or self._finished:
+        if not self._first_command_received or self._finished or self._failed:
             return  # wait at t = 0 (the re-publish timer keeps the initial state visible)
         assert self._latest_cmd is not None
         stamp_ns, last_effort = self._latest_cmd
-        age_ns = self._t_ns - stamp_ns
-        timeout_ns = seconds_to_ns(self._command_timeout_s)
-        hold_ns = seconds_to_ns(self._command_hold_s)
-        if age_ns <= timeout_ns:
-            state = WATCHDOG_OK
-        elif age_ns <= timeout_ns + hold_ns:
-            state = WATCHDOG_HOLD
+        previous = self.watchdog.state
+        state = self.watchdog.update(self._t_ns, stamp_ns)
+        if state != previous:
+            self._watchdog_transition(state, self._t_ns - stamp_ns)
+        if state != WatchdogState.FALLBACK:
+            self._advance(last_effort)
+        elif self._fallback_mode == "zero":
+            self._advance(np.zeros(len(self._actuated)))
         else:
-            state = WATCHDOG_ZERO
-        if state == WATCHDOG_HOLD and self._watchdog_state == WATCHDOG_ZERO:
-            state = WATCHDOG_ZERO  # after zeroing only a fresh command clears, never a stale one
-        if state != self._watchdog_state:
-            self._watchdog_transition(state, age_ns)
-        if state == WATCHDOG_ZERO:
-            self.watchdog_zero_steps += 1
-            effort = np.zeros(len(self._actuated))
-        else:
-            effort = last_effort
-        self._advance(effort)
+            self._advance(None, servo=self._fallback_effort)
 
-    def _watchdog_transition(self, state: str, age_ns: int) -> None:
-        """Log (one line per transition) and report a change of the realtime watchdog state."""
+    def _fallback_effort(self) -> FloatArray:
+        """The fallback controller's efforts at the current physics state."""
+        return self._fallback.effort(self._sim.read_sensors(), self._sim.bias_torques())
+
+    def _watchdog_transition(self, state: WatchdogState, age_ns: int) -> None:
+        """Log (one line per transition) and report a change of the realtime watchdog state;
+        engage the fallback controller at the state where it takes over."""
         t_s = ns_to_seconds(self._t_ns)
         age_s = ns_to_seconds(age_ns)
         log = self.get_logger()
-        if state == WATCHDOG_HOLD:
-            self.watchdog_trips += 1
+        if state == WatchdogState.HOLD:
             log.warn(
                 f"effort command {age_s:.3f} s old at t={t_s:.3f} s (> command_timeout "
                 f"{self._command_timeout_s} s): holding it for at most {self._command_hold_s} s"
             )
-        elif state == WATCHDOG_ZERO:
-            self.watchdog_zero_trips += 1
+        elif state == WatchdogState.FALLBACK:
+            if self._fallback_mode == "balance":
+                self._fallback.engage(self._sim.read_sensors(), self._sim.balance_model())
+                action = "fallback: body joints held, balancing on the wheels"
+            else:
+                action = "applying zero effort"
             log.error(
                 f"effort command {age_s:.3f} s old at t={t_s:.3f} s (> command_timeout + "
-                f"command_hold = {self._command_timeout_s + self._command_hold_s} s): "
-                "applying zero effort"
+                f"command_hold = {self._command_timeout_s + self._command_hold_s} s): {action}"
             )
         else:
             log.info(f"fresh effort command at t={t_s:.3f} s: watchdog cleared")
-        self._watchdog_state = state
         self._publish_diagnostics()
 
     # --- output --------------------------------------------------------------------------------
@@ -632,6 +687,7 @@ class SimNode(Node):
                     "stale_commands": self.stale_count,
                     "real_time_factor": rtf_window,
                     "real_time_factor_total": rtf_total,
+                    **self._divergence_values(),
                 },
                 hw,
             ),
@@ -666,11 +722,16 @@ class SimNode(Node):
             ),
         ]
         if self._mode == "realtime":
+            wd = self.watchdog
+            fallback_text = {
+                "balance": "stale command: fallback balancing (body held, balance on the wheels)",
+                "zero": "stale command: zero effort",
+            }[self._fallback_mode]
             level, text = {
-                WATCHDOG_OK: (DiagLevel.OK, "ok"),
-                WATCHDOG_HOLD: (DiagLevel.WARN, "stale command: holding the last command"),
-                WATCHDOG_ZERO: (DiagLevel.ERROR, "stale command: zero effort"),
-            }[self._watchdog_state]
+                WatchdogState.OK: (DiagLevel.OK, "ok"),
+                WatchdogState.HOLD: (DiagLevel.WARN, "stale command: holding the last command"),
+                WatchdogState.FALLBACK: (DiagLevel.ERROR, fallback_text),
+            }[wd.state]
             age_s = (
                 ns_to_seconds(self._t_ns - self._latest_cmd[0])
                 if self._latest_cmd is not None
@@ -682,18 +743,31 @@ class SimNode(Node):
                     level,
                     text,
                     {
-                        "state": self._watchdog_state,
+                        "state": str(wd.state),
                         "command_age_s": age_s,
                         "command_timeout_s": self._command_timeout_s,
                         "command_hold_s": self._command_hold_s,
-                        "hold_trips": self.watchdog_trips,
-                        "zero_trips": self.watchdog_zero_trips,
-                        "zero_effort_steps": self.watchdog_zero_steps,
+                        "fallback": self._fallback_mode,
+                        "hold_trips": wd.hold_trips,
+                        "fallback_trips": wd.fallback_trips,
+                        "fallback_steps": wd.fallback_steps,
                     },
                     hw,
                 )
             )
         return statuses
+
+    def _divergence_values(self) -> dict[str, object]:
+        """The stepping status's account of a diverged physics step (empty without one)."""
+        div = self.divergence
+        if div is None:
+            return {}
+        return {
+            "divergence_warning": div.warning,
+            "divergence_joint": div.joint,
+            "divergence_time_s": div.time_s,
+            "divergence_text": div.text,
+        }
 
     def _publish_diagnostics(self) -> None:
         self._pub_diag.publish(make_array(self._t_ns, self.diagnostics_statuses()))

@@ -12,6 +12,14 @@ No ROS here; ``sim_node`` wraps this core.  Conventions (REP-103/105, the paper'
   wheel joint (relative to the base), so its reaction acts on the base, as in eq. (2).
 * ``full_state`` x: wheel odometry ``R (mean relative wheel angle + q1)`` minus its value at
   reset (exact for rolling without slip; the planar robot uses its root slide instead).
+* Divergence: MuJoCo flags a NaN, an Inf or a value beyond ``mjMAXVAL`` (1e10) in qpos, qvel or
+  qacc with a warning (``mjWARN_BADQPOS`` / ``BADQVEL`` / ``BADQACC``: "Nan, Inf or huge value in
+  QACC ...") and by default resets the state to the model's reference pose and steps on: the
+  robot would teleport to the start.  Here that auto-reset is disabled (``mjDSBL_AUTORESET``):
+  :meth:`Simulator.step` puts the state back to where the call began (the last state anyone
+  read), records a :class:`wip_sim_bridge.faults.Divergence` and raises
+  :class:`wip_sim_bridge.faults.SimulationDivergedError`; every later ``step`` raises it again
+  until :meth:`Simulator.reset`.
 """
 
 from __future__ import annotations
@@ -23,6 +31,7 @@ import mujoco
 import numpy as np
 from wip_msgs_py.state import FloatArray, FullState
 
+from wip_sim_bridge.faults import BalanceModel, Divergence, SimulationDivergedError
 from wip_sim_bridge.scene import (
     CONTACT_SINK,
     DEFAULT_BODY_JOINTS,
@@ -41,6 +50,15 @@ from wip_sim_bridge.scene import (
 # Sensors are evaluated only when read (read_sensors/full_state run mj_forward at the current
 # state); stepping without them saves the sensor and post-constraint passes of every step.
 _SENSOR_BIT = int(mujoco.mjtDisableBit.mjDSBL_SENSOR)
+# MuJoCo's reset-on-bad-numbers (module docstring) is replaced by a stop and a report.
+_AUTORESET_BIT = int(mujoco.mjtDisableBit.mjDSBL_AUTORESET)
+_BAD_NUMBER_WARNINGS = (
+    mujoco.mjtWarning.mjWARN_BADQPOS,
+    mujoco.mjtWarning.mjWARN_BADQVEL,
+    mujoco.mjtWarning.mjWARN_BADQACC,
+)
+# what ``step`` saves and restores: time, qpos, qvel, act, warm start, ctrl and applied forces
+_STEP_STATE = mujoco.mjtState.mjSTATE_INTEGRATION
 
 
 @dataclass(frozen=True)
@@ -107,7 +125,8 @@ class Simulator:
         joint_ids = [m.joint(n).id for n in self.actuated_joint_names]
         self._qpos_adr = np.array([m.jnt_qposadr[j] for j in joint_ids])
         self._dof_adr = np.array([m.jnt_dofadr[j] for j in joint_ids])
-        self._n_wheels = len(WHEEL_JOINTS[options.robot])
+        self.n_wheels: int = len(WHEEL_JOINTS[options.robot])
+        """The first ``n_wheels`` actuated joints are the wheels."""
         actuator_ids = [m.actuator(n).id for n in self.actuated_joint_names]
         if actuator_ids != list(range(len(actuator_ids))):
             raise RuntimeError("scene actuators are not in actuated-joint order")
@@ -145,17 +164,22 @@ class Simulator:
         self._heading_pitch: tuple[float, float, FloatArray] | None = None
         self._base_velocity: tuple[FloatArray, FloatArray] | None = None
         self._wheel_lateral_offsets = np.array(
-            [m.body_pos[m.jnt_bodyid[j], 1] for j in joint_ids[: self._n_wheels]]
+            [m.body_pos[m.jnt_bodyid[j], 1] for j in joint_ids[: self.n_wheels]]
         )
         self._initial_qpos = self._initial_configuration()
-        m.opt.disableflags |= _SENSOR_BIT
+        m.opt.disableflags |= _SENSOR_BIT | _AUTORESET_BIT
+        self._step_state = np.empty(mujoco.mj_stateSize(m, _STEP_STATE))
+        self.divergence: Divergence | None = None
+        """Set when a ``step`` diverged; ``step`` then raises until ``reset``."""
         self.reset()
 
     # ----------------------------------------------------------------------------- state
     def reset(self) -> None:
-        """Back to the initial state: time 0, zero efforts, no pushes, counters 0."""
+        """Back to the initial state: time 0, zero efforts, no pushes, counters 0, no
+        divergence."""
         m, d = self.model, self.data
         mujoco.mj_resetData(m, d)
+        self.divergence = None
         d.qpos[:] = self._initial_qpos
         self._fresh = False
         self._forward()
@@ -170,7 +194,7 @@ class Simulator:
         m, d = self.model, mujoco.MjData(self.model)
         joints = dict(DEFAULT_BODY_JOINTS[self.options.robot])
         joints.update(self.options.initial_body_joints or {})
-        unknown = set(joints) - set(self.actuated_joint_names[self._n_wheels :])
+        unknown = set(joints) - set(self.actuated_joint_names[self.n_wheels :])
         if unknown:
             raise ValueError(f"initial_body_joints: unknown body joints {sorted(unknown)}")
         set_body_joints(m, d, joints)
@@ -244,12 +268,89 @@ class Simulator:
 
     # ----------------------------------------------------------------------------- stepping
     def step(self, n_steps: int = 1) -> None:
-        """Advance ``n_steps`` physics steps with the held efforts and active pushes."""
-        m, d = self.model, self.data
+        """Advance ``n_steps`` physics steps with the held efforts and active pushes.
+
+        Raises SimulationDivergedError (state back to where the call began, ``divergence`` set)
+        when MuJoCo flags a bad qpos, qvel or qacc, and on every call after one.
+        """
+        if self.divergence is not None:
+            raise SimulationDivergedError(self.divergence)
         remaining = int(n_steps)
         if remaining <= 0:
             return
+        m, d = self.model, self.data
+        bad_before = self._bad_number_counts()
+        mujoco.mj_getState(m, d, self._step_state, _STEP_STATE)
+        pushes_before = list(self._pushes)
         self._fresh = False
+        self._integrate(remaining)
+        bad_after = self._bad_number_counts()
+        if bad_after != bad_before:
+            raised = [
+                w
+                for w, b, a in zip(_BAD_NUMBER_WARNINGS, bad_before, bad_after, strict=True)
+                if a != b
+            ]
+            self.divergence = self._locate_divergence(remaining, pushes_before, raised)
+            raise SimulationDivergedError(self.divergence)
+
+    def _bad_number_counts(self) -> list[int]:
+        warnings = self.data.warning
+        return [warnings[w].number for w in _BAD_NUMBER_WARNINGS]
+
+    def _restore(self, pushes: list[tuple[int, FloatArray, int]]) -> None:
+        """Back to the state saved where ``step`` began."""
+        mujoco.mj_setState(self.model, self.data, self._step_state, _STEP_STATE)
+        self._pushes = list(pushes)
+        self._fresh = False
+
+    def _locate_divergence(
+        self,
+        n_steps: int,
+        pushes: list[tuple[int, FloatArray, int]],
+        raised: list[mujoco.mjtWarning],
+    ) -> Divergence:
+        """Replay the diverged call one physics step at a time (MuJoCo is deterministic) to
+        find the first step it flagged and that step's first warning (MuJoCo checks qpos, qvel,
+        then qacc); end at the state where the call began.  ``raised``: the warnings of the
+        call, reported at its start time should the replay flag none."""
+        m = self.model
+        self._restore(pushes)
+        kept_time_s = time_s = float(self.data.time)
+        flagged = raised
+        for _ in range(n_steps):
+            before, step_time_s = self._bad_number_counts(), float(self.data.time)
+            self._integrate(1)
+            after = self._bad_number_counts()
+            replayed = [
+                w for w, b, a in zip(_BAD_NUMBER_WARNINGS, before, after, strict=True) if a != b
+            ]
+            if replayed:
+                flagged, time_s = replayed, step_time_s
+                break
+        self._restore(pushes)
+        self._forward()
+        warning = flagged[0]
+        info = int(self.data.warning[warning].lastinfo)
+        if warning == mujoco.mjtWarning.mjWARN_BADQPOS:
+            # lastinfo is a qpos index: the joint whose qpos block holds it
+            joint_id = max(j for j in range(m.njnt) if m.jnt_qposadr[j] <= info)
+            dof = -1
+        else:
+            joint_id, dof = int(m.dof_jntid[info]), info
+        return Divergence(
+            time_s=time_s,
+            kept_time_s=kept_time_s,
+            warning=warning.name,
+            dof=dof,
+            joint=m.joint(joint_id).name,
+            text=mujoco.mju_warningText(warning, info),
+        )
+
+    def _integrate(self, n_steps: int) -> None:
+        """``n_steps`` physics steps (> 0) with the held efforts and active pushes."""
+        m, d = self.model, self.data
+        remaining = n_steps
         if not self._pushes:  # fast path
             mujoco.mj_step(m, d, nstep=remaining)
             return
@@ -274,7 +375,7 @@ class Simulator:
         Wheel angles are set so that the wheel odometry reads ``state.x``; objects (cup) keep
         their pose.  Time and counters are unchanged.
         """
-        n_wheels = self._n_wheels
+        n_wheels = self.n_wheels
         if state.planar != self._planar or state.q.shape[0] != len(self._qpos_adr) - n_wheels + 1:
             raise ValueError("set_full_state: state does not match the simulated robot")
         m, d = self.model, self.data
@@ -306,7 +407,7 @@ class Simulator:
         """Ground-truth ``nu_dot`` (paper coordinates) at the current state and held efforts."""
         self._forward()
         d = self.data
-        body = d.qacc[self._dof_adr[self._n_wheels :]]
+        body = d.qacc[self._dof_adr[self.n_wheels :]]
         if self._planar:
             return np.concatenate((d.qacc[self._root_dof], body))
         heading = self._heading_and_pitch()[2]
@@ -386,17 +487,78 @@ class Simulator:
             *[values[s] for s in self._reading_slices],
         )
 
+    def bias_torques(self) -> FloatArray:
+        """C(q, nu) nu + g(q) at the actuated joints (MuJoCo's ``qfrc_bias``) [N m]: the efforts
+        that hold each body joint against gravity and the velocity terms."""
+        self._forward()
+        return self.data.qfrc_bias[self._dof_adr].copy()
+
+    def balance_model(self) -> BalanceModel:
+        """The two-body WIP of the robot with its body joints locked at the current pose
+        (:class:`wip_sim_bridge.faults.BalanceModel`), from the description the simulation
+        runs: what the robot-side fallback controller balances."""
+        self._forward()
+        m, d = self.model, self.data
+        heading = self._heading_and_pitch()[2]
+        lateral = np.array([-heading[1], heading[0], 0.0])
+        up = np.array([0.0, 0.0, 1.0])
+        axle = d.xpos[self._base]
+        wheel_joints = [m.joint(n).id for n in self.actuated_joint_names[: self.n_wheels]]
+        wheel_bodies = [int(m.jnt_bodyid[j]) for j in wheel_joints]
+        root = m.body_rootid[self._base]
+        robot = [b for b in range(1, m.nbody) if m.body_rootid[b] == root]
+        body = [b for b in robot if b not in wheel_bodies]
+
+        def inertia_about(bodies: list[int], axis: FloatArray) -> float:
+            """Inertia of ``bodies`` about ``axis`` through the axle midpoint [kg m^2]."""
+            total = 0.0
+            for b in bodies:
+                rot = d.ximat[b].reshape(3, 3)
+                r = d.xipos[b] - axle
+                own = float(((rot.T @ axis) ** 2) @ m.body_inertia[b])
+                total += own + float(m.body_mass[b]) * float(r @ r - (r @ axis) ** 2)
+            return total
+
+        masses = m.body_mass[body]
+        com = masses @ (d.xipos[body] - axle) / masses.sum()
+        theta = float(np.arctan2(com @ heading, com @ up))
+        wheel_axial = sum(
+            float(((d.ximat[b].reshape(3, 3).T @ d.xaxis[j]) ** 2) @ m.body_inertia[b])
+            for j, b in zip(wheel_joints, wheel_bodies, strict=True)
+        )
+        track = (
+            float(np.linalg.norm(d.xpos[wheel_bodies[0]] - d.xpos[wheel_bodies[1]]))
+            if len(wheel_bodies) == 2
+            else 0.0
+        )
+        mass_matrix = np.empty((m.nv, m.nv))
+        mujoco.mj_fullM(m, d, mass_matrix)
+        body_dofs = self._dof_adr[self.n_wheels :]
+        return BalanceModel(
+            body_mass_kg=float(masses.sum()),
+            com_distance_m=float(np.hypot(com @ heading, com @ up)),
+            com_offset_rad=theta - self._heading_and_pitch()[1],
+            pitch_inertia_kgm2=inertia_about(body, lateral),
+            yaw_inertia_kgm2=inertia_about(robot, up),
+            wheel_mass_kg=float(m.body_mass[wheel_bodies].sum()),
+            wheel_inertia_kgm2=wheel_axial,
+            wheel_radius_m=self.wheel_radius,
+            axle_track_m=track,
+            joint_inertia_kgm2=1.0 / np.linalg.inv(mass_matrix)[body_dofs, body_dofs],
+            gravity_mps2=float(-m.opt.gravity[2]),
+        )
+
     def _wheel_odometry_x(self) -> float:
         """Wheel odometry x [m] (module docstring); mean wheel angle [rad] as np.mean: sum / n."""
-        wheels = self.data.qpos[self._qpos_adr[: self._n_wheels]]
-        mean_wheel = float(np.add.reduce(wheels)) / self._n_wheels
+        wheels = self.data.qpos[self._qpos_adr[: self.n_wheels]]
+        mean_wheel = float(np.add.reduce(wheels)) / self.n_wheels
         return self.wheel_radius * (mean_wheel + self._heading_and_pitch()[1]) - self._x_reference
 
     def full_state(self) -> FullState:
         """Ground-truth state in the paper's coordinates (see module docstring)."""
         self._forward()
         d = self.data
-        body = self._n_wheels
+        body = self.n_wheels
         q_body = d.qpos[self._qpos_adr[body:]]
         qd_body = d.qvel[self._dof_adr[body:]]
         if self._planar:
