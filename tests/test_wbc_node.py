@@ -14,7 +14,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-from wip_msgs_py.diagnostics import status_level, status_values
+from wip_msgs_py.diagnostics import DiagLevel, status_level, status_values
 from wip_msgs_py.qos import topic_specs
 from wip_msgs_py.sync_ros import spin_until
 from wip_msgs_py.values import BalanceCommand, ImuReading
@@ -277,3 +277,87 @@ def test_payload_parameters_put_the_payload_in_the_controllers_model():
             WbcNode(context=ctx, parameter_overrides=overrides)
     finally:
         rclpy.try_shutdown(context=ctx)
+
+
+def _high_level(h) -> list[tuple[int, int, str, dict]]:
+    """(stamp, level, message, values) of every ``wip_wbc: high level`` status received."""
+    return [
+        (_stamp(d), status_level(s), s.message, status_values(s))
+        for d in h.diags
+        for s in d.status
+        if s.name == names.DIAG_WBC_HIGH_LEVEL
+    ]
+
+
+@pytest.mark.dds
+def test_stale_high_level_keeps_station_with_warn_then_recovers(harness):
+    """The balance commands stop (a paused high level): while the newest is at most
+    balance_timeout_s (0.3 s) old it is propagated; older, the wbc keeps station on its own LQR
+    (theta_ddot no longer the command's) and reports WARN with the age; a fresh command ends it
+    (OK) and is tracked again."""
+    h = harness
+    t0, period = 2_000_000_000, 20_000_000
+    theta_ddot = 0.5
+    h.clock(t0)
+    h.pubs[names.BALANCE_COMMAND].publish(
+        cv.balance_command_to_msg(BalanceCommand(t0, 0.0, 0.0, theta_ddot))
+    )
+    assert h.spin(lambda: len(h.wbc._balance) == 1)
+    bal = h.wbc.controller.stack["balance"]
+    refs = []
+    for k in range(26):  # 0 .. 0.5 s, no new command
+        t_ns = t0 + k * period
+        h.clock(t_ns)
+        h.publish_state(t_ns)
+        assert h.spin(lambda n=k: len(h.efforts) > n)
+        refs.append((k * period, bal.theta_ddot_ref))
+    fresh = [r for age, r in refs if age <= 300_000_000]
+    stale = [r for age, r in refs if age > 300_000_000]
+    assert fresh and all(r == theta_ddot for r in fresh)  # propagated: theta_ddot held
+    assert stale and all(r != theta_ddot for r in stale)  # station keeping's own theta_ddot
+    assert h.wbc.high_level_stale_events == 1
+    assert h.spin(lambda: any(lvl == DiagLevel.WARN for _, lvl, _, _ in _high_level(h)))
+    stamp, _, message, values = next(r for r in _high_level(h) if r[1] == DiagLevel.WARN)
+    assert stamp == t0 + 16 * period  # the first state more than 0.3 s after the command
+    assert "keeping station" in message and float(values["balance_age_s"]) == pytest.approx(0.32)
+    # the high level answers again: OK, its command tracked
+    t_ns = t0 + 26 * period
+    h.clock(t_ns)
+    h.pubs[names.BALANCE_COMMAND].publish(
+        cv.balance_command_to_msg(BalanceCommand(t_ns, 0.0, 0.0, -0.25))
+    )
+    assert h.spin(lambda: len(h.wbc._balance) == 2)
+    h.publish_state(t_ns)
+    assert h.spin(lambda: len(h.efforts) > 26)
+    assert bal.theta_ddot_ref == -0.25
+    assert h.spin(lambda: _high_level(h)[-1][1] == DiagLevel.OK)
+    assert all(math.isfinite(e) for m in h.efforts for e in m.effort)
+
+
+@pytest.mark.dds
+def test_waiting_at_a_boundary_for_a_paused_high_level_is_reported():
+    """Lockstep: at a balance_period_s boundary the wbc waits for that stamp's command (nothing
+    moves meanwhile); once the wait exceeds balance_timeout_s wall seconds it reports WARN, and
+    OK again when the command comes and the state is answered."""
+    h = Harness(balance_period_s=0.01, balance_wait_s=30.0, balance_timeout_s=0.2)
+    try:
+        t_ns = 1_000_000_000
+        h.clock(t_ns)
+        h.publish_state(t_ns)
+        assert h.spin(lambda: any(_stamp(m) == t_ns for m in h.coms))  # asks the high level
+        assert h.spin(
+            lambda: any(
+                lvl == DiagLevel.WARN and "waiting" in msg for _, lvl, msg, _ in _high_level(h)
+            ),
+            5.0,
+        )
+        warn = next(r for r in _high_level(h) if "waiting" in r[2])
+        assert warn[0] == t_ns and float(warn[3]["waited_s"]) > 0.2
+        assert h.efforts == []  # still waiting: the state is not answered
+        h.pubs[names.BALANCE_COMMAND].publish(
+            cv.balance_command_to_msg(BalanceCommand(t_ns, 0.0, 0.0, 0.0))
+        )
+        assert h.spin(lambda: len(h.efforts) == 1)
+        assert h.spin(lambda: _high_level(h)[-1][1] == DiagLevel.OK)
+    finally:
+        h.close()

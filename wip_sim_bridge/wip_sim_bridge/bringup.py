@@ -225,7 +225,7 @@ class Metrics:
     clamps: int = 0
     qp_failures: int = 0
     wbc_errors: int = 0
-    watchdog_zero_trips: int = 0
+    watchdog_fallback_trips: int = 0
     plans: int = 0
     com_states: int = 0
     sim_rtf_reported: float = math.nan
@@ -318,8 +318,8 @@ class MetricsCollector:
             if math.isfinite(rtf):
                 self.m.sim_rtf_reported = rtf
         elif name.startswith("wip_sim: command watchdog"):
-            self.m.watchdog_zero_trips = max(
-                self.m.watchdog_zero_trips, int(_num(values.get("zero_trips", "0")) or 0)
+            self.m.watchdog_fallback_trips = max(
+                self.m.watchdog_fallback_trips, int(_num(values.get("fallback_trips", "0")) or 0)
             )
         elif name.startswith("wip_planner: plan") and level == 0:
             self.m.plans = max(self.m.plans, int(_num(values.get("plans", "0")) or 0))
@@ -441,7 +441,7 @@ def format_summary(m: Metrics, header: str, failed: Sequence[str]) -> str:
         ("falls", str(m.falls)),
         ("effort clamps", str(m.clamps)),
         ("QP failures / wbc ERRORs", f"{m.qp_failures} / {m.wbc_errors}"),
-        ("watchdog zero-effort trips", str(m.watchdog_zero_trips)),
+        ("watchdog fallback trips", str(m.watchdog_fallback_trips)),
         ("plans", str(m.plans)),
     ]
     width = max(len(k) for k, _ in rows)

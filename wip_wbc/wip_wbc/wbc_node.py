@@ -19,6 +19,15 @@ Faults: a state older than ``stale_timeout_s`` (node clock, sim time with ``use_
 no state for that long -> no output and an ERROR diagnostic; a malformed or non-finite message
 is rejected with one log line per burst and counted; the controller itself never returns a
 non-finite torque (its ERROR output is defined in :mod:`wip_wbc.controllers`).
+
+A stale high level: when the newest balance command is older than ``balance_timeout_s`` (the
+state's stamp minus the command's, sim time), propagating it further would drift theta_ref
+quadratically; instead the node keeps station on its own, with the simplified model's
+fixed-point LQR (:class:`wip_wbc.closed_loop.LqrStationKeeping`) holding x and psi where the
+robot was when the commands stopped, and reports WARN on ``/diagnostics``
+(``wip_wbc: high level``, with the command's age) until a command that fresh arrives.  While
+it waits at a ``balance_period_s`` boundary (lockstep: nothing moves meanwhile) it reports
+WARN once the wait exceeds ``balance_timeout_s`` wall seconds.
 """
 
 from __future__ import annotations
@@ -30,6 +39,8 @@ from typing import Any
 
 import numpy as np
 from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.clock import Clock
+from rclpy.clock_type import ClockType
 from rclpy.node import Node
 from rclpy.utilities import remove_ros_args
 from wip_msgs_py.diagnostics import DiagLevel, make_array, make_status
@@ -41,15 +52,22 @@ from wip_msgs_py.sync_ros import run_node
 from wip_msgs_py.validation import InvalidInputError
 
 from wip_msgs_py import names
+from wip_wbc.closed_loop import LqrStationKeeping
 from wip_wbc.config import WbcConfig, flatten_parameters
 from wip_wbc.controllers import BalanceReference, Observation, WbcStatus, make_controller
-from wip_wbc.estimator import StateEstimator
+from wip_wbc.estimator import StateEstimator, simplified_state
 
 NODE_PARAMETERS: dict[str, tuple[Any, str]] = {
     "robot": ("krang", "config/robots/<robot>.urdf: krang | krang_planar"),
     "stale_timeout_s": (0.05, "state older than this (node clock) -> no output, ERROR [s]"),
     "balance_period_s": (0.0, "high-level period; 0 = never wait for the balance command [s]"),
     "balance_wait_s": (0.5, "wall time to wait for the balance command at a boundary [s]"),
+    "balance_timeout_s": (
+        0.3,
+        "high level stale: a newest balance command older than this (state stamp - command "
+        "stamp) -> station keeping on the node's own LQR and WARN; waiting at a boundary for "
+        "longer than this wall time -> WARN [s]",
+    ),
     "diagnostics_period_s": (0.1, "/diagnostics period (state stamps) [s]"),
     "com_state_period_s": (
         0.01,
@@ -133,6 +151,16 @@ class WbcNode(Node):
         self._stale_ns = int(float(p["stale_timeout_s"]) * 1e9)
         self._balance_period_ns = int(float(p["balance_period_s"]) * 1e9)
         self._balance_wait_s = float(p["balance_wait_s"])
+        balance_timeout_s = float(p["balance_timeout_s"])
+        if not balance_timeout_s > 0.0:
+            raise ValueError(f"balance_timeout_s must be > 0, got {balance_timeout_s}")
+        self._balance_timeout_ns = round(balance_timeout_s * 1e9)
+        # high-level staleness: the age of the newest command at the last tick, the station
+        # keeper while it is stale (created at the state where it went stale), the wait report
+        self._balance_age_ns: int | None = None
+        self._keeper: LqrStationKeeping | None = None
+        self.high_level_stale_events = 0
+        self._wait_reported = False
         self._diag_period_ns = int(float(p["diagnostics_period_s"]) * 1e9)
         com_period_s = float(p["com_state_period_s"])
         if not com_period_s >= 0.0:
@@ -183,7 +211,8 @@ class WbcNode(Node):
         sub(names.LEFT_HAND_TARGET, lambda m: self._on_target(left, m))
         if right is not None:
             sub(names.RIGHT_HAND_TARGET, lambda m: self._on_target(right, m))
-        self.create_timer(0.02, self._on_timer)
+        # wall clock: in lockstep sim time stands still while the node waits at a boundary
+        self.create_timer(0.02, self._on_timer, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     # --- inputs ------------------------------------------------------------------------------
 
@@ -266,14 +295,17 @@ class WbcNode(Node):
 
     # --- processing --------------------------------------------------------------------------
 
-    def _balance_for(self, stamp_ns: int) -> tuple[BalanceReference | None, bool]:
-        """(command, ready): the reference at ``stamp_ns``, or None to keep waiting.
+    def _balance_for(self, stamp_ns: int, est: Any) -> tuple[BalanceReference | None, bool]:
+        """(command, ready): the reference at ``stamp_ns`` (state estimate ``est``), or None to
+        keep waiting.
 
         The command stamped ``stamp_ns`` is used as is; otherwise the newest one before it,
-        propagated to ``stamp_ns`` (:meth:`BalanceReference.propagate`, theta_ddot held).
+        propagated to ``stamp_ns`` (:meth:`BalanceReference.propagate`, theta_ddot held), unless
+        it is older than ``balance_timeout_s``: then the node's own station keeping.
         """
         exact = self._balance.get(stamp_ns)
         if exact is not None:
+            self._high_level_fresh(stamp_ns, 0)
             return exact, True
         boundary = self._balance_period_ns > 0 and stamp_ns % self._balance_period_ns == 0
         if boundary:
@@ -286,7 +318,38 @@ class WbcNode(Node):
         if latest is None:
             return None, True
         cmd_stamp_ns, cmd = latest
-        return cmd.propagate((stamp_ns - cmd_stamp_ns) * 1e-9), True
+        age_ns = stamp_ns - cmd_stamp_ns
+        if age_ns > self._balance_timeout_ns:
+            return self._station_keeping(stamp_ns, est, age_ns), True
+        self._high_level_fresh(stamp_ns, age_ns)
+        return cmd.propagate(age_ns * 1e-9), True
+
+    def _station_keeping(self, stamp_ns: int, est: Any, age_ns: int) -> BalanceReference:
+        """The reference while the high level is stale (module docstring); WARN on entry."""
+        self._balance_age_ns = age_ns
+        if self._keeper is None:
+            self._keeper = LqrStationKeeping(self.model, est, x_ref=est.x, psi_ref=est.psi)
+            self.high_level_stale_events += 1
+            self.get_logger().warning(
+                f"balance command {age_ns * 1e-9:.3f} s old at t={stamp_ns * 1e-9:.3f} s "
+                f"(> balance_timeout_s {self._balance_timeout_ns * 1e-9} s): keeping station at "
+                f"x={est.x:.3f} m, psi={est.psi:.3f} rad until the high level answers"
+            )
+            self._publish_diagnostics(stamp_ns)
+        theta, theta_dot = self.model.com_angle(self.controller.data, est)
+        return self._keeper(simplified_state(est, theta, theta_dot), stamp_ns * 1e-9)
+
+    def _high_level_fresh(self, stamp_ns: int, age_ns: int) -> None:
+        """A command at most ``balance_timeout_s`` old answers the state: station keeping (if
+        any) ends, reported."""
+        self._balance_age_ns = age_ns
+        if self._keeper is not None:
+            self._keeper = None
+            self.get_logger().info(
+                f"balance command {age_ns * 1e-9:.3f} s old at t={stamp_ns * 1e-9:.3f} s: "
+                "high level back, station keeping ended"
+            )
+            self._publish_diagnostics(stamp_ns)
 
     def _process(self) -> None:
         while self._pending:
@@ -308,7 +371,7 @@ class WbcNode(Node):
             if est is None:
                 self._pending.pop(0)
                 continue
-            cmd, ready = self._balance_for(stamp_ns)
+            cmd, ready = self._balance_for(stamp_ns, est)
             if not ready:
                 # The high level answers /wip/com_state at its period boundary: publish it now
                 # (once per boundary), or it would wait for us while we wait for it.
@@ -320,6 +383,9 @@ class WbcNode(Node):
                 return
             self._pending.pop(0)
             self._waiting_since = None
+            if self._wait_reported:
+                self._wait_reported = False
+                self._publish_diagnostics(stamp_ns)
             self._tick(stamp_ns, est, cmd)
 
     def _estimate(self, stamp_ns: int, joints: Any, imu: Any) -> Any | None:
@@ -404,7 +470,34 @@ class WbcNode(Node):
         if force_level is not None:
             level, text = force_level, message
         status = make_status("wbc: controller", level, text, values, self.model.robot)
-        self._diag_pub.publish(make_array(stamp_ns, [status]))
+        self._diag_pub.publish(make_array(stamp_ns, [status, self._high_level_status()]))
+
+    def _high_level_status(self) -> Any:
+        """``wip_wbc: high level``: OK while balance commands are fresh, WARN while stale (station
+        keeping) or while waiting at a boundary longer than ``balance_timeout_s``."""
+        timeout_s = self._balance_timeout_ns * 1e-9
+        age_s = float("nan") if self._balance_age_ns is None else self._balance_age_ns * 1e-9
+        values: dict[str, object] = {
+            "balance_age_s": age_s,
+            "balance_timeout_s": timeout_s,
+            "stale_events": self.high_level_stale_events,
+        }
+        level, text = DiagLevel.OK, "ok"
+        if self._balance_age_ns is None:
+            level, text = DiagLevel.WARN, "no balance command received"
+        if self._keeper is not None:
+            level = DiagLevel.WARN
+            text = f"balance command {age_s:.3f} s old (> {timeout_s} s): keeping station"
+            values.update(station_x_m=self._keeper.x_ref, station_psi_rad=self._keeper.psi_ref)
+        if self._wait_reported and self._waiting_since is not None:
+            waited_s = time.monotonic() - self._waiting_since
+            level = DiagLevel.WARN
+            text = (
+                f"waiting {waited_s:.3f} s (wall) for the balance command stamped "
+                f"{self._pending[0][0] * 1e-9:.6f} s"
+            )
+            values["waited_s"] = waited_s
+        return make_status(names.DIAG_WBC_HIGH_LEVEL, level, text, values, self.model.robot)
 
     def _publish_markers(self, stamp_ns: int, est: Any, com_in_frame0: np.ndarray | None) -> None:
         """COM (when the controller evaluated it) and hand targets as spheres in ``odom``."""
@@ -428,9 +521,22 @@ class WbcNode(Node):
         self._marker_pub.publish(msg)
 
     def _on_timer(self) -> None:
-        """Balance-wait timeout and the stale-state watchdog."""
+        """Balance-wait timeout, its report, and the stale-state watchdog."""
         if self._pending:
             self._process()
+        waiting = self._waiting_since is not None and self._pending
+        if (
+            waiting
+            and not self._wait_reported
+            and time.monotonic() - self._waiting_since > self._balance_timeout_ns * 1e-9
+        ):
+            self._wait_reported = True
+            stamp_ns = self._pending[0][0]
+            self.get_logger().warning(
+                f"waiting longer than {self._balance_timeout_ns * 1e-9} s (wall) for the "
+                f"balance command stamped {stamp_ns * 1e-9:.6f} s"
+            )
+            self._publish_diagnostics(stamp_ns)
         if self._last_state_ns is None or self._stale_reported:
             return
         now_ns = self._now_ns()
