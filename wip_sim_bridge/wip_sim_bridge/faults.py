@@ -157,7 +157,7 @@ class FallbackGains:
     max_x_dot_m_s: float = 0.5
     max_theta_dot_rad_s: float = 0.5
     max_torque_fraction: float = 0.5
-    joint_bandwidth_rad_s: float = 10.0
+    joint_bandwidth_rad_s: float = 30.0
     joint_damping_ratio: float = 1.0
     yaw_bandwidth_rad_s: float = 2.0
 
