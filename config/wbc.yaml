@@ -8,7 +8,7 @@ wbc_node:
     control_period_s: 0.002     # in-process lockstep period; the node answers every state it gets
     stale_timeout_s: 0.05       # state older than this (sim time) -> output stops, ERROR [s]
     balance_timeout_s: 0.3      # high level stale: newest balance command older than this (sim
-                                # time) -> station keeping on the wbc's own LQR + WARN; waiting
+                                # time) -> theta_ref = 0 (COM above the axle) + WARN; waiting
                                 # at a balance_period_s boundary longer (wall time) -> WARN [s]
     com_state_period_s: 0.01    # /wip/com_state for the first state of each such period (and
                                 # at every high-level boundary); 0 = every state [s]

@@ -2,7 +2,9 @@
 
 sim side (realtime mode): the effort commands stop (the low level is paused) -> the sim holds the
 last command (WARN) for ``command_hold`` sim seconds once it is older than ``command_timeout``,
-then applies zero effort and reports ERROR; when commands come back the watchdog clears.
+then its fallback balances the robot (ERROR); when commands come back the watchdog clears.
+The whole stack with wbc_node or tvlqr_node paused or killed (``tests/fault_runs.py``): the
+fallback keeps the robot up where zero torque drops it; the wbc reports a stale high level.
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ import numpy as np
 import pytest
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
+from fault_runs import FaultRun
 from rclpy.executors import SingleThreadedExecutor
 from sensor_msgs.msg import JointState
 from wip_msgs_py.diagnostics import DiagLevel, status_level, status_values
@@ -78,7 +81,7 @@ class Peer:
         rclpy.try_shutdown(context=self.ctx)
 
 
-def test_sim_holds_then_zeroes_a_stale_command_and_recovers(tmp_path):
+def test_sim_holds_then_falls_back_on_a_stale_command_and_recovers(tmp_path):
     peer = Peer()
     sim = _sim_spec(
         "mode:=realtime",
@@ -108,20 +111,21 @@ def test_sim_holds_then_zeroes_a_stale_command_and_recovers(tmp_path):
             finally:
                 os.kill(sup.processes["responder"].pid, signal.SIGCONT)
             after = peer.watchdog[n_ok:]
-            # first WARN (holding), then ERROR (zero effort); the ages say why
+            # first WARN (holding), then ERROR (fallback); the ages say why
             levels = [lvl for _, lvl, _ in after]
             i_warn, i_err = levels.index(DiagLevel.WARN), levels.index(DiagLevel.ERROR)
             assert i_warn < i_err, levels
             t_warn, _, v_warn = after[i_warn]
             t_err, _, v_err = after[i_err]
-            assert v_warn["state"] == "hold" and v_err["state"] == "zero"
+            assert v_warn["state"] == "hold" and v_err["state"] == "fallback"
+            assert v_err["fallback"] == "balance"
             assert TIMEOUT_S < float(v_warn["command_age_s"]) <= TIMEOUT_S + 0.0100001
             assert (
                 TIMEOUT_S + HOLD_S < float(v_err["command_age_s"]) <= TIMEOUT_S + HOLD_S + 0.0100001
             )
             assert (t_err - t_warn) == pytest.approx(HOLD_S * 1e9, abs=0.0100001e9)
             assert tripped_wall < 5.0
-            # the applied efforts (JointState.effort): held constant, then exactly zero.  The
+            # the applied efforts (JointState.effort): held constant, then the fallback's.  The
             # executor may take /diagnostics ahead of queued /joint_states: first receive a
             # state past t_err (in-order on its topic, so every earlier state is in too).
             assert peer.spin(
@@ -131,14 +135,15 @@ def test_sim_holds_then_zeroes_a_stale_command_and_recovers(tmp_path):
             held = [e for t, e in sorted(by_stamp.items()) if t_warn < t <= t_err - 1]
             assert held and all(np.array_equal(e, held[0]) for e in held)
             assert np.any(held[0] != 0.0)
-            zero = [
+            fallback = [
                 np.array(m.effort) for m in peer.states if cv.time_msg_to_ns(m.header.stamp) > t_err
-            ]
-            assert zero and all(np.all(e == 0.0) for e in zero[:5])
+            ][:5]
+            assert fallback and all(np.any(e != held[0]) for e in fallback)
+            assert all(np.any(e[:2] != 0.0) for e in fallback)  # balancing on the wheels
             # resumed: fresh commands clear the watchdog
             n_err = len(peer.watchdog)
             assert peer.spin(lambda: DiagLevel.OK in peer.levels()[n_err:], 10.0)
-            # the backlog the responder answers first is stale: zero effort until a fresh one
+            # the backlog the responder answers first is stale: fallback until a fresh one
             recovery = peer.levels()[n_err:]
             assert DiagLevel.WARN not in recovery[: recovery.index(DiagLevel.OK)], recovery
             codes = sup.stop()
@@ -146,7 +151,7 @@ def test_sim_holds_then_zeroes_a_stale_command_and_recovers(tmp_path):
         peer.close()
     assert codes == {"responder": 0, "sim": 0}
     log = (tmp_path / "sim.log").read_text()
-    assert "holding it for at most" in log and "applying zero effort" in log
+    assert "holding it for at most" in log and "balancing on the wheels" in log
     assert "watchdog cleared" in log
 
 
@@ -161,7 +166,7 @@ def test_paused_wbc_trips_both_watchdogs_and_recovers(tmp_path):
     the newest one received as well as its clock: after SIGCONT its events executor dispatched
     the queued states one by one, before the /clock that followed them.)
 
-    sim: the commands go stale -> hold (WARN) -> zero effort (ERROR) -> OK again.
+    sim: the commands go stale -> hold (WARN) -> fallback (ERROR) -> OK again.
     wbc: on resuming it finds the states it missed older than ``stale_timeout_s`` -> it does
     not answer them (no effort command for a stale state) and reports ERROR, then answers the
     fresh ones again.  50 Hz control and 0.1 s timeouts, so that a loaded 2-core machine keeps
@@ -252,3 +257,81 @@ def test_paused_wbc_trips_both_watchdogs_and_recovers(tmp_path):
         peer.close()
     summary = json.loads((run_dir / "summary.json").read_text())
     assert all(c == 0 for c in summary["children_exit_codes"].values()), summary
+
+
+def _sequence(episode_statuses: list[tuple[float, str, str]]) -> list[tuple[str, str]]:
+    """(level, state) of an episode's watchdog statuses, repeats dropped."""
+    out: list[tuple[str, str]] = []
+    for _, level, state in episode_statuses:
+        if not out or out[-1] != (level, state):
+            out.append((level, state))
+    return out
+
+
+PUSH_AT_S = 4.0
+"""A 100 N, 0.2 s forward push on the base at this sim time lands in the first pause."""
+
+
+@pytest.mark.slow
+def test_paused_and_killed_wbc_the_fallback_keeps_the_robot_up(tmp_path):
+    """Realtime stack (tests/fault_runs.py: bringup's balance scenario at 50 Hz): wbc_node
+    paused 3 s (a 100 N push lands meanwhile), paused 1 s, then killed.  Each time the sim's
+    watchdog goes OK -> WARN (hold) -> ERROR (fallback) and, after SIGCONT, OK again; the robot
+    never falls and stands 10 s (wall) after the kill.  With zero torque it falls within a
+    second (next test)."""
+    push = {"push_start_times": [PUSH_AT_S], "push_forces": [100.0, 0.0, 0.0]}
+    with FaultRun(tmp_path, "balance", sim_params={**push, "push_durations": [0.2]}) as run:
+        run.wait_until(PUSH_AT_S - 0.5)
+        for wall_s in (3.0, 1.0):
+            ep = run.pause("wbc", wall_s)
+            print(ep.summary())
+            assert ep.fell_s is None, ep.summary()
+            assert ep.end_s - ep.start_s >= 0.5 * wall_s, "the sim did not keep stepping"
+            assert ep.recovered_s is not None, ep.summary()
+            seq = _sequence(ep.watchdog)
+            i_hold = seq.index(("WARN", "hold"))
+            i_fallback = seq.index(("ERROR", "fallback"), i_hold)
+            assert ("OK", "ok") in seq[i_fallback:], seq
+            assert ep.max_pitch_change_rad < 0.2, ep.summary()
+            run.spin(lambda: False, 2.0)
+        ep = run.kill("wbc", 10.0)
+        print(ep.summary())
+        assert ep.fell_s is None, ep.summary()
+        assert ep.end_s - ep.start_s >= 5.0, "the sim did not keep stepping"
+        assert _sequence(ep.watchdog)[-1] == ("ERROR", "fallback")
+        assert ep.max_pitch_change_rad < 0.2 and ep.position_change_m < 0.1, ep.summary()
+        assert run.status(names.DIAG_SIM_FALL)[-1].level == DiagLevel.OK
+
+
+@pytest.mark.slow
+def test_paused_wbc_with_zero_torque_falls_within_a_second(tmp_path):
+    """``command_fallback: zero`` (the policy the fallback replaces): the same 1 s pause of
+    wbc_node topples the standing robot."""
+    with FaultRun(tmp_path, "zero") as run:
+        ep = run.pause("wbc", 1.0)
+    print(ep.summary())
+    assert ep.fell_s is not None and ep.fell_s - ep.start_s < 1.0, ep.summary()
+
+
+@pytest.mark.slow
+def test_paused_tvlqr_is_reported_stale_by_the_wbc_and_recovers(tmp_path):
+    """tvlqr_node paused 1 s: the wbc notices the balance commands age past balance_timeout_s
+    (0.3 s), reports WARN (wip_wbc: high level) with the age, holds theta = 0 meanwhile; after
+    SIGCONT the high level answers again and the status is OK; the robot stays up."""
+    with FaultRun(tmp_path) as run:
+        ep = run.pause("tvlqr", 1.0)
+        assert run.spin(
+            lambda: (
+                (s := run.status(names.DIAG_WBC_HIGH_LEVEL))
+                and s[-1].level == DiagLevel.OK
+                and s[-1].stamp_ns > ep.end_s * 1e9
+            ),
+            10.0,
+        )
+    print(ep.summary())
+    assert ep.fell_s is None, ep.summary()
+    stale = [(t, msg) for t, level, msg in ep.high_level if level == "WARN"]
+    assert stale, ep.high_level
+    age = float(stale[-1][1].split("balance command ")[1].split(" s old")[0])
+    assert 0.3 < age <= ep.end_s - ep.start_s + 0.3, stale
+    assert "holding theta = 0" in stale[0][1]

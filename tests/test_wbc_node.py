@@ -290,10 +290,10 @@ def _high_level(h) -> list[tuple[int, int, str, dict]]:
 
 
 @pytest.mark.dds
-def test_stale_high_level_keeps_station_with_warn_then_recovers(harness):
+def test_stale_high_level_holds_theta_zero_with_warn_then_recovers(harness):
     """The balance commands stop (a paused high level): while the newest is at most
-    balance_timeout_s (0.3 s) old it is propagated; older, the wbc keeps station on its own LQR
-    (theta_ddot no longer the command's) and reports WARN with the age; a fresh command ends it
+    balance_timeout_s (0.3 s) old it is propagated; older, the wbc holds theta_ref = 0 (no
+    quadratic drift of the propagation) and reports WARN with the age; a fresh command ends it
     (OK) and is tracked again."""
     h = harness
     t0, period = 2_000_000_000, 20_000_000
@@ -310,16 +310,18 @@ def test_stale_high_level_keeps_station_with_warn_then_recovers(harness):
         h.clock(t_ns)
         h.publish_state(t_ns)
         assert h.spin(lambda n=k: len(h.efforts) > n)
-        refs.append((k * period, bal.theta_ddot_ref))
-    fresh = [r for age, r in refs if age <= 300_000_000]
-    stale = [r for age, r in refs if age > 300_000_000]
-    assert fresh and all(r == theta_ddot for r in fresh)  # propagated: theta_ddot held
-    assert stale and all(r != theta_ddot for r in stale)  # station keeping's own theta_ddot
+        refs.append((k * period, bal.theta_ref, bal.theta_ddot_ref))
+    fresh = [(th, r) for age, th, r in refs if age <= 300_000_000]
+    stale = [(th, r) for age, th, r in refs if age > 300_000_000]
+    h_s = np.array([age for age, _, _ in refs if age <= 300_000_000]) * 1e-9
+    np.testing.assert_allclose([th for th, _ in fresh], 0.5 * theta_ddot * h_s**2)  # propagated
+    assert all(r == theta_ddot for _, r in fresh)
+    assert stale and all(th == 0.0 and r == 0.0 for th, r in stale)  # COM above the axle
     assert h.wbc.high_level_stale_events == 1
     assert h.spin(lambda: any(lvl == DiagLevel.WARN for _, lvl, _, _ in _high_level(h)))
     stamp, _, message, values = next(r for r in _high_level(h) if r[1] == DiagLevel.WARN)
     assert stamp == t0 + 16 * period  # the first state more than 0.3 s after the command
-    assert "keeping station" in message and float(values["balance_age_s"]) == pytest.approx(0.32)
+    assert "holding theta = 0" in message and float(values["balance_age_s"]) == pytest.approx(0.32)
     # the high level answers again: OK, its command tracked
     t_ns = t0 + 26 * period
     h.clock(t_ns)

@@ -162,7 +162,7 @@ DIAG_WBC_INPUT: Final = "wip_wbc: input"
 DIAG_WBC_WATCHDOG: Final = "wip_wbc: watchdog"
 DIAG_WBC_HIGH_LEVEL: Final = "wip_wbc: high level"
 """OK while balance commands are fresh; WARN while the newest is older than
-``balance_timeout_s`` (the wbc keeps station) or while it waits at a boundary that long."""
+``balance_timeout_s`` (the wbc holds theta = 0) or while it waits at a boundary that long."""
 
 HARDWARE_ID_SIM: Final = "mujoco"
 """``hardware_id`` of the simulator's diagnostics."""

@@ -22,12 +22,14 @@ non-finite torque (its ERROR output is defined in :mod:`wip_wbc.controllers`).
 
 A stale high level: when the newest balance command is older than ``balance_timeout_s`` (the
 state's stamp minus the command's, sim time), propagating it further would drift theta_ref
-quadratically; instead the node keeps station on its own, with the simplified model's
-fixed-point LQR (:class:`wip_wbc.closed_loop.LqrStationKeeping`) holding x and psi where the
-robot was when the commands stopped, and reports WARN on ``/diagnostics``
-(``wip_wbc: high level``, with the command's age) until a command that fresh arrives.  While
-it waits at a ``balance_period_s`` boundary (lockstep: nothing moves meanwhile) it reports
-WARN once the wait exceeds ``balance_timeout_s`` wall seconds.
+quadratically; instead the node holds the whole-body COM above the axle (theta_ref = 0, no
+theta_ddot, no spin torque: the reference it uses before any command), so the robot keeps
+balancing and rolls on at about the speed it had, and reports WARN on ``/diagnostics``
+(``wip_wbc: high level``, with the command's age) until a command that fresh arrives.  (Braking
+to a stop needs a position loop through the non-minimum-phase WIP, the high level's job: the
+simplified model's station-keeping LQR, engaged at 0.4-2.4 m/s, toppled Krang; see
+``docs/faults.md``.)  While it waits at a ``balance_period_s`` boundary (lockstep: nothing
+moves meanwhile) it reports WARN once the wait exceeds ``balance_timeout_s`` wall seconds.
 """
 
 from __future__ import annotations
@@ -52,10 +54,9 @@ from wip_msgs_py.sync_ros import run_node
 from wip_msgs_py.validation import InvalidInputError
 
 from wip_msgs_py import names
-from wip_wbc.closed_loop import LqrStationKeeping
 from wip_wbc.config import WbcConfig, flatten_parameters
 from wip_wbc.controllers import BalanceReference, Observation, WbcStatus, make_controller
-from wip_wbc.estimator import StateEstimator, simplified_state
+from wip_wbc.estimator import StateEstimator
 
 NODE_PARAMETERS: dict[str, tuple[Any, str]] = {
     "robot": ("krang", "config/robots/<robot>.urdf: krang | krang_planar"),
@@ -65,7 +66,7 @@ NODE_PARAMETERS: dict[str, tuple[Any, str]] = {
     "balance_timeout_s": (
         0.3,
         "high level stale: a newest balance command older than this (state stamp - command "
-        "stamp) -> station keeping on the node's own LQR and WARN; waiting at a boundary for "
+        "stamp) -> theta_ref = 0 (COM above the axle) and WARN; waiting at a boundary for "
         "longer than this wall time -> WARN [s]",
     ),
     "diagnostics_period_s": (0.1, "/diagnostics period (state stamps) [s]"),
@@ -155,10 +156,10 @@ class WbcNode(Node):
         if not balance_timeout_s > 0.0:
             raise ValueError(f"balance_timeout_s must be > 0, got {balance_timeout_s}")
         self._balance_timeout_ns = round(balance_timeout_s * 1e9)
-        # high-level staleness: the age of the newest command at the last tick, the station
-        # keeper while it is stale (created at the state where it went stale), the wait report
+        # high-level staleness: the age of the newest command at the last tick, whether it is
+        # stale (theta_ref = 0 held), the wait report
         self._balance_age_ns: int | None = None
-        self._keeper: LqrStationKeeping | None = None
+        self._stale = False
         self.high_level_stale_events = 0
         self._wait_reported = False
         self._diag_period_ns = int(float(p["diagnostics_period_s"]) * 1e9)
@@ -295,13 +296,12 @@ class WbcNode(Node):
 
     # --- processing --------------------------------------------------------------------------
 
-    def _balance_for(self, stamp_ns: int, est: Any) -> tuple[BalanceReference | None, bool]:
-        """(command, ready): the reference at ``stamp_ns`` (state estimate ``est``), or None to
-        keep waiting.
+    def _balance_for(self, stamp_ns: int) -> tuple[BalanceReference | None, bool]:
+        """(command, ready): the reference at ``stamp_ns``, or None to keep waiting.
 
         The command stamped ``stamp_ns`` is used as is; otherwise the newest one before it,
         propagated to ``stamp_ns`` (:meth:`BalanceReference.propagate`, theta_ddot held), unless
-        it is older than ``balance_timeout_s``: then the node's own station keeping.
+        it is older than ``balance_timeout_s``: then theta_ref = 0 (module docstring).
         """
         exact = self._balance.get(stamp_ns)
         if exact is not None:
@@ -320,34 +320,33 @@ class WbcNode(Node):
         cmd_stamp_ns, cmd = latest
         age_ns = stamp_ns - cmd_stamp_ns
         if age_ns > self._balance_timeout_ns:
-            return self._station_keeping(stamp_ns, est, age_ns), True
+            return self._stale_reference(stamp_ns, age_ns), True
         self._high_level_fresh(stamp_ns, age_ns)
         return cmd.propagate(age_ns * 1e-9), True
 
-    def _station_keeping(self, stamp_ns: int, est: Any, age_ns: int) -> BalanceReference:
+    def _stale_reference(self, stamp_ns: int, age_ns: int) -> BalanceReference:
         """The reference while the high level is stale (module docstring); WARN on entry."""
         self._balance_age_ns = age_ns
-        if self._keeper is None:
-            self._keeper = LqrStationKeeping(self.model, est, x_ref=est.x, psi_ref=est.psi)
+        if not self._stale:
+            self._stale = True
             self.high_level_stale_events += 1
             self.get_logger().warning(
                 f"balance command {age_ns * 1e-9:.3f} s old at t={stamp_ns * 1e-9:.3f} s "
-                f"(> balance_timeout_s {self._balance_timeout_ns * 1e-9} s): keeping station at "
-                f"x={est.x:.3f} m, psi={est.psi:.3f} rad until the high level answers"
+                f"(> balance_timeout_s {self._balance_timeout_ns * 1e-9} s): holding theta = 0 "
+                "(COM above the axle) until the high level answers"
             )
             self._publish_diagnostics(stamp_ns)
-        theta, theta_dot = self.model.com_angle(self.controller.data, est)
-        return self._keeper(simplified_state(est, theta, theta_dot), stamp_ns * 1e-9)
+        return BalanceReference()
 
     def _high_level_fresh(self, stamp_ns: int, age_ns: int) -> None:
-        """A command at most ``balance_timeout_s`` old answers the state: station keeping (if
+        """A command at most ``balance_timeout_s`` old answers the state: the stale hold (if
         any) ends, reported."""
         self._balance_age_ns = age_ns
-        if self._keeper is not None:
-            self._keeper = None
+        if self._stale:
+            self._stale = False
             self.get_logger().info(
                 f"balance command {age_ns * 1e-9:.3f} s old at t={stamp_ns * 1e-9:.3f} s: "
-                "high level back, station keeping ended"
+                "high level back"
             )
             self._publish_diagnostics(stamp_ns)
 
@@ -371,7 +370,7 @@ class WbcNode(Node):
             if est is None:
                 self._pending.pop(0)
                 continue
-            cmd, ready = self._balance_for(stamp_ns, est)
+            cmd, ready = self._balance_for(stamp_ns)
             if not ready:
                 # The high level answers /wip/com_state at its period boundary: publish it now
                 # (once per boundary), or it would wait for us while we wait for it.
@@ -473,8 +472,8 @@ class WbcNode(Node):
         self._diag_pub.publish(make_array(stamp_ns, [status, self._high_level_status()]))
 
     def _high_level_status(self) -> Any:
-        """``wip_wbc: high level``: OK while balance commands are fresh, WARN while stale (station
-        keeping) or while waiting at a boundary longer than ``balance_timeout_s``."""
+        """``wip_wbc: high level``: OK while balance commands are fresh, WARN while stale (theta = 0
+        held) or while waiting at a boundary longer than ``balance_timeout_s``."""
         timeout_s = self._balance_timeout_ns * 1e-9
         age_s = float("nan") if self._balance_age_ns is None else self._balance_age_ns * 1e-9
         values: dict[str, object] = {
@@ -485,10 +484,9 @@ class WbcNode(Node):
         level, text = DiagLevel.OK, "ok"
         if self._balance_age_ns is None:
             level, text = DiagLevel.WARN, "no balance command received"
-        if self._keeper is not None:
+        if self._stale:
             level = DiagLevel.WARN
-            text = f"balance command {age_s:.3f} s old (> {timeout_s} s): keeping station"
-            values.update(station_x_m=self._keeper.x_ref, station_psi_rad=self._keeper.psi_ref)
+            text = f"balance command {age_s:.3f} s old (> {timeout_s:g} s): holding theta = 0"
         if self._wait_reported and self._waiting_since is not None:
             waited_s = time.monotonic() - self._waiting_since
             level = DiagLevel.WARN
