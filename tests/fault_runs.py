@@ -328,6 +328,25 @@ class FaultRun:
         )
 
 
+def _high_level_summary(ep: Episode) -> str:
+    """'OK -> WARN stale (up to 1.100 s old) -> OK' from an episode's ``wip_wbc: high level``."""
+    seq: list[list[str]] = []
+    for _, level, message in ep.high_level:
+        kind = "stale" if "s old" in message else message.split(" ")[0]
+        if not seq or seq[-1][:2] != [level, kind]:
+            seq.append([level, kind, message])
+        else:
+            seq[-1][2] = message
+    parts = []
+    for level, kind, message in seq:
+        if kind == "stale":
+            age = message.split("balance command ")[1].split(" s old")[0]
+            parts.append(f"{level} stale (up to {age} s old)")
+        else:
+            parts.append(f"{level} {message}")
+    return " -> ".join(parts)
+
+
 def _push_parameters(at_s: float, force_n: float, duration_s: float) -> dict[str, Any]:
     """The sim's parameters of one forward push on ``base_link``."""
     return {
@@ -384,12 +403,7 @@ def main(argv: list[str] | None = None) -> int:
             print(ep.summary(), flush=True)
         for ep in episodes:
             if ep.high_level:
-                print(
-                    f"{ep.action} {ep.role}: wbc high level "
-                    + _transitions(
-                        [(lvl, msg.split(":")[0].split(" (")[0]) for _, lvl, msg in ep.high_level]
-                    )
-                )
+                print(f"{ep.action} {ep.role}: wbc high level {_high_level_summary(ep)}")
     if args.json is not None:
         args.json.write_text(json.dumps([asdict(e) for e in episodes], indent=1))
     return 0

@@ -123,8 +123,8 @@ def _silence(robot: str, fallback: str, silent_s: float, resume_s: float = 0.0) 
 
 @pytest.mark.parametrize("robot", ROBOTS)
 def test_zero_torque_drops_a_silenced_robot_within_a_second(robot):
-    """The policy the fallback replaces: measured 0.41 s (planar) and 0.54 s (Krang) from the
-    last command to the fall, the 0.15 s of holding included."""
+    """The policy the fallback replaces: measured 0.38 s (planar) and 0.47 s (Krang) from the
+    WBC's last period to the fall (|pitch| or |roll| > 1 rad), the 0.15 s of holding included."""
     r = _silence(robot, "zero", 2.0)
     assert r.fell_after_s is not None and r.fell_after_s < 1.0, r
 
