@@ -84,6 +84,7 @@ from wip_msgs_py import conversions as cv
 from wip_msgs_py import names
 from wip_sim_bridge.faults import (
     CommandWatchdog,
+    Divergence,
     FallbackController,
     SimulationDivergedError,
     WatchdogState,
@@ -335,8 +336,8 @@ class SimNode(Node):
         self._last_clamped_now = 0
         self._fallen = False
         self._failed = ""
-        self.divergence = None
-        """The simulator's ``Divergence`` once the physics diverged (stepping stopped)."""
+        self.divergence: Divergence | None = None
+        """The simulator's account once the physics diverged (stepping stopped)."""
         self._reject_log = BurstLimiter(p["log_quiet_period"], self._wall_s)
         self._clamp_log = BurstLimiter(p["log_quiet_period"], self._wall_s)
 
@@ -600,7 +601,7 @@ class SimNode(Node):
                 action = "applying zero effort"
             log.error(
                 f"effort command {age_s:.3f} s old at t={t_s:.3f} s (> command_timeout + "
-                f"command_hold = {self._command_timeout_s + self._command_hold_s} s): {action}"
+                f"command_hold = {self._command_timeout_s + self._command_hold_s:g} s): {action}"
             )
         else:
             log.info(f"fresh effort command at t={t_s:.3f} s: watchdog cleared")

@@ -27,7 +27,7 @@ theta_ddot, no spin torque: the reference it uses before any command), so the ro
 balancing and rolls on at about the speed it had, and reports WARN on ``/diagnostics``
 (``wip_wbc: high level``, with the command's age) until a command that fresh arrives.  (Braking
 to a stop needs a position loop through the non-minimum-phase WIP, the high level's job: the
-simplified model's station-keeping LQR, engaged at 0.4-2.4 m/s, toppled Krang; see
+simplified model's station-keeping LQR, engaged at 0.7-2.4 m/s, toppled Krang; see
 ``docs/faults.md``.)  While it waits at a ``balance_period_s`` boundary (lockstep: nothing
 moves meanwhile) it reports WARN once the wait exceeds ``balance_timeout_s`` wall seconds.
 """
@@ -332,7 +332,7 @@ class WbcNode(Node):
             self.high_level_stale_events += 1
             self.get_logger().warning(
                 f"balance command {age_ns * 1e-9:.3f} s old at t={stamp_ns * 1e-9:.3f} s "
-                f"(> balance_timeout_s {self._balance_timeout_ns * 1e-9} s): holding theta = 0 "
+                f"(> balance_timeout_s {self._balance_timeout_ns * 1e-9:g} s): holding theta = 0 "
                 "(COM above the axle) until the high level answers"
             )
             self._publish_diagnostics(stamp_ns)
@@ -531,7 +531,7 @@ class WbcNode(Node):
             self._wait_reported = True
             stamp_ns = self._pending[0][0]
             self.get_logger().warning(
-                f"waiting longer than {self._balance_timeout_ns * 1e-9} s (wall) for the "
+                f"waiting longer than {self._balance_timeout_ns * 1e-9:g} s (wall) for the "
                 f"balance command stamped {stamp_ns * 1e-9:.6f} s"
             )
             self._publish_diagnostics(stamp_ns)
