@@ -169,6 +169,10 @@ class Simulator:
         self._initial_qpos = self._initial_configuration()
         m.opt.disableflags |= _SENSOR_BIT | _AUTORESET_BIT
         self._step_state = np.empty(mujoco.mj_stateSize(m, _STEP_STATE))
+        # live views of MuJoCo's bad-number warning counters, and their values after the last
+        # step (they only change when the physics diverges, or on reset)
+        self._warning_stats = [self.data.warning[w] for w in _BAD_NUMBER_WARNINGS]
+        self._bad_counts = self._bad_number_counts()
         self.divergence: Divergence | None = None
         """Set when a ``step`` diverged; ``step`` then raises until ``reset``."""
         self.reset()
@@ -180,6 +184,7 @@ class Simulator:
         m, d = self.model, self.data
         mujoco.mj_resetData(m, d)
         self.divergence = None
+        self._bad_counts = self._bad_number_counts()
         d.qpos[:] = self._initial_qpos
         self._fresh = False
         self._forward()
@@ -279,13 +284,14 @@ class Simulator:
         if remaining <= 0:
             return
         m, d = self.model, self.data
-        bad_before = self._bad_number_counts()
+        bad_before = self._bad_counts
         mujoco.mj_getState(m, d, self._step_state, _STEP_STATE)
         pushes_before = list(self._pushes)
         self._fresh = False
         self._integrate(remaining)
         bad_after = self._bad_number_counts()
         if bad_after != bad_before:
+            self._bad_counts = bad_after
             raised = [
                 w
                 for w, b, a in zip(_BAD_NUMBER_WARNINGS, bad_before, bad_after, strict=True)
@@ -295,8 +301,7 @@ class Simulator:
             raise SimulationDivergedError(self.divergence)
 
     def _bad_number_counts(self) -> list[int]:
-        warnings = self.data.warning
-        return [warnings[w].number for w in _BAD_NUMBER_WARNINGS]
+        return [stat.number for stat in self._warning_stats]
 
     def _restore(self, pushes: list[tuple[int, FloatArray, int]]) -> None:
         """Back to the state saved where ``step`` began."""
