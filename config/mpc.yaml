@@ -1,5 +1,5 @@
 # MPC baseline of reference [8] (receding-horizon DDP tracking the plan); see wip_tvlqr/mpc.py.
-wip_mpc:
+/**/wip_mpc:
   ros__parameters:
     planar: false
     control_period_s: 0.01

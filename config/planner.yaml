@@ -1,7 +1,7 @@
 # DDP planner (paper section III-A, eq. 6) with reference [8]'s settings; see wip_planner/planner.py.
 # Weights in 3-D state order [x, psi, theta, x_dot, psi_dot, theta_dot, x0, y0], controls
 # [theta_ddot, tau0]; the planar model uses the x0, theta, x_dot, theta_dot entries.
-wip_planner:
+/**/wip_planner:
   ros__parameters:
     planar: false          # false: 3-D Krang model (x, psi, theta, x0, y0); true: planar robot
     frame_id: odom         # goals must be in this frame

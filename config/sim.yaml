@@ -1,6 +1,6 @@
 # Parameters of wip_sim_bridge's sim_node (the same defaults are declared in sim_node.py).
 # Use: sim_node --ros-args --params-file config/sim.yaml
-wip_sim:
+/**/wip_sim:
   ros__parameters:
     robot: krang              # config/robots/<robot>
     mode: lockstep            # lockstep | realtime
@@ -11,7 +11,7 @@ wip_sim:
     command_hold: 0.1         # realtime: hold a stale command this long, then zero effort + ERROR [sim s]
     rtf_window: 1.0           # real-time factor measured over this many wall seconds
     min_real_time_factor: 0.9 # realtime: stepping status WARN below this real-time factor
-    republish_period: 0.5     # lockstep: re-publish the initial state until the first command [wall s]
+    republish_period: 0.5     # re-publish the initial state until the first command, the final one after end_time [wall s]
     diagnostics_period: 0.1   # /diagnostics period [sim s]
     clock_period: 0.01        # /clock with the first state of each such period [sim s]; 0 = every state
     odom_period: 0.01         # /odom (ground truth) likewise [sim s]; 0 = every state
@@ -22,7 +22,7 @@ wip_sim:
     # push_start_times: [2.0]               # sim time [s]
     # push_forces: [40.0, 0.0, 0.0]         # 3 per push, odom frame [N]
     # push_durations: [0.2]                 # [s]
-    end_time: 0.0             # stop stepping at this sim time [s]; 0 = never
+    end_time: 0.0             # stop stepping at this sim time and hold the final state [s]; 0 = never
     # wait_for_nodes: [wip_bag_recorder]  # publish the initial state once these subscribe it
     initial_base_pitch: .nan  # [rad]; .nan = the simulator's default
     # initial_joint_names: [JWaist]        # optional body pose, with

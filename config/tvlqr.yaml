@@ -1,7 +1,7 @@
 # TVLQR along the plan (paper section III-C, eqs. 29-36); see wip_tvlqr/tvlqr.py.
 # Weights in 3-D state order [x, psi, theta, x_dot, psi_dot, theta_dot, x0, y0]; the planar
 # model uses the x0, theta, x_dot, theta_dot entries.  The model parameters: model_file.
-wip_tvlqr:
+/**/wip_tvlqr:
   ros__parameters:
     planar: false
     control_period_s: 0.1          # the paper's TVLQR step

@@ -1,7 +1,7 @@
 # Parameters of wip_wbc's wbc_node (the same defaults are declared in wbc_node.py and in
 # wip_wbc.config.WbcConfig).  Use: wbc_node --ros-args --params-file config/wbc.yaml
 # Equation numbers refer to the paper (shared/seed).  SI units.
-wbc_node:
+/**/wip_wbc:
   ros__parameters:
     robot: krang                # config/robots/<robot>.urdf: krang | krang_planar
     controller: res_clf_qp      # res_clf_qp | weighted_qp | pseudo_inverse

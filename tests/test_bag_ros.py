@@ -33,9 +33,9 @@ S = 1_000_000_000
 BAG_CLI = [sys.executable, "-m", "wip_msgs_py.bag.cli"]
 # Topics under a per-process namespace: other processes may share this ROS domain.
 NS = f"/bagtest_{os.getpid()}"
-JOINT_STATES = NS + names.JOINT_STATES
-EFFORT = NS + names.EFFORT_COMMAND
-ROBOT_DESCRIPTION = NS + names.ROBOT_DESCRIPTION
+JOINT_STATES = names.resolve_topic(names.JOINT_STATES, NS)
+EFFORT = names.resolve_topic(names.EFFORT_COMMAND, NS)
+ROBOT_DESCRIPTION = names.resolve_topic(names.ROBOT_DESCRIPTION, NS)
 TEXT = NS + "/wip/test_text"
 CLOCK = NS + names.CLOCK
 TOPIC_A, TOPIC_B = NS + "/a", NS + "/b"

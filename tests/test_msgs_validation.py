@@ -64,7 +64,12 @@ def test_names_match_contract():
     assert set(names.TOPIC_TYPE_NAMES) == set(names.ALL_TOPICS)
     # The 15 topics of the contract table plus the documented extension /wip/replan_request.
     assert len(set(names.ALL_TOPICS)) == 16 and names.REPLAN_REQUEST in names.ALL_TOPICS
-    assert names.EFFORT_COMMAND == "/wbc/effort_command"
+    # relative in code, so a namespace moves them; the contract table's names at the root
+    assert names.EFFORT_COMMAND == "wbc/effort_command"
+    assert names.resolve_topic(names.EFFORT_COMMAND) == "/wbc/effort_command"
+    assert names.resolve_topic(names.EFFORT_COMMAND, "/robot1") == "/robot1/wbc/effort_command"
+    assert [t for t in names.ALL_TOPICS if t.startswith("/")] == [names.CLOCK]
+    assert names.resolve_topic(names.CLOCK, "/robot1") == "/clock"
     assert names.ODOM_FRAME == "odom" and names.BASE_LINK_FRAME == "base_link"
 
 

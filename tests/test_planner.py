@@ -101,7 +101,7 @@ def test_model_parameters_live_in_one_file_named_by_all_high_level_yaml() -> Non
         ("tvlqr.yaml", "wip_tvlqr"),
         ("mpc.yaml", "wip_mpc"),
     ):
-        raw = yaml.safe_load((CONFIG / name).read_text())[node]["ros__parameters"]
+        raw = yaml.safe_load((CONFIG / name).read_text())[f"/**/{node}"]["ros__parameters"]
         assert raw["model_file"] == "wip_model.yaml" and "wip" not in raw, name
         section = load_yaml_section(CONFIG / name, node)
         assert WipParameters.from_dict(section["wip"]) == model, name

@@ -35,6 +35,8 @@ pytestmark = pytest.mark.dds
 
 INPUTS = (names.JOINT_STATES, names.IMU, names.BALANCE_COMMAND)
 TARGETS = (names.LEFT_HAND_TARGET, names.RIGHT_HAND_TARGET)
+IN_BAG = {names.resolve_topic(t): t for t in (*INPUTS, *TARGETS, names.EFFORT_COMMAND)}
+"""The recorded (absolute) topic names -> the nodes' (relative) ones."""
 
 
 def _stamp(msg) -> int:
@@ -50,7 +52,8 @@ def test_recorded_inputs_reproduce_recorded_efforts(tmp_path):
     inputs: dict[int, dict[str, object]] = defaultdict(dict)
     recorded: dict[int, np.ndarray] = {}
     targets = []
-    for topic, _, msg in iter_deserialized(bag, [*INPUTS, *TARGETS, names.EFFORT_COMMAND]):
+    for recorded_topic, _, msg in iter_deserialized(bag, list(IN_BAG)):
+        topic = IN_BAG[recorded_topic]
         if topic in TARGETS:
             targets.append((topic, msg))
             continue

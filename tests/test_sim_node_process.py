@@ -41,7 +41,8 @@ def test_help_exits_zero_without_ros():
 
 
 def test_sim_yaml_matches_declared_defaults():
-    params = yaml.safe_load(config_path("sim.yaml").read_text())[names.SIM_NODE]["ros__parameters"]
+    key = names.params_file_key(names.SIM_NODE)
+    params = yaml.safe_load(config_path("sim.yaml").read_text())[key]["ros__parameters"]
     concrete = {k for k, (d, _) in PARAMETERS.items() if not isinstance(d, Parameter.Type)}
     assert concrete <= set(params), "config/sim.yaml lacks declared parameters"
     for key, value in params.items():

@@ -2,6 +2,16 @@
 
 ROS-free: import freely from cores, tests and tools.  Message types and QoS live in
 :mod:`wip_msgs_py.qos`; this module only holds strings.
+
+Topic names are relative, as ROS convention has them: a node resolves ``joint_states`` in its
+namespace, so ``--ros-args -r __ns:=/robot1`` moves every topic of the node to
+``/robot1/joint_states`` (and without a namespace it is ``/joint_states``).  Only
+:data:`CLOCK` is absolute: ``/clock`` is where ROS's sim-time clock lives (two independent sims
+in one domain each remap it into their namespace, ``-r /clock:=clock``; see the README).
+:func:`resolve_topic` gives the absolute name a node in a namespace uses (bags, graph queries).
+
+Node names follow one scheme, ``wip_<role>`` (:data:`SIM_NODE` ... :data:`BAG_PLAYER_NODE`);
+the parameter files key their sections as ``/**/wip_<role>`` so they apply in any namespace.
 """
 
 from __future__ import annotations
@@ -9,37 +19,39 @@ from __future__ import annotations
 from typing import Final
 
 # --- Topics (contract table) ------------------------------------------------------------------
-JOINT_STATES: Final = "/joint_states"
+JOINT_STATES: Final = "joint_states"
 """sensor_msgs/JointState, sim -> wbc, recorder."""
-IMU: Final = "/imu/data"
+IMU: Final = "imu/data"
 """sensor_msgs/Imu in ``base_link``, sim -> wbc."""
-ODOM: Final = "/odom"
+ODOM: Final = "odom"
 """nav_msgs/Odometry (ground truth) ``odom`` -> ``base_link``, sim -> tests, viz."""
 CLOCK: Final = "/clock"
-"""rosgraph_msgs/Clock, sim -> all nodes running with ``use_sim_time``."""
-ROBOT_DESCRIPTION: Final = "/robot_description"
-"""std_msgs/String (URDF), latched."""
-GOAL_POSE: Final = "/goal_pose"
+"""rosgraph_msgs/Clock, sim -> all nodes running with ``use_sim_time``; absolute (ROS's clock)."""
+ROBOT_DESCRIPTION: Final = "robot_description"
+"""std_msgs/String (URDF), latched; relative, as robot_state_publisher publishes it."""
+GOAL_POSE: Final = "goal_pose"
 """geometry_msgs/PoseStamped in ``odom`` -> planner."""
-PLAN: Final = "/wip/plan"
+PLAN: Final = "wip/plan"
 """trajectory_msgs/JointTrajectory over :data:`PLAN_JOINTS`, latched, planner -> tvlqr."""
-PLAN_PATH: Final = "/wip/plan_path"
+PLAN_PATH: Final = "wip/plan_path"
 """nav_msgs/Path, latched, planner -> viz."""
-COM_STATE: Final = "/wip/com_state"
+COM_STATE: Final = "wip/com_state"
 """sensor_msgs/JointState over :data:`COM_STATE_JOINTS`, wbc -> tvlqr, planner."""
-BALANCE_COMMAND: Final = "/wip/balance_command"
+BALANCE_COMMAND: Final = "wip/balance_command"
 """trajectory_msgs/JointTrajectory, one point over :data:`BALANCE_COMMAND_JOINTS`, tvlqr -> wbc."""
-LEFT_HAND_TARGET: Final = "/wbc/left_hand/target"
+LEFT_HAND_TARGET: Final = "wbc/left_hand/target"
 """geometry_msgs/PoseStamped -> wbc."""
-RIGHT_HAND_TARGET: Final = "/wbc/right_hand/target"
+RIGHT_HAND_TARGET: Final = "wbc/right_hand/target"
 """geometry_msgs/PoseStamped -> wbc."""
-EFFORT_COMMAND: Final = "/wbc/effort_command"
+EFFORT_COMMAND: Final = "wbc/effort_command"
 """sensor_msgs/JointState (names + effort, stamp = the state it answers), wbc -> sim."""
-DIAGNOSTICS: Final = "/diagnostics"
-"""diagnostic_msgs/DiagnosticArray, every node."""
-MARKERS: Final = "/wip/markers"
+DIAGNOSTICS: Final = "diagnostics"
+"""diagnostic_msgs/DiagnosticArray, every node; relative, so each robot's diagnostics stay with
+its namespace (``diagnostic_updater`` writes the absolute ``/diagnostics``: un-namespaced, the
+same topic)."""
+MARKERS: Final = "wip/markers"
 """visualization_msgs/MarkerArray, wbc and tvlqr -> viz."""
-REPLAN_REQUEST: Final = "/wip/replan_request"
+REPLAN_REQUEST: Final = "wip/replan_request"
 """std_msgs/Header, tvlqr -> planner (extension of the contract): plan again from the com state
 with this stamp (else the newest) to the current goal, sent when the state leaves the funnel."""
 
@@ -132,15 +144,51 @@ SIMPLIFIED_CONTROL: Final[tuple[str, ...]] = ("theta_ddot", "tau0")
 SIMPLIFIED_CONTROL_PLANAR: Final[tuple[str, ...]] = ("theta_ddot",)
 """Order of the simplified model controls u (planar)."""
 
-# --- Node names --------------------------------------------------------------------------------
+# --- Node names (``wip_<role>``) ----------------------------------------------------------------
 SIM_NODE: Final = "wip_sim"
+"""``sim_node``."""
+PLANNER_NODE: Final = "wip_planner"
+"""``planner_node``."""
+TVLQR_NODE: Final = "wip_tvlqr"
+"""``tvlqr_node``."""
+MPC_NODE: Final = "wip_mpc"
+"""``mpc_node``."""
+WBC_NODE: Final = "wip_wbc"
+"""``wbc_node``."""
+GOAL_PUBLISHER_NODE: Final = "wip_goal_publisher"
+"""``goal_publisher_node``."""
+RESPONDER_NODE: Final = "wip_responder"
+"""``responder_node``."""
 RECORDER_NODE: Final = "wip_bag_recorder"
+"""``bag record``."""
+BAG_PLAYER_NODE: Final = "wip_bag_player"
+"""``bag play``."""
 MONITOR_NODE: Final = "wip_bringup"
+"""``bringup``'s monitor (goals, hand targets, metrics)."""
 MONITOR_STATE_NODE: Final = "wip_bringup_state"
 """bringup's sampler of the control-rate state topics (subscribed, drained in batches)."""
-PLANNER_NODE: Final = "wip_planner"
-TVLQR_NODE: Final = "wip_tvlqr"
-WBC_NODE: Final = "wip_wbc"
+
+
+def params_file_key(node_name: str) -> str:
+    """The section key of ``node_name`` in a ROS 2 parameter file that applies in any namespace
+    (``/**/wip_sim``, the form of ``config/*.yaml``); a bare ``wip_sim`` key only matches the
+    node in the root namespace."""
+    return f"/**/{node_name}"
+
+
+def params_file_keys(node_name: str) -> tuple[str, ...]:
+    """Keys of a parameter file whose section applies to ``node_name`` (in the root namespace),
+    most specific first: :func:`params_file_key`, ``wip_sim``, ``/wip_sim``, then ``/**``."""
+    return (params_file_key(node_name), node_name, f"/{node_name}", "/**")
+
+
+def resolve_topic(topic: str, namespace: str = "/") -> str:
+    """The absolute name a node in ``namespace`` gives ``topic`` (no remapping): ``joint_states``
+    in ``/robot1`` is ``/robot1/joint_states``; an absolute ``topic`` stays as it is."""
+    if topic.startswith("/"):
+        return topic
+    return f"{namespace.rstrip('/')}/{topic}"
+
 
 # --- Diagnostic status names (``"<node>: <component>"``) ------------------------------------
 DIAG_SIM_STEPPING: Final = "wip_sim: stepping"
@@ -160,6 +208,8 @@ DIAG_TVLQR_INPUT: Final = "wip_tvlqr: input"
 DIAG_WBC_QP: Final = "wip_wbc: qp"
 DIAG_WBC_INPUT: Final = "wip_wbc: input"
 DIAG_WBC_WATCHDOG: Final = "wip_wbc: watchdog"
+DIAG_WBC_CONTROLLER: Final = "wip_wbc: controller"
+"""The controller's tick: solve time, QP status, active torque limits, CLF margins."""
 
 HARDWARE_ID_SIM: Final = "mujoco"
 """``hardware_id`` of the simulator's diagnostics."""

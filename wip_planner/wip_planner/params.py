@@ -21,6 +21,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
+from wip_msgs_py import names
+
 GRAVITY_MPS2 = 9.81
 
 
@@ -230,7 +232,7 @@ def load_yaml_section(
 
     with open(path, encoding="utf-8") as handle:
         data = yaml.safe_load(handle) or {}
-    for key in (node_name, f"/{node_name}", "/**"):
+    for key in names.params_file_keys(node_name):
         if key in data:
             section = dict(data[key].get("ros__parameters", {}))
             break

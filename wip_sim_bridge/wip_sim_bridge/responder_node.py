@@ -13,15 +13,13 @@ Like ``wbc_node`` it takes ``/joint_states`` and publishes the command serialize
 from __future__ import annotations
 
 import argparse
-import sys
 import time
 
 import numpy as np
 from rclpy.node import Node
-from rclpy.utilities import remove_ros_args
 from sensor_msgs.msg import JointState
 from wip_msgs_py.cdr import JointStateEncoder, decode_joint_state
-from wip_msgs_py.node_cli import node_arg_parser, parameters_epilog
+from wip_msgs_py.node_cli import node_arg_parser, parameters_epilog, user_args
 from wip_msgs_py.qos import qos_for
 from wip_msgs_py.sync_ros import run_node
 from wip_msgs_py.validation import InvalidInputError
@@ -29,7 +27,6 @@ from wip_msgs_py.validation import InvalidInputError
 from wip_msgs_py import names
 
 WHEELS = ("JLWheel", "JRWheel")
-RESPONDER_NODE = "wip_responder"
 
 PARAMETERS: dict[str, tuple[object, str]] = {
     "kp": (200.0, "PD stiffness on the body joints [N m / rad]"),
@@ -48,7 +45,7 @@ class ResponderNode(Node):
 
     def __init__(self, **node_kwargs: object) -> None:
         """``node_kwargs`` go to :class:`rclpy.node.Node` (``context``, ``parameter_overrides``)."""
-        super().__init__(RESPONDER_NODE, **node_kwargs)
+        super().__init__(names.RESPONDER_NODE, **node_kwargs)
         p = {k: self.declare_parameter(k, d).value for k, (d, _) in PARAMETERS.items()}
         self._kp, self._kd = float(p["kp"]), float(p["kd"])
         self._work_s = int(p["work_us"]) * 1e-6
@@ -103,7 +100,7 @@ def _parse_cli(argv: list[str]) -> argparse.Namespace:
 
 def main(args: list[str] | None = None) -> None:
     """Run the responder until SIGINT / SIGTERM."""
-    _parse_cli(remove_ros_args(args=sys.argv if args is None else args))
+    _parse_cli(user_args(args))
     run_node(ResponderNode, args)
 
 

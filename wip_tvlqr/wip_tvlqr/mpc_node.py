@@ -9,29 +9,27 @@ count of steps that hit the iteration limit.
 
 from __future__ import annotations
 
-import sys
 from typing import Any
 
-from rclpy.utilities import remove_ros_args
+from wip_msgs_py.node_cli import user_args
 from wip_msgs_py.sync_ros import run_node
 from wip_planner.planner import Plan
 from wip_planner.planner_node import declare_dataclass
 
+from wip_msgs_py import names
 from wip_tvlqr.mpc import MpcController, MpcSettings
 from wip_tvlqr.tvlqr_node import BalanceCommandNode, Policy, parse_cli
-
-MPC_NODE = "wip_mpc"
 
 
 class MpcNode(BalanceCommandNode):
     """Receding-horizon DDP tracking the plan ([8])."""
 
-    diag_name = f"{MPC_NODE}: tracking"
-    diag_input_name = f"{MPC_NODE}: input"
+    diag_name = f"{names.MPC_NODE}: tracking"
+    diag_input_name = f"{names.MPC_NODE}: input"
 
     def __init__(self, **node_kwargs: Any) -> None:
         """``node_kwargs`` go to ``rclpy.node.Node`` (e.g. ``context``, ``parameter_overrides``)."""
-        super().__init__(MPC_NODE, default_period_s=0.01, **node_kwargs)
+        super().__init__(names.MPC_NODE, default_period_s=0.01, **node_kwargs)
         self.mpc_settings = MpcSettings(**declare_dataclass(self, "mpc", MpcSettings()))
         self._mpc: MpcController | None = None
 
@@ -54,9 +52,7 @@ class MpcNode(BalanceCommandNode):
 
 def main(args: list[str] | None = None) -> None:
     """Run the MPC node until SIGINT / SIGTERM."""
-    parse_cli(
-        "mpc_node", __doc__, "mpc.yaml", remove_ros_args(args=sys.argv if args is None else args)
-    )
+    parse_cli("mpc_node", __doc__, "mpc.yaml", user_args(args))
     run_node(MpcNode, args)
 
 

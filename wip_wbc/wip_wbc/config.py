@@ -1,6 +1,6 @@
 """Parameters of the whole-body controllers, loaded from ``config/wbc.yaml``.
 
-The YAML file is a ROS 2 parameter file (``wbc_node: ros__parameters: ...``); nested keys become
+The YAML file is a ROS 2 parameter file (``/**/wip_wbc: ros__parameters: ...``); nested keys become
 dotted parameter names in the node, and :meth:`WbcConfig.from_parameters` reads either form.
 """
 
@@ -12,6 +12,8 @@ from pathlib import Path
 from typing import Any
 
 import yaml
+
+from wip_msgs_py import names
 
 CONTROLLER_TYPES = ("res_clf_qp", "weighted_qp", "pseudo_inverse")
 
@@ -144,13 +146,17 @@ class WbcConfig:
         return cls(**kwargs)
 
     @classmethod
-    def from_yaml(cls, path: str | Path, node: str = "wbc_node") -> WbcConfig:
-        """Read ``node: ros__parameters:`` of a ROS 2 parameter file.
+    def from_yaml(cls, path: str | Path, node: str = names.WBC_NODE) -> WbcConfig:
+        """Read the section of ``node`` (:func:`wip_msgs_py.names.params_file_keys`) of a ROS 2
+        parameter file.
 
         Keys that are not fields of this class (node-only parameters such as the robot name or
         the stale-state timeout) are ignored here; the node reads them itself.
         """
         data = yaml.safe_load(Path(path).read_text())
-        params = flatten_parameters(dict(data[node]["ros__parameters"]))
+        key = next((k for k in names.params_file_keys(node) if k in data), None)
+        if key is None:
+            raise KeyError(f"{path}: no '{names.params_file_key(node)}: ros__parameters' section")
+        params = flatten_parameters(dict(data[key]["ros__parameters"]))
         known = {f.name for f in fields(cls)}
         return cls.from_parameters({k: v for k, v in params.items() if k.split(".")[0] in known})
