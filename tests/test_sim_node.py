@@ -409,6 +409,45 @@ def test_realtime_mode_paced_and_watchdog(harness):
     assert np.all(np.diff(sorted(set(stamps))) == PERIOD_NS)
 
 
+@pytest.mark.parametrize("mode", ["lockstep", "realtime"])
+def test_after_end_time_the_final_state_is_held_and_republished(harness, mode):
+    """After end_time the sim steps no more and re-publishes the final state: a reader that
+    subscribes late (``ros2 topic echo --once odom``) gets /odom, /clock and /joint_states
+    stamped end_time, and the diagnostics say finished."""
+    h = harness(end_time=0.05, mode=mode)
+    h.answer = True
+    h.send(0, h.answer_effort)
+
+    def finished() -> bool:
+        st = h.latest_status(names.DIAG_SIM_STEPPING)
+        return st is not None and st.message == "finished (end_time reached)"
+
+    assert h.spin(finished, 5.0)
+    h.answer = False
+    odoms: list[int] = []
+    clocks: list[int] = []
+    late = rclpy.create_node("late_reader", context=h.ctx)
+    late.create_subscription(
+        Odometry, names.ODOM, lambda m: odoms.append(cv.time_msg_to_ns(m.header.stamp)), 10
+    )
+    late.create_subscription(
+        Clock, names.CLOCK, lambda m: clocks.append(cv.time_msg_to_ns(m.clock)), clock_qos()
+    )
+    h.ex.add_node(late)
+    try:
+        n_final = h.stamps().count(5 * PERIOD_NS)
+        assert h.spin(
+            lambda: len(odoms) >= 2 and clocks and h.stamps().count(5 * PERIOD_NS) >= n_final + 2,
+            5.0,
+        ), (odoms, clocks)
+        assert set(odoms) == set(clocks) == {5 * PERIOD_NS}
+        assert h.sim.step_count == 5 and max(h.stamps()) == 5 * PERIOD_NS
+        assert finished() and status_level(h.latest_status(names.DIAG_SIM_STEPPING)) == DiagLevel.OK
+    finally:
+        h.ex.remove_node(late)
+        late.destroy_node()
+
+
 def test_scheduled_push_applied_at_its_control_step(harness):
     h = harness(
         push_start_times=[0.025, 0.0],

@@ -1,15 +1,53 @@
-"""``--help`` of the node executables: the module docstring and the node's ROS parameters.
+"""Command line of the node executables: ``--help`` (the module docstring and the node's ROS
+parameters), the ROS arguments, start-up errors as one FATAL line, unset typed parameters.
 
 Message side (reads ``rclpy.parameter.Parameter.Type`` for parameters without a default).  The
-ROS arguments are removed before parsing (``rclpy.utilities.remove_ros_args``).
+ROS arguments are removed before parsing (:func:`user_args`).
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import re
+import sys
 from collections.abc import Mapping
+from typing import NoReturn
 
+import rclpy.logging
+from rclpy.exceptions import ParameterUninitializedException
+from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.utilities import remove_ros_args
+
+_RCL_SOURCE = re.compile(r", at /\S+:\d+")
+"""The ``, at /path/file.c:123`` source locations rcl appends to its error messages."""
+
+
+def exit_fatal(exc: BaseException) -> NoReturn:
+    """Log ``exc`` as one FATAL line under the program's name and exit with code 1 (what a node
+    does for a bad parameter, parameter file or ROS argument at start)."""
+    logger = rclpy.logging.get_logger(os.path.basename(sys.argv[0]) or "node")
+    logger.fatal(f"cannot start: {type(exc).__name__}: {_RCL_SOURCE.sub('', str(exc))}")
+    raise SystemExit(1) from None
+
+
+def user_args(args: list[str] | None) -> list[str]:
+    """``args`` (default ``sys.argv``) without the ROS arguments; invalid ROS arguments (a
+    missing ``--params-file``, a malformed ``-p``) end the program through :func:`exit_fatal`."""
+    try:
+        return remove_ros_args(args=sys.argv if args is None else args)
+    except RuntimeError as exc:  # rclpy's RCLInvalidROSArgsError
+        exit_fatal(exc)
+
+
+def parameter_value(node: Node, name: str) -> object:
+    """A declared parameter's value; None for a typed parameter (``Parameter.Type`` default)
+    that was left unset."""
+    try:
+        return node.get_parameter(name).value
+    except ParameterUninitializedException:
+        return None
 
 
 def node_arg_parser(prog: str, doc: str, epilog: str) -> argparse.ArgumentParser:

@@ -11,14 +11,23 @@ the 1 kHz lockstep stack it is the larger part of the transport cost.  ``WIP_ROS
 selects ``SingleThreadedExecutor`` instead (the EventsExecutor is marked experimental in Jazzy),
 and so does a process whose ``sys.stderr`` has no file descriptor (a host that captures it in
 memory): the EventsExecutor enables ``faulthandler`` on it, which needs one.
+
+Stopping (:func:`run_node`): SIGINT and SIGTERM only *request* a stop (:func:`stop_requested`);
+the spin loops return between callbacks and the node is destroyed and the context shut down
+after that, in the main thread.  rclpy's own handlers are not installed: they shut the context
+down from a signal-handling thread at once, so a callback running at that moment publishes on
+an invalid context ("Failed to publish: publisher's context is invalid"), which the executor
+logs as a FATAL exception with a traceback.
 """
 
 from __future__ import annotations
 
 import os
+import signal
 import sys
 import time
 from collections.abc import Callable
+from types import FrameType
 
 import rclpy
 from rclpy.context import Context
@@ -27,8 +36,10 @@ from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedE
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
+from rclpy.signals import SignalHandlerOptions
 
 from wip_msgs_py.conversions import time_msg_to_ns
+from wip_msgs_py.node_cli import exit_fatal
 from wip_msgs_py.sync import StampBuffer
 from wip_msgs_py.validation import InvalidInputError
 
@@ -58,6 +69,28 @@ def make_executor(context: Context | None = None) -> Executor:
     return EventsExecutor(context=context)
 
 
+_stop_signal = 0
+"""The signal (SIGINT / SIGTERM) that requested a stop of this process's node; 0 while none."""
+
+
+def stop_requested() -> bool:
+    """Whether SIGINT or SIGTERM asked :func:`run_node`'s node to stop."""
+    return _stop_signal != 0
+
+
+def _request_stop(signum: int, frame: FrameType | None) -> None:
+    """Signal handler of :func:`run_node`: the first signal requests the stop, a second one
+    (the node did not return from a callback) interrupts it."""
+    global _stop_signal
+    if _stop_signal:
+        raise KeyboardInterrupt
+    _stop_signal = signum
+
+
+def _running(executor: Executor) -> bool:
+    return rclpy.ok(context=executor.context) and not stop_requested()
+
+
 def spin_until(
     executor: Executor,
     done: Callable[[], bool],
@@ -66,11 +99,12 @@ def spin_until(
 ) -> bool:
     """Spin ``executor`` one callback at a time until ``done()`` or ``timeout_s`` (wall) passes.
 
-    Returns ``done()``.  ``timeout_s=None`` waits until ``done()`` or rclpy shuts down.
+    Returns ``done()``.  ``timeout_s=None`` waits until ``done()``, rclpy shuts down or a stop
+    is requested (:func:`stop_requested`).
     """
     deadline = None if timeout_s is None else time.monotonic() + timeout_s
     while not done():
-        if not rclpy.ok(context=executor.context):
+        if not _running(executor):
             break
         if deadline is None:
             executor.spin_once(timeout_sec=poll_s)
@@ -83,8 +117,8 @@ def spin_until(
 
 
 def spin_forever(executor: Executor, poll_s: float = 0.1) -> None:
-    """``spin_once`` until the executor's context shuts down (SIGINT / SIGTERM / try_shutdown)."""
-    while rclpy.ok(context=executor.context):
+    """``spin_once`` until a stop is requested (SIGINT / SIGTERM) or the context shuts down."""
+    while _running(executor):
         executor.spin_once(timeout_sec=poll_s)
 
 
@@ -95,32 +129,31 @@ def run_node(
 ) -> None:
     """The ros2-demos ``main`` body of every node: ``rclpy.init``, spin, clean shutdown.
 
-    ``spin(executor, node)`` defaults to :func:`spin_forever`.  SIGINT shuts the context down;
-    a ``take`` racing with it raises ``RuntimeError`` (swallowed only when the context is already
-    down), and a ``KeyboardInterrupt`` can land in that handler or in the clean-up: each case
-    exits cleanly (code 0) instead of with a traceback.  A configuration error while the node
-    is built (:data:`CONFIGURATION_ERRORS`: a wrong parameter type or value, an unknown key, a
-    missing file) is logged as FATAL under the program's name and exits with code 1.
+    ``spin(executor, node)`` defaults to :func:`spin_forever`.  SIGINT or SIGTERM requests a
+    stop (see the module docstring): the spin returns after the callback in progress, the node
+    is destroyed, the context shut down, and the process exits with code 0; a second signal
+    interrupts a callback that does not return.  A configuration error while the node is built
+    (:data:`CONFIGURATION_ERRORS`: a wrong parameter type or value, an unknown key, a missing
+    file) and invalid ROS arguments are logged as one FATAL line and exit with code 1.
     """
-    rclpy.init(args=args)
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, _request_stop)
+    try:
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    except RuntimeError as exc:  # rclpy's RCLInvalidROSArgsError is a RuntimeError
+        exit_fatal(exc)
     node = None
     try:
         try:
-            try:
-                node = factory()
-            except CONFIGURATION_ERRORS as exc:
-                logger = rclpy.logging.get_logger(os.path.basename(sys.argv[0]) or "node")
-                logger.fatal(f"cannot start: {type(exc).__name__}: {exc}")
-                raise SystemExit(1) from None
-            executor = make_executor()
-            executor.add_node(node)
-            if spin is None:
-                spin_forever(executor)
-            else:
-                spin(executor, node)
-        except RuntimeError:
-            if rclpy.ok():
-                raise
+            node = factory()
+        except CONFIGURATION_ERRORS as exc:
+            exit_fatal(exc)
+        executor = make_executor()
+        executor.add_node(node)
+        if spin is None:
+            spin_forever(executor)
+        else:
+            spin(executor, node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
@@ -128,7 +161,7 @@ def run_node(
             if node is not None:
                 node.destroy_node()
             rclpy.try_shutdown()
-        except KeyboardInterrupt:  # a second Ctrl-C while cleaning up
+        except KeyboardInterrupt:  # a further signal while cleaning up
             pass
 
 

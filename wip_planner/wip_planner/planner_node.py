@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import sys
 from collections import deque
 from dataclasses import fields
 from typing import Any
@@ -36,12 +35,11 @@ from geometry_msgs.msg import Pose, PoseStamped
 from nav_msgs.msg import Path
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
-from rclpy.utilities import remove_ros_args
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
 from trajectory_msgs.msg import JointTrajectory
 from wip_msgs_py.diagnostics import DiagLevel, make_array, make_status
-from wip_msgs_py.node_cli import node_arg_parser
+from wip_msgs_py.node_cli import node_arg_parser, user_args
 from wip_msgs_py.qos import qos_for
 from wip_msgs_py.sync_ros import run_node
 from wip_msgs_py.validation import InvalidInputError
@@ -299,7 +297,7 @@ def _parse_cli(argv: list[str]) -> argparse.Namespace:
 
 def main(args: list[str] | None = None) -> None:
     """Run the planner node until SIGINT / SIGTERM."""
-    _parse_cli(remove_ros_args(args=sys.argv if args is None else args))
+    _parse_cli(user_args(args))
     run_node(PlannerNode, args)
 
 

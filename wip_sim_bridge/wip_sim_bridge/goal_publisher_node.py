@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import sys
 
 from geometry_msgs.msg import PoseStamped
 from rcl_interfaces.msg import ParameterDescriptor
@@ -25,16 +24,13 @@ from rclpy.duration import Duration
 from rclpy.executors import Executor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.utilities import remove_ros_args
 from rosgraph_msgs.msg import Clock as ClockMsg
-from wip_msgs_py.node_cli import node_arg_parser, parameters_epilog
+from wip_msgs_py.node_cli import node_arg_parser, parameter_value, parameters_epilog, user_args
 from wip_msgs_py.qos import qos_for
 from wip_msgs_py.sync_ros import run_node, spin_until
 
 from wip_msgs_py import conversions as cv
 from wip_msgs_py import names
-
-GOAL_PUBLISHER_NODE = "wip_goal_publisher"
 
 PARAMETERS: dict[str, tuple[object, str]] = {
     "goal_x": (Parameter.Type.DOUBLE_ARRAY, "goal x in frame_id [m], one per goal"),
@@ -70,12 +66,10 @@ class GoalPublisherNode(Node):
 
     def __init__(self, **node_kwargs: object) -> None:
         """``node_kwargs`` go to :class:`rclpy.node.Node` (``context``, ``parameter_overrides``)."""
-        super().__init__(GOAL_PUBLISHER_NODE, **node_kwargs)
-        p = {}
+        super().__init__(names.GOAL_PUBLISHER_NODE, **node_kwargs)
         for k, (d, text) in PARAMETERS.items():
             self.declare_parameter(k, d, ParameterDescriptor(description=text))
-            value = self.get_parameter(k).value
-            p[k] = value
+        p = {k: parameter_value(self, k) for k in PARAMETERS}
         xs = list(p["goal_x"] or [])
         ys = list(p["goal_y"] or [0.0] * len(xs))
         yaws = list(p["goal_yaw"] or [0.0] * len(xs))
@@ -97,7 +91,7 @@ class GoalPublisherNode(Node):
         self.pub = self.create_publisher(PoseStamped, names.GOAL_POSE, qos_for(names.GOAL_POSE))
         self.create_subscription(ClockMsg, names.CLOCK, self._on_clock, qos_for(names.CLOCK))
         self.create_timer(0.05, self._tick)
-        self.get_logger().info(f"{len(self.pending)} goal(s) to send on {names.GOAL_POSE}")
+        self.get_logger().info(f"{len(self.pending)} goal(s) to send on {self.pub.topic_name}")
 
     @property
     def done(self) -> bool:
@@ -141,7 +135,7 @@ def _parse_cli(argv: list[str]) -> argparse.Namespace:
 
 def main(args: list[str] | None = None) -> None:
     """Run until every goal is sent (``exit_when_done``) or SIGINT / SIGTERM."""
-    ns = _parse_cli(remove_ros_args(args=sys.argv if args is None else args))
+    ns = _parse_cli(user_args(args))
     overrides = []
     if ns.x is not None:
         overrides = [

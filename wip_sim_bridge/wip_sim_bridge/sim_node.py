@@ -27,6 +27,11 @@ validation as the message conversions.  ``/clock`` and the ground-truth
 every subscriber a dispatch, and nothing in the stack needs the clock or the ground truth at the
 control rate (outputs are stamped with the state they answer).
 
+After ``end_time`` (both modes) the sim stops stepping, holds the final state and re-publishes
+it (``/joint_states``, ``/imu/data``, ``/odom``, ``/clock`` at ``end_time``) and its diagnostics
+("finished (end_time reached)") every ``republish_period`` wall seconds until it is stopped, so a
+reader that comes late (``ros2 topic echo --once odom``) gets the final state.
+
 Both modes report the achieved real-time factor (sim seconds per wall second, over the last
 ``rtf_window`` wall seconds and since the first command) on ``/diagnostics``; in realtime mode
 the stepping status turns WARN when it falls below ``min_real_time_factor``.
@@ -41,7 +46,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import sys
 import time
 from collections import deque
 from collections.abc import Mapping
@@ -52,15 +56,13 @@ from diagnostic_msgs.msg import DiagnosticStatus
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.clock import Clock
 from rclpy.clock_type import ClockType
-from rclpy.exceptions import ParameterUninitializedException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile
-from rclpy.utilities import remove_ros_args
 from std_msgs.msg import String
 from wip_msgs_py.cdr import ImuEncoder, JointStateEncoder, decode_joint_state
 from wip_msgs_py.diagnostics import BurstLimiter, DiagLevel, make_array, make_status
-from wip_msgs_py.node_cli import node_arg_parser, parameters_epilog
+from wip_msgs_py.node_cli import node_arg_parser, parameter_value, parameters_epilog, user_args
 from wip_msgs_py.qos import topic_specs
 from wip_msgs_py.simtime import NS_PER_S, ns_to_seconds, seconds_to_ns
 from wip_msgs_py.sync import PeriodGate, StampBuffer
@@ -101,7 +103,11 @@ PARAMETERS: dict[str, tuple[object, str]] = {
         0.9,
         "realtime: achieved real-time factor below which the stepping status turns WARN",
     ),
-    "republish_period": (0.5, "lockstep: wall period re-publishing the initial state [s]"),
+    "republish_period": (
+        0.5,
+        "wall period re-publishing the initial state (until the first command) and the final "
+        "state (after end_time) [s]",
+    ),
     "diagnostics_period": (0.1, "sim-time period of /diagnostics [s]"),
     "clock_period": (
         0.01,
@@ -129,7 +135,8 @@ PARAMETERS: dict[str, tuple[object, str]] = {
     "push_durations": (Parameter.Type.DOUBLE_ARRAY, "push durations, one per push [s]"),
     "end_time": (
         0.0,
-        "sim time [s] after which the sim stops stepping (holds the last state); 0 = never",
+        "sim time [s] after which the sim stops stepping and re-publishes the final state "
+        "(/clock stays there) every republish_period; 0 = never",
     ),
     "wait_for_nodes": (
         Parameter.Type.STRING_ARRAY,
@@ -207,7 +214,7 @@ class SimNode(Node):
         super().__init__(node_name, **node_kwargs)
         for pname, (default, description) in PARAMETERS.items():
             self.declare_parameter(pname, default, ParameterDescriptor(description=description))
-        p = {pname: self._parameter_value(pname) for pname in PARAMETERS}
+        p = {pname: parameter_value(self, pname) for pname in PARAMETERS}
         if p["mode"] not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {p['mode']!r}")
         self._mode: str = p["mode"]
@@ -326,13 +333,6 @@ class SimNode(Node):
             f"{self._substeps} x {p['physics_dt']} s; {len(self._actuated)} actuated joints"
         )
 
-    def _parameter_value(self, pname: str) -> object:
-        """The parameter's value; None for a typed array parameter left unset."""
-        try:
-            return self.get_parameter(pname).value
-        except ParameterUninitializedException:
-            return None
-
     # --- properties for tests and tools ------------------------------------------------------
 
     @property
@@ -406,7 +406,8 @@ class SimNode(Node):
             if not self._finished:
                 self._finished = True
                 self.get_logger().info(
-                    f"end_time {ns_to_seconds(self._end_ns)} s reached: stepping stopped"
+                    f"end_time {ns_to_seconds(self._end_ns)} s reached: stepping stopped, the "
+                    "final state is re-published every republish_period"
                 )
                 self._publish_diagnostics()
             return
@@ -492,8 +493,9 @@ class SimNode(Node):
     def _on_lockstep_timer(self) -> None:
         if not self._started:
             return
-        if not self._first_command_received:
-            self._publish_state()  # same stamp: late starters get the initial state
+        if not self._first_command_received or self._finished:
+            # same stamp: late starters get the initial state, late readers the final one
+            self._publish_state()
             self._publish_diagnostics()
         elif self._waiting_too_long():
             self._publish_diagnostics()
@@ -711,7 +713,7 @@ def _parse_cli(argv: list[str]) -> argparse.Namespace:
 
 def main(args: list[str] | None = None) -> None:
     """Run the sim node until SIGINT / SIGTERM."""
-    _parse_cli(remove_ros_args(args=sys.argv if args is None else args))
+    _parse_cli(user_args(args))
     run_node(SimNode, args)
 
 

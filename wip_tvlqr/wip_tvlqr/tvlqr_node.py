@@ -34,7 +34,6 @@ certificate is for the TVLQR closed loop).  The model parameters come from ``mod
 from __future__ import annotations
 
 import argparse
-import sys
 import threading
 import time
 from collections.abc import Callable
@@ -44,13 +43,12 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Point
 from rclpy.node import Node
-from rclpy.utilities import remove_ros_args
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
 from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import Marker, MarkerArray
 from wip_msgs_py.diagnostics import BurstLimiter, DiagLevel, make_array, make_status
-from wip_msgs_py.node_cli import node_arg_parser
+from wip_msgs_py.node_cli import node_arg_parser, user_args
 from wip_msgs_py.qos import qos_for
 from wip_msgs_py.sync_ros import run_node
 from wip_msgs_py.validation import InvalidInputError
@@ -518,7 +516,7 @@ def main(args: list[str] | None = None) -> None:
         "tvlqr_node",
         __doc__,
         "tvlqr.yaml",
-        remove_ros_args(args=sys.argv if args is None else args),
+        user_args(args),
     )
     run_node(TvlqrNode, args)
 

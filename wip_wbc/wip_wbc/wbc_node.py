@@ -24,16 +24,14 @@ non-finite torque (its ERROR output is defined in :mod:`wip_wbc.controllers`).
 from __future__ import annotations
 
 import argparse
-import sys
 import time
 from typing import Any
 
 import numpy as np
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
-from rclpy.utilities import remove_ros_args
 from wip_msgs_py.diagnostics import BurstLimiter, DiagLevel, make_array, make_status
-from wip_msgs_py.node_cli import node_arg_parser, parameters_epilog
+from wip_msgs_py.node_cli import node_arg_parser, parameters_epilog, user_args
 from wip_msgs_py.qos import topic_specs
 from wip_msgs_py.sync import PeriodGate, StampBuffer, StampJoiner
 from wip_msgs_py.sync_ros import run_node
@@ -90,7 +88,7 @@ def _yaw_transform(x0: float, y0: float, z: float, psi: float) -> np.ndarray:
 class WbcNode(Node):
     """Whole-body controller node (see the module docstring)."""
 
-    def __init__(self, node_name: str = "wbc_node", **node_kwargs: Any) -> None:
+    def __init__(self, node_name: str = names.WBC_NODE, **node_kwargs: Any) -> None:
         """Declare parameters, build model, controller and estimator, create endpoints."""
         super().__init__(node_name, **node_kwargs)
         from wip_msgs_py.cdr import JointStateEncoder, decode_imu, decode_joint_state
@@ -402,7 +400,7 @@ class WbcNode(Node):
                 level, text = DiagLevel.WARN, "no balance command received: holding theta = 0"
         if force_level is not None:
             level, text = force_level, message
-        status = make_status("wbc: controller", level, text, values, self.model.robot)
+        status = make_status(names.DIAG_WBC_CONTROLLER, level, text, values, self.model.robot)
         self._diag_pub.publish(make_array(stamp_ns, [status]))
 
     def _publish_markers(self, stamp_ns: int, est: Any, com_in_frame0: np.ndarray | None) -> None:
@@ -442,7 +440,7 @@ class WbcNode(Node):
 
 def main(args: list[str] | None = None) -> None:
     """Run the WBC node until SIGINT / SIGTERM."""
-    _parse_cli(remove_ros_args(args=sys.argv if args is None else args))
+    _parse_cli(user_args(args))
     run_node(WbcNode, args)
 
 
