@@ -1,23 +1,23 @@
 """ROS 2 launch file mirroring ``bringup`` (for a full ROS 2 Jazzy install with ros2launch).
 
     ros2 launch wip_sim_bridge bringup.launch.py scenario:=reach mode:=lockstep \
-        high_level:=tvlqr low_level:=res_clf_qp record:=/tmp/reach_bag
+        high_level:=tvlqr low_level:=res_clf_qp record:=/tmp/reach_bag namespace:=/robot1
 
 Starts the same nodes as ``ros2 run wip_sim_bridge bringup`` with the same parameter files
 (``config/<node>.yaml`` from ``wip_msgs_py``'s share) and the scenario's overrides (robot,
-control period, initial pose, pushes, end time).  What only ``bringup`` does: the staged start
-(controllers first, the scenario's t = 0 goal and hand targets delivered before the sim starts,
-so lockstep runs are reproducible), the progress display and the metrics summary.  Here the
-scenario's goals are sent by ``goal_publisher_node`` (at their sim times) once the planner is up,
-and hand targets are not sent (use ``bringup`` for the reach scenarios).
+control period, initial pose, pushes, end time).  ``namespace`` puts every node, its topics and
+the sim's clock under it, as ``bringup --namespace`` does.  What only ``bringup`` does: the
+staged start (controllers first, the scenario's t = 0 goal and hand targets delivered before the
+sim starts, so lockstep runs are reproducible), the progress display and the metrics summary.
+Here the scenario's goals are sent by ``goal_publisher_node`` (at their sim times) once the
+planner is up, and hand targets are not sent (use ``bringup`` for the reach scenarios).
 """
 
 from __future__ import annotations
 
 from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument, ExecuteProcess, OpaqueFunction
-from launch.conditions import IfCondition
-from launch.substitutions import LaunchConfiguration, PythonExpression
+from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
 ARGUMENTS = {
@@ -28,12 +28,21 @@ ARGUMENTS = {
     "low_level": ("res_clf_qp", "res_clf_qp | weighted_qp"),
     "duration": ("", "override the scenario's duration [sim s]"),
     "record": ("", "bag directory; empty: no recording"),
+    "namespace": ("", "namespace of the whole stack, e.g. /robot1; empty: the root"),
 }
 
 
 def _nodes(context: object) -> list:
     from wip_msgs_py.paths import config_path
-    from wip_sim_bridge.bringup import Options, node_parameters, resolve
+    from wip_sim_bridge.bringup import (
+        Options,
+        node_parameters,
+        parse_namespace,
+        recorder_args,
+        resolve,
+    )
+
+    from wip_msgs_py import names
 
     def arg(name: str) -> str:
         return LaunchConfiguration(name).perform(context)
@@ -45,10 +54,13 @@ def _nodes(context: object) -> list:
         high_level=arg("high_level"),
         low_level=arg("low_level"),
         duration_s=float(arg("duration")) if arg("duration") else None,
+        namespace=parse_namespace(arg("namespace")),
     )
     sc = resolve(opts)
     params = node_parameters(opts, sc)
     params["sim"].pop("wait_for_nodes", None)  # no bringup monitor here
+    ns = opts.namespace or None
+    clock = [(names.CLOCK, f"{opts.namespace}{names.CLOCK}")] if opts.namespace else []
     executables = {
         "sim": ("wip_sim_bridge", "sim_node", "sim.yaml"),
         "planner": ("wip_planner", "planner_node", "planner.yaml"),
@@ -64,6 +76,8 @@ def _nodes(context: object) -> list:
                 package=package,
                 executable=executable,
                 name=None,
+                namespace=ns,
+                remappings=clock,
                 output="screen",
                 parameters=[str(config_path(base)), overrides],
                 additional_env={"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"},
@@ -74,6 +88,8 @@ def _nodes(context: object) -> list:
             Node(
                 package="wip_sim_bridge",
                 executable="goal_publisher_node",
+                namespace=ns,
+                remappings=clock,
                 output="screen",
                 parameters=[
                     {
@@ -86,6 +102,11 @@ def _nodes(context: object) -> list:
                 ],
             )
         )
+    if arg("record"):
+        record = recorder_args(arg("record"), opts.namespace)
+        actions.append(
+            ExecuteProcess(cmd=["ros2", "run", "wip_msgs_py", "bag", *record], output="screen")
+        )
     return actions
 
 
@@ -95,18 +116,4 @@ def generate_launch_description() -> LaunchDescription:
         DeclareLaunchArgument(name, default_value=default, description=text)
         for name, (default, text) in ARGUMENTS.items()
     ]
-    record = ExecuteProcess(
-        cmd=[
-            "ros2",
-            "run",
-            "wip_msgs_py",
-            "bag",
-            "record",
-            "--all",
-            "-o",
-            LaunchConfiguration("record"),
-        ],
-        output="screen",
-        condition=IfCondition(PythonExpression(["'", LaunchConfiguration("record"), "' != ''"])),
-    )
-    return LaunchDescription([*declared, OpaqueFunction(function=_nodes), record])
+    return LaunchDescription([*declared, OpaqueFunction(function=_nodes)])

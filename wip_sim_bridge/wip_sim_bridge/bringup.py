@@ -19,6 +19,12 @@ final x (heading distance), final odom position, max |theta|, end-effector error
 measured from the sensor messages), falls, effort clamps, QP failures, watchdog trips, sim time
 / wall time.  Base pitch and end-effector errors are sampled every 0.1 s of sim time; theta at
 every control period.
+
+``--namespace /robot1`` puts the whole stack under ``/robot1``: every child and the monitor get
+``-r __ns:=/robot1`` and the sim's clock with it (``-r /clock:=/robot1/clock``: this sim is the
+robot's own, and a second robot's sim in the same domain must not drive its clock), and the
+recorder records that namespace's topics only.  Two bringups with different namespaces run side
+by side in one ROS domain.
 """
 
 from __future__ import annotations
@@ -86,6 +92,41 @@ class Options:
     sim_params: dict[str, Any] = field(default_factory=dict)
     wbc_params: dict[str, Any] = field(default_factory=dict)
     node_modules: dict[str, str] = field(default_factory=dict)
+    namespace: str = ""  # "" = the root namespace
+
+
+_NAMESPACE = re.compile(r"(/[A-Za-z_][A-Za-z0-9_]*)+")
+
+
+def parse_namespace(text: str) -> str:
+    """A ROS namespace as bringup uses it: absolute (``robot1`` -> ``/robot1``), no trailing
+    slash, ``""`` for the root (``""`` or ``/``); ValueError for an invalid one."""
+    ns = "/" + text.strip("/") if text.strip("/") else ""
+    if ns and not _NAMESPACE.fullmatch(ns):
+        raise ValueError(f"invalid ROS namespace {text!r} (tokens: letters, digits, _)")
+    return ns
+
+
+def namespace_ros_args(namespace: str) -> list[str]:
+    """ROS arguments that put a node of the stack in ``namespace`` (none for the root): the
+    namespace, and the sim's ``/clock`` under it (see the module docstring)."""
+    if not namespace:
+        return []
+    return ["-r", f"__ns:={namespace}", "-r", f"{names.CLOCK}:={namespace}{names.CLOCK}"]
+
+
+def recorder_args(output: Path | str, namespace: str = "") -> list[str]:
+    """``bag record`` arguments recording every topic of the stack in ``namespace`` to
+    ``output``: all topics at the root, the namespace's topics only otherwise."""
+    args = ["record", "--all", "-o", str(output)]
+    if namespace:
+        args += [
+            "-x",
+            f"^(?!{re.escape(namespace)}/)",
+            "--ros-args",
+            *namespace_ros_args(namespace),
+        ]
+    return args
 
 
 # --- children and their parameters (ROS-free) ----------------------------------------------
@@ -174,7 +215,8 @@ def child_specs(opts: Options, sc: Scenario, run_dir: Path) -> tuple[list[ChildS
         module, base = NODE_MODULES[role]
         module = opts.node_modules.get(role, module)
         override = _write_params(run_dir / "params" / f"{role}.yaml", p)
-        spec = ChildSpec(role, module, tuple(_ros_args(base, override)), CHILD_ENV)
+        ros_args = _ros_args(base, override, namespace_ros_args(opts.namespace))
+        spec = ChildSpec(role, module, tuple(ros_args), CHILD_ENV)
         if role == "sim":
             sim_spec = spec
         else:
@@ -187,7 +229,7 @@ def child_specs(opts: Options, sc: Scenario, run_dir: Path) -> tuple[list[ChildS
                 # not --use-sim-time: the recorder's graph-polling timer would then wait for
                 # /clock, whose publisher it would never discover (log time = receive time;
                 # publish time = the header stamp = sim time either way)
-                ("record", "--all", "-o", str(opts.record_dir)),
+                tuple(recorder_args(opts.record_dir, opts.namespace)),
                 CHILD_ENV,
             )
         )
@@ -510,11 +552,18 @@ def run(opts: Options) -> tuple[int, Metrics]:
 
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     ctx = rclpy.Context()
-    rclpy.init(context=ctx, signal_handler_options=SignalHandlerOptions.NO)
+    ros_args = namespace_ros_args(opts.namespace)
+    rclpy.init(
+        args=["bringup", "--ros-args", *ros_args] if ros_args else None,
+        context=ctx,
+        signal_handler_options=SignalHandlerOptions.NO,
+    )
     from wip_sim_bridge.monitor_node import StackMonitor  # rclpy side
 
     monitor = StackMonitor(sc, MetricsCollector(sc.duration_s), context=ctx)
     label = f"{sc.name} [{opts.mode}, {opts.high_level}, {opts.low_level}]"
+    if opts.namespace:
+        label += f" in {opts.namespace}"
     print(f"[bringup] {label}: {sc.robot}, {sc.duration_s} s, logs in {run_dir}", flush=True)
     code = 0
     error = ""
@@ -567,6 +616,7 @@ def run(opts: Options) -> tuple[int, Metrics]:
         "mode": opts.mode,
         "high_level": opts.high_level,
         "low_level": opts.low_level,
+        "namespace": opts.namespace,
         "exit_code": code,
         "failed": failed,
         "children_exit_codes": exit_codes,
@@ -612,6 +662,13 @@ def _kv(text: str) -> tuple[str, Any]:
     return key, yaml.safe_load(value)
 
 
+def _namespace(text: str) -> str:
+    try:
+        return parse_namespace(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
 def _module(text: str) -> tuple[str, str]:
     role, sep, module = text.partition("=")
     if not sep or role not in NODE_MODULES or not module:
@@ -648,6 +705,13 @@ def build_parser() -> argparse.ArgumentParser:
         "--stall-timeout", type=float, default=30.0, help="abort if sim time stalls this long [s]"
     )
     parser.add_argument("--summary-json", type=Path, help="write the summary here")
+    parser.add_argument(
+        "--namespace",
+        type=_namespace,
+        default="",
+        metavar="NS",
+        help="run the stack (its topics, nodes and the sim's clock) under NS, e.g. /robot1",
+    )
     parser.add_argument("--sim-param", type=_kv, action="append", default=[], metavar="NAME:=VALUE")
     parser.add_argument("--wbc-param", type=_kv, action="append", default=[], metavar="NAME:=VALUE")
     parser.add_argument(
@@ -681,6 +745,7 @@ def parse_options(argv: Sequence[str]) -> Options:
         sim_params=dict(ns.sim_param),
         wbc_params=dict(ns.wbc_param),
         node_modules=dict(ns.node_module),
+        namespace=ns.namespace,
     )
 
 
