@@ -208,8 +208,6 @@ DIAG_TVLQR_INPUT: Final = "wip_tvlqr: input"
 DIAG_WBC_QP: Final = "wip_wbc: qp"
 DIAG_WBC_INPUT: Final = "wip_wbc: input"
 DIAG_WBC_WATCHDOG: Final = "wip_wbc: watchdog"
-DIAG_WBC_CONTROLLER: Final = "wip_wbc: controller"
-"""The controller's tick: solve time, QP status, active torque limits, CLF margins."""
 
 HARDWARE_ID_SIM: Final = "mujoco"
 """``hardware_id`` of the simulator's diagnostics."""

@@ -400,7 +400,7 @@ class WbcNode(Node):
                 level, text = DiagLevel.WARN, "no balance command received: holding theta = 0"
         if force_level is not None:
             level, text = force_level, message
-        status = make_status(names.DIAG_WBC_CONTROLLER, level, text, values, self.model.robot)
+        status = make_status("wbc: controller", level, text, values, self.model.robot)
         self._diag_pub.publish(make_array(stamp_ns, [status]))
 
     def _publish_markers(self, stamp_ns: int, est: Any, com_in_frame0: np.ndarray | None) -> None:
