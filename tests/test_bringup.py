@@ -280,7 +280,8 @@ def test_launch_file_is_valid_python_and_mirrors_bringup():
     functions = {n.name for n in ast.walk(tree) if isinstance(n, ast.FunctionDef)}
     assert "generate_launch_description" in functions
     text = path.read_text()
-    for arg in ("scenario", "mode", "high_level", "low_level", "duration", "record", "robot"):
+    arguments = ("scenario", "mode", "high_level", "low_level", "duration", "record", "robot")
+    for arg in (*arguments, "namespace"):
         assert f'"{arg}"' in text
     assert "node_parameters" in text  # the same parameters as bringup
 

@@ -281,3 +281,72 @@ def test_bringup_namespace_option_reaches_every_child(tmp_path):
     assert all("__ns" not in " ".join(s.args) for s in (*first, sim))
     with pytest.raises(SystemExit):
         bringup.parse_options(["--namespace", "/1robot"])
+
+
+class _Recorded:
+    """Stand-in for a launch action: keeps its keyword arguments."""
+
+    def __init__(self, *args: object, **kwargs: object) -> None:
+        self.args, self.kwargs = args, kwargs
+
+
+class _LaunchConfiguration:
+    def __init__(self, name: str) -> None:
+        self.name = name
+
+    def perform(self, context: dict[str, str]) -> str:
+        return context[self.name]
+
+
+def _load_launch_file(monkeypatch) -> object:
+    """``bringup.launch.py`` imported against stand-ins of ``launch`` and ``launch_ros`` (not
+    installable here), which record what the file asks them for."""
+    import importlib.util
+    import types
+
+    from wip_sim_bridge import bringup
+
+    modules = {
+        "launch": {"LaunchDescription": _Recorded},
+        "launch.actions": {
+            "DeclareLaunchArgument": _Recorded,
+            "ExecuteProcess": _Recorded,
+            "OpaqueFunction": _Recorded,
+        },
+        "launch.substitutions": {"LaunchConfiguration": _LaunchConfiguration},
+        "launch_ros": {},
+        "launch_ros.actions": {"Node": _Recorded},
+    }
+    for name, attrs in modules.items():
+        monkeypatch.setitem(sys.modules, name, types.SimpleNamespace(**attrs))
+    path = Path(bringup.__file__).resolve().parents[1] / "launch" / "bringup.launch.py"
+    spec = importlib.util.spec_from_file_location("bringup_launch", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.mark.parametrize("namespace", ["", "/robot1"])
+def test_launch_file_puts_every_node_and_the_clock_in_the_namespace(monkeypatch, namespace):
+    launch = _load_launch_file(monkeypatch)
+    description = launch.generate_launch_description()
+    declared = {a.args[0]: a.kwargs["default_value"] for a in description.args[0][:-1]}
+    (opaque,) = description.args[0][-1:]
+    context = {**declared, "scenario": "drive", "record": "/tmp/bag", "namespace": namespace}
+    actions = opaque.kwargs["function"](context)
+    nodes = [a for a in actions if "executable" in a.kwargs]
+    assert {n.kwargs["executable"] for n in nodes} == {
+        "sim_node",
+        "planner_node",
+        "tvlqr_node",
+        "wbc_node",
+        "goal_publisher_node",
+    }
+    for n in nodes:
+        assert n.kwargs["namespace"] == (namespace or None), n.kwargs
+        expected = [(names.CLOCK, f"{namespace}{names.CLOCK}")] if namespace else []
+        assert n.kwargs["remappings"] == expected, n.kwargs
+    (record,) = [a for a in actions if "cmd" in a.kwargs]
+    cmd = record.kwargs["cmd"]
+    assert cmd[:7] == ["ros2", "run", "wip_msgs_py", "bag", "record", "--all", "-o"]
+    assert (f"__ns:={namespace}" in cmd) == bool(namespace)
