@@ -178,7 +178,8 @@ def test_every_node_moves_with_its_namespace(tmp_path):
         ex.shutdown()
         observer.destroy_node()
         rclpy.try_shutdown(context=ctx)
-    assert codes == dict.fromkeys([*cases, "recorder"], 0), codes
+    logs = {r: (tmp_path / "logs" / f"{r}.log").read_text() for r, c in codes.items() if c != 0}
+    assert codes == dict.fromkeys([*cases, "recorder"], 0), (codes, logs)
 
 
 def _bringup(run_dir: Path, *args: str) -> subprocess.Popen:
@@ -238,7 +239,8 @@ def test_two_robots_share_a_domain_without_cross_talk(tmp_path):
     assert sa["goal_error_m"] < 0.2 and sa["final_position_m"][0] > 0.8
     assert max(abs(v) for v in sb["final_position_m"]) < 1e-3
     print(
-        f"robot a ({a}): final {sa['final_position_m']}, yaw {sa['final_yaw_rad']:.4f}, "
+        f"robot a ({a}): final {sa['final_position_m']}, goal error {sa['goal_error_m']:.4f} m, "
+        f"yaw {sa['final_yaw_rad']:.4f}, "
         f"max |theta| {sa['max_abs_theta_rad']:.4f}, max |pitch| {sa['max_abs_pitch_rad']:.4f}; "
         f"robot b ({b}): final {sb['final_position_m']}, max |theta| "
         f"{sb['max_abs_theta_rad']:.4f}, max |pitch| {sb['max_abs_pitch_rad']:.4f}"
