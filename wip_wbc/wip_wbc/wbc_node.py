@@ -35,7 +35,6 @@ moves meanwhile) it reports WARN once the wait exceeds ``balance_timeout_s`` wal
 from __future__ import annotations
 
 import argparse
-import sys
 import time
 from typing import Any
 
@@ -44,9 +43,8 @@ from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.clock import Clock
 from rclpy.clock_type import ClockType
 from rclpy.node import Node
-from rclpy.utilities import remove_ros_args
 from wip_msgs_py.diagnostics import DiagLevel, make_array, make_status
-from wip_msgs_py.node_cli import node_arg_parser, parameters_epilog
+from wip_msgs_py.node_cli import node_arg_parser, parameters_epilog, user_args
 from wip_msgs_py.qos import topic_specs
 from wip_msgs_py.rejections import BurstLimiter
 from wip_msgs_py.sync import PeriodGate, StampBuffer, StampJoiner
@@ -110,7 +108,7 @@ def _yaw_transform(x0: float, y0: float, z: float, psi: float) -> np.ndarray:
 class WbcNode(Node):
     """Whole-body controller node (see the module docstring)."""
 
-    def __init__(self, node_name: str = "wbc_node", **node_kwargs: Any) -> None:
+    def __init__(self, node_name: str = names.WBC_NODE, **node_kwargs: Any) -> None:
         """Declare parameters, build model, controller and estimator, create endpoints."""
         super().__init__(node_name, **node_kwargs)
         from wip_msgs_py.cdr import JointStateEncoder, decode_imu, decode_joint_state
@@ -547,7 +545,7 @@ class WbcNode(Node):
 
 def main(args: list[str] | None = None) -> None:
     """Run the WBC node until SIGINT / SIGTERM."""
-    _parse_cli(remove_ros_args(args=sys.argv if args is None else args))
+    _parse_cli(user_args(args))
     run_node(WbcNode, args)
 
 
