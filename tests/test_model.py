@@ -276,3 +276,32 @@ def test_projection_on_a_two_body_wip_matches_the_textbook_model():
     np.testing.assert_allclose(M, M_ref, atol=1e-12)
     np.testing.assert_allclose(H, H_ref, atol=1e-12)
     np.testing.assert_allclose(projection.B, [[1 / R], [-1.0]])
+
+
+def test_end_effectors_come_from_the_description(tmp_path):
+    """The end effectors are the description's massless links on fixed joints: a tool frame
+    added to a description (here under another robot name) is one, with no code change; the
+    data evaluates the frames it is created for, in their order."""
+    from wip_msgs_py.paths import config_path
+
+    urdf = config_path("robots", "krang.urdf").read_text()
+    tool = (
+        '  <link name="tool" />\n  <joint name="tool_joint" type="fixed">\n'
+        '    <parent link="L6" />\n    <child link="tool" />\n'
+        '    <origin xyz="0 0 0.1" rpy="0 0 0" />\n  </joint>\n'
+    )
+    path = tmp_path / "krang_with_tool.urdf"
+    path.write_text(urdf.replace("</robot>", tool + "</robot>"))
+    model = FullBodyModel("krang_with_tool", str(path))
+    assert model.end_effectors == ("left_hand", "right_hand", "tool")
+    state = _state(model, 3)
+    assert list(model.compute(model.create_data(), state).frames) == list(model.end_effectors)
+    terms = model.compute(model.create_data(("tool", "L6")), state)
+    assert list(terms.frames) == ["tool", "L6"]
+    assert terms.jacobian_stack.shape == (13, model.n)
+    np.testing.assert_array_equal(terms.jacobian_stack[-1], terms.theta_jacobian)
+    np.testing.assert_array_equal(terms.jacobian_stack[6:12], terms.frames["L6"].jacobian)
+    with pytest.raises(ValueError):
+        model.create_data(("no_such_frame",))
+    with pytest.raises(ValueError):
+        FullBodyModel.load("krang_with_tool")  # not a description of config/robots

@@ -2,17 +2,10 @@
 
 import numpy as np
 import pytest
+from pinocchio import exp3, log3
 from wip_wbc.synthetic import SyntheticModel
-from wip_wbc.tasks import (
-    ComAngleTask,
-    FrameOrientationTask,
-    FramePositionTask,
-    TaskStack,
-    exp3,
-    left_jacobian_inverse,
-    left_jacobian_inverse_dot,
-    log3,
-)
+from wip_wbc.tasks import ComAngleTask, FrameOrientationTask, FramePositionTask, TaskStack
+from wip_wbc.tasks.frame_orientation import inverse_left_jacobian, inverse_left_jacobian_dot
 
 H = 1e-6
 
@@ -24,7 +17,7 @@ def model():
 
 def _tasks(model, terms0):
     T = terms0.frames["left_hand"].pose_in_frame0
-    R_target = exp3([0.3, -0.2, 0.5]) @ T[:3, :3]
+    R_target = exp3(np.array([0.3, -0.2, 0.5])) @ T[:3, :3]
     bal = ComAngleTask("balance", 10.0, 2.0)
     bal.set_reference(0.05, 0.1, -0.2)
     return [
@@ -36,22 +29,26 @@ def _tasks(model, terms0):
     ]
 
 
-def test_log_exp_and_left_jacobian_inverse():
+def test_log_exp_and_inverse_left_jacobian():
+    """Pinocchio's log3/exp3 and the orientation task's J_l^-1 and its derivative against finite
+    differences, at random angles and at the small ones a held hand has (0: targets latched at
+    the current pose)."""
     rng = np.random.default_rng(1)
-    for _ in range(20):
+    angles = [*rng.uniform(0.0, 3.0, 20), 0.0, 1e-4, 1e-3]
+    for angle in angles:
         axis = rng.normal(size=3)
-        phi = axis / np.linalg.norm(axis) * rng.uniform(0.0, 3.0)
+        phi = axis / np.linalg.norm(axis) * angle
         np.testing.assert_allclose(log3(exp3(phi)), phi, atol=1e-9)
         # d/dt log(exp(phi(t))) along a rotation with angular velocity w (left): R_dot = [w] R
         w = rng.normal(size=3)
         R = exp3(phi)
         fd = (log3(exp3(H * w) @ R) - log3(exp3(-H * w) @ R)) / (2 * H)
-        np.testing.assert_allclose(left_jacobian_inverse(phi) @ w, fd, atol=1e-6)
+        np.testing.assert_allclose(inverse_left_jacobian(phi) @ w, fd, atol=1e-6)
         phi_dot = rng.normal(size=3)
         fd_dot = (
-            left_jacobian_inverse(phi + H * phi_dot) - left_jacobian_inverse(phi - H * phi_dot)
+            inverse_left_jacobian(phi + H * phi_dot) - inverse_left_jacobian(phi - H * phi_dot)
         ) / (2 * H)
-        np.testing.assert_allclose(left_jacobian_inverse_dot(phi, phi_dot), fd_dot, atol=1e-6)
+        np.testing.assert_allclose(inverse_left_jacobian_dot(phi, phi_dot), fd_dot, atol=1e-6)
     # small-angle branch
     phi = np.array([1e-5, -2e-5, 3e-6])
     np.testing.assert_allclose(log3(exp3(phi)), phi, atol=1e-15)
@@ -144,7 +141,7 @@ def test_task_jacobians_on_full_body_model(robot):
         T = terms.frames[ee].pose_in_frame0.copy()
         for t in stack:
             if getattr(t, "frame", None) == ee and hasattr(t, "target_rotation"):
-                t.set_target(exp3([0.2, -0.1, 0.3]) @ T[:3, :3])
+                t.set_target(exp3(np.array([0.2, -0.1, 0.3])) @ T[:3, :3])
             elif getattr(t, "frame", None) == ee:
                 t.set_target(T[:3, 3] + 0.05)
     stack["balance"].set_reference(0.02, 0.1, 0.0)
@@ -162,3 +159,39 @@ def test_task_jacobians_on_full_body_model(robot):
         tm = task.evaluate(model.compute(data, state(q - H * v)), v)
         fd = (tp.jacobian @ v - tm.jacobian @ v) / (2 * H)
         np.testing.assert_allclose(tt.jdot_qdot, fd, atol=1e-5, err_msg=task.name)
+
+
+def test_controller_evaluates_the_frames_its_stack_declares():
+    """A stack declares the frames its tasks read; the controller's model data evaluates those
+    (here a frame that is no end effector, the left forearm link L5), latches their targets at
+    the first tick and sets and reads a frame's target through the tasks on it."""
+    from wip_msgs_py.state import FullState
+    from wip_sim_bridge.simulator import SimOptions, Simulator
+    from wip_wbc.config import WbcConfig
+    from wip_wbc.controllers import Observation, PseudoInverseController, WbcStatus
+    from wip_wbc.model import FullBodyModel
+
+    model = FullBodyModel.load("krang")
+    stack = TaskStack(
+        [
+            ComAngleTask("balance", 100.0, 20.0),
+            FramePositionTask("elbow_position", "L5", np.zeros(3), 100.0, 20.0),
+            FrameOrientationTask("elbow_orientation", "L5", np.eye(3), 100.0, 20.0),
+        ]
+    )
+    assert stack.frames == ("L5",)
+    assert [t.name for t in stack.frame_tasks("L5")] == ["elbow_position", "elbow_orientation"]
+    controller = PseudoInverseController(model, WbcConfig(controller="pseudo_inverse"), stack)
+    s = Simulator(SimOptions(robot="krang")).full_state()
+    state = FullState(s.x, s.psi, s.x0, s.y0, s.q, np.zeros_like(s.nu), s.planar)
+    out = controller.step(Observation(state), 0.002)
+    assert out.status is WbcStatus.OK, out.message
+    pose = model.compute(model.create_data(("L5",)), state).frames["L5"].pose_in_frame0
+    np.testing.assert_allclose(controller.hand_target("L5"), pose, atol=1e-15)
+    np.testing.assert_allclose(out.task_errors["elbow_position"], 0.0, atol=1e-15)
+    target = pose.copy()
+    target[:3, 3] += [0.05, 0.0, -0.02]
+    controller.set_hand_target("L5", target)
+    np.testing.assert_array_equal(controller.hand_target("L5"), target)
+    out = controller.step(Observation(state), 0.002)
+    assert out.task_errors["elbow_position"] == pytest.approx(np.hypot(0.05, 0.02), rel=1e-12)

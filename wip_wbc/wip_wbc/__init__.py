@@ -1,8 +1,8 @@
 """wip_wbc: the low level of the hierarchy (paper section III-B, eqs. 1-28, and section V).
 
-Modules: ``model``/``projection`` (full model, eqs. 1-5), ``tasks`` (operational-space tasks,
-eqs. 7-16), ``clf`` (RES-CLFs, eqs. 21-27), ``qp`` (QP data, torque limits, proxsuite workspace,
-verification), ``controllers`` (eq. 17, RES-CLF-QP eqs. 20/28 with the section-V relaxation,
-weighted QP of [8]), ``estimator`` (encoders + IMU -> state), ``closed_loop`` (in-process
-simulator loop and scenarios), ``config`` (parameters), ``wbc_node`` (ROS 2 adapter).
+Modules: ``model``/``projection`` (full model, eqs. 1-5), ``tasks`` (operational-space tasks, one
+per module, eqs. 7-17), ``clf`` (RES-CLFs, eqs. 21-27), ``qp`` (QP data, torque limits, proxsuite
+workspace, verification), ``controllers`` (eq. 17, RES-CLF-QP eqs. 20/28 with the section-V
+relaxation, weighted QP of [8]), ``estimator`` (encoders + IMU -> state), ``closed_loop``
+(in-process simulator loop and scenarios), ``config`` (parameters), ``wbc_node`` (ROS 2 adapter).
 """

@@ -374,16 +374,6 @@ def _qp_settings(config: WbcConfig) -> QpSettings:
     )
 
 
-def _kind(task: Task) -> str:
-    if isinstance(task, ComAngleTask):
-        return "balance"
-    if isinstance(task, FramePositionTask):
-        return "position"
-    if isinstance(task, FrameOrientationTask):
-        return "orientation"
-    return "posture"
-
-
 class WholeBodyController:
     """Shared machinery: model evaluation, task references, null-space posture, limits, output.
 
@@ -405,8 +395,8 @@ class WholeBodyController:
     ) -> None:
         self.model = model
         self.config = config or WbcConfig()
-        self.data = model.create_data()
         self.stack = stack or build_task_stack(model, self.config)
+        self.data = model.create_data(self.stack.frames)
         kp, kd = self.config.gain("posture", "posture")
         self.posture = PostureTask(
             "posture", np.zeros(model.n) if q_nominal is None else q_nominal, kp, kd
@@ -435,35 +425,30 @@ class WholeBodyController:
         return {t.name: clf.rate for t, clf in zip(self.stack, self.clfs, strict=True)}
 
     def _clf_q(self, task: Task) -> list[float]:
-        return self.config.q_of(task.name, _kind(task))
+        return self.config.q_of(task.name, task.kind)
 
     # --- references ----------------------------------------------------------------------------
 
     def set_hand_target(self, ee: str, pose_in_frame0: FloatArray) -> None:
-        """Set the position and orientation targets of end effector ``ee`` (4x4 in frame 0)."""
+        """Set the targets of the tasks on frame ``ee`` (an end effector: position and
+        orientation) from a 4x4 pose in frame 0."""
         T = np.asarray(pose_in_frame0, dtype=float)
         if T.shape != (4, 4) or not np.all(np.isfinite(T)):
             raise ValueError(f"target of {ee} must be a finite 4x4 pose, got {T.shape}")
-        for t in self.stack:
-            if isinstance(t, FramePositionTask) and t.frame == ee:
-                t.set_target(T[:3, 3])
-            elif isinstance(t, FrameOrientationTask) and t.frame == ee:
-                t.set_target(T[:3, :3])
+        for t in self.stack.frame_tasks(ee):
+            t.set_target_pose(T)
 
     def hand_target(self, ee: str) -> FloatArray:
-        """Current 4x4 target of end effector ``ee`` in frame 0."""
+        """Current 4x4 target of frame ``ee`` (an end effector) in frame 0, from its tasks."""
         T = np.eye(4)
-        for t in self.stack:
-            if isinstance(t, FramePositionTask) and t.frame == ee:
-                T[:3, 3] = t.target_position_m
-            elif isinstance(t, FrameOrientationTask) and t.frame == ee:
-                T[:3, :3] = t.target_rotation
+        for t in self.stack.frame_tasks(ee):
+            t.write_target_pose(T)
         return T
 
     def _update_references(self, terms: ModelTerms, obs: Observation) -> None:
         if not self._targets_latched:
-            for ee in self.model.end_effectors:
-                self.set_hand_target(ee, terms.frames[ee].pose_in_frame0)
+            for frame in self.stack.frames:
+                self.set_hand_target(frame, terms.frames[frame].pose_in_frame0)
             self._targets_latched = True
         if not self._posture_latched:
             self.posture.q_nominal = obs.state.q.copy()
@@ -898,7 +883,7 @@ class WeightedQpController(WholeBodyController):
         super().__init__(model, config, stack, q_nominal)
         c = self.config
         self.task_weights = np.concatenate(
-            [np.full(t.dim, c.weight(t.name, _kind(t))) for t in self.stack]
+            [np.full(t.dim, c.weight(t.name, t.kind)) for t in self.stack]
         )
         self.w_posture = c.weight("posture", "posture")
         self.w_speed = float(c.weights["speed"])

@@ -19,7 +19,9 @@ Conventions (all REP-103, SI units):
 * ``tau = [tau_L, tau_R, tau_2 ... tau_n]`` (planar ``[tau_wheel, tau_2 ...]``),
   ``tau1 = -(tau_L + tau_R)``, ``tau0 = (L / 2R)(tau_R - tau_L)`` (the psi row of eq. 3; see
   :mod:`wip_wbc.projection` for the sign), ``Gamma = [tau1 ... tau_n]``;
-* task Jacobians (eq. 7) are in frame-0 axes, w.r.t. ``q_dot = [q1_dot ... qn_dot]`` only, rows
+* end effectors: the description's operational frames, the massless links on fixed joints
+  (``left_hand``, ``right_hand``; planar ``hand``), in the order the description lists them;
+* frame Jacobians (eq. 7) are in frame-0 axes, w.r.t. ``q_dot = [q1_dot ... qn_dot]`` only, rows
   ``[linear; angular]`` of the frame origin; ``jdot_qdot`` (eq. 8) is the classical
   acceleration (second time derivative of the frame-0 position, and angular acceleration) of
   the frame relative to frame 0 at ``q_ddot = 0``, so ``z_ddot = J q_ddot + jdot_qdot`` holds for
@@ -32,6 +34,7 @@ from __future__ import annotations
 
 import math
 import xml.etree.ElementTree as ET
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -42,7 +45,19 @@ from wip_msgs_py.state import FloatArray, FullState
 
 from wip_wbc.projection import Projection, WipLayout
 
-END_EFFECTORS = {"krang": ("left_hand", "right_hand"), "krang_planar": ("hand",)}
+THETA_ROWS = slice(-1, None)
+"""The COM angle's row in ``ModelTerms.jacobian_stack`` and ``jdot_qdot_stack``: the last."""
+
+
+def operational_frames(urdf_root: ET.Element) -> tuple[str, ...]:
+    """The description's operational frames (end effectors): links without an inertial that a
+    fixed joint attaches, in the order the description lists the links."""
+    fixed = {j.find("child").get("link") for j in urdf_root.findall("joint[@type='fixed']")}
+    return tuple(
+        link.get("name")
+        for link in urdf_root.findall("link")
+        if link.get("name") in fixed and link.find("inertial") is None
+    )
 
 
 def _index(indices: object) -> slice | NDArray[np.intp]:
@@ -62,11 +77,39 @@ class FrameTerms:
         jacobian: 6 x n, ``[linear; angular]`` velocity of the frame origin w.r.t. ``q_dot``.
         jdot_qdot: 6, ``J_dot q_dot``: classical linear acceleration of the origin and angular
             acceleration, relative to frame 0, at ``q_ddot = 0``.
+        rows: the frame's six rows in ``ModelTerms.jacobian_stack`` (``jacobian`` and
+            ``jdot_qdot`` are views of them).
     """
 
     pose_in_frame0: FloatArray
     jacobian: FloatArray
     jdot_qdot: FloatArray
+    rows: slice
+
+
+def stack_frame_terms(
+    poses_in_frame0: Sequence[tuple[str, FloatArray]],
+    frame_jacobians: FloatArray,
+    frame_jdot_qdots: FloatArray,
+    theta_jacobian: FloatArray,
+    theta_jdot_qdot: float,
+) -> tuple[FloatArray, FloatArray, dict[str, FrameTerms]]:
+    """``(jacobian_stack, jdot_qdot_stack, frames)`` of :class:`ModelTerms`.
+
+    Args:
+        poses_in_frame0: ``(name, 4x4 pose)`` of every frame, in stack order.
+        frame_jacobians: (6 F, n), the frames' ``[linear; angular]`` Jacobians (eq. 7), stacked.
+        frame_jdot_qdots: (6 F,), their ``J_dot q_dot`` (eq. 8).
+        theta_jacobian: ``d theta / d q`` (n,) (eq. 5).
+        theta_jdot_qdot: its drift ``theta_ddot - theta_jacobian @ q_ddot``.
+    """
+    jacobian_stack = np.vstack((frame_jacobians, theta_jacobian))
+    jdot_qdot_stack = np.append(frame_jdot_qdots, theta_jdot_qdot)
+    frames = {}
+    for k, (name, pose) in enumerate(poses_in_frame0):
+        rows = slice(6 * k, 6 * k + 6)
+        frames[name] = FrameTerms(pose, jacobian_stack[rows], jdot_qdot_stack[rows], rows)
+    return jacobian_stack, jdot_qdot_stack, frames
 
 
 @dataclass
@@ -81,7 +124,10 @@ class ModelTerms:
         com_in_frame0: whole-body COM (wheels included) [m].
         theta: eq. (5) COM angle [rad]; theta_jacobian: ``d theta / d q`` (n,);
         theta_jdot_qdot: ``theta_ddot - theta_jacobian @ q_ddot`` [rad/s^2].
-        frames: end-effector name -> :class:`FrameTerms`.
+        frames: frame name -> :class:`FrameTerms`, the frames the data was created for.
+        jacobian_stack: (6 F + 1, n), the Jacobians the tasks read (eq. 7): every frame's six
+            rows (``FrameTerms.rows``), then ``theta_jacobian`` (rows :data:`THETA_ROWS`).
+        jdot_qdot_stack: (6 F + 1,), their ``J_dot q_dot`` (eq. 8), in the same rows.
         wheel_radius, axle_track: R, L [m] (used by :meth:`tau_from_gamma`).
         planar: True for the planar robot.
     """
@@ -98,6 +144,8 @@ class ModelTerms:
     theta_jacobian: FloatArray
     theta_jdot_qdot: float
     frames: dict[str, FrameTerms]
+    jacobian_stack: FloatArray
+    jdot_qdot_stack: FloatArray
     wheel_radius: float
     axle_track: float
     planar: bool
@@ -142,17 +190,23 @@ class LumpedBody:
 
 
 class FullBodyData:
-    """Work buffers for :meth:`FullBodyModel.compute` (one per thread)."""
+    """Work buffers for :meth:`FullBodyModel.compute` (one per thread), and the frames whose
+    terms it evaluates."""
 
-    def __init__(self, model: FullBodyModel) -> None:
-        """Allocate buffers sized for ``model``."""
+    def __init__(self, model: FullBodyModel, frames: Sequence[str]) -> None:
+        """Allocate buffers sized for ``model`` and ``frames`` (names of its frames)."""
+        pm = model.pin_model
+        unknown = [f for f in frames if not pm.existFrame(f)]
+        if unknown:
+            raise ValueError(f"{model.robot}: unknown frames {unknown}")
+        self.frame_ids = {name: pm.getFrameId(name) for name in frames}
         self.pin_data = model.pin_model.createData()
         self.q_full = pin.neutral(model.pin_model)  # root zeroed: the world is frame 0
         self.v_full = np.zeros(model.pin_model.nv)
         self.v_rel = np.zeros(model.pin_model.nv)
         self.a_zero = np.zeros(model.pin_model.nv)
         self.s_dot_nu = np.zeros(model.pin_model.nv)
-        self.J_all = np.zeros((6 * len(model.end_effectors) + 3, model.pin_model.nv))
+        self.J_all = np.zeros((6 * len(self.frame_ids) + 3, model.pin_model.nv))
 
 
 class FullBodyModel:
@@ -160,8 +214,6 @@ class FullBodyModel:
 
     def __init__(self, robot: str, urdf_path: str) -> None:
         """Build from a URDF; use :meth:`load` for the project's robots."""
-        if robot not in END_EFFECTORS:
-            raise ValueError(f"unknown robot {robot!r}; expected one of {tuple(END_EFFECTORS)}")
         self.robot = robot
         self.planar = robot == "krang_planar"
         root = ET.parse(urdf_path).getroot()
@@ -179,7 +231,7 @@ class FullBodyModel:
         cylinder = root.find(f"link[@name='{wheel_link}']/collision/geometry/cylinder")
         self.wheel_radius = float(cylinder.get("radius"))
         self.axle_track = float(max(wheel_y) - min(wheel_y)) if len(wheels) > 1 else 0.0
-        self.end_effectors: tuple[str, ...] = END_EFFECTORS[robot]
+        self.end_effectors: tuple[str, ...] = operational_frames(root)
 
         if self.planar:
             root_joint = pin.JointModelComposite(pin.JointModelPX())
@@ -220,15 +272,15 @@ class FullBodyModel:
         self.effort_limits: FloatArray = np.array(
             [pm.effortLimit[i] for i in (*self._wheel_v, *self._body_v)]
         )
-        self._frame_ids = {name: pm.getFrameId(name) for name in self.end_effectors}
         self._lower = np.tril(np.ones((pm.nv, pm.nv), dtype=bool), -1)
         self._wheel_joints = {pm.getJointId(j.get("name")) for j in wheels}
 
     @classmethod
     def load(cls, robot: str) -> FullBodyModel:
         """Load ``config/robots/<robot>.urdf`` ("krang" or "krang_planar")."""
-        if robot not in END_EFFECTORS:
-            raise ValueError(f"unknown robot {robot!r}; expected one of {tuple(END_EFFECTORS)}")
+        robots = sorted(p.stem for p in config_path("robots").glob("*.urdf"))
+        if robot not in robots:
+            raise ValueError(f"unknown robot {robot!r}; expected one of {tuple(robots)}")
         return cls(robot, str(config_path("robots", f"{robot}.urdf")))
 
     def attach_payload(
@@ -255,9 +307,10 @@ class FullBodyModel:
         payload = pin.Inertia(float(mass_kg), com, inertia)
         pm.inertias[f.parentJoint] = pm.inertias[f.parentJoint] + f.placement.act(payload)
 
-    def create_data(self) -> FullBodyData:
-        """Buffers for :meth:`compute`."""
-        return FullBodyData(self)
+    def create_data(self, frames: Sequence[str] | None = None) -> FullBodyData:
+        """Buffers for :meth:`compute`, which then evaluates the terms of ``frames`` (default:
+        the end effectors; a task stack asks for ``TaskStack.frames``)."""
+        return FullBodyData(self, self.end_effectors if frames is None else tuple(frames))
 
     def _check(self, state: FullState) -> None:
         if state.planar != self.planar or state.q.shape[0] != self.n:
@@ -302,23 +355,26 @@ class FullBodyModel:
         # every frame Jacobian and the COM one stacked, their q_dot columns taken at once
         J_all = data.J_all
         lwa = pin.LOCAL_WORLD_ALIGNED
-        accelerations = []
-        for k, fid in enumerate(self._frame_ids.values()):
+        n_frames = len(data.frame_ids)
+        accelerations = np.empty(6 * n_frames)
+        for k, fid in enumerate(data.frame_ids.values()):
             J_all[6 * k : 6 * k + 6] = pin.getFrameJacobian(pm, pd, fid, lwa)
-            accelerations.append(pin.getFrameClassicalAcceleration(pm, pd, fid, lwa).vector)
+            accelerations[6 * k : 6 * k + 6] = pin.getFrameClassicalAcceleration(
+                pm, pd, fid, lwa
+            ).vector
         J_all[-3:] = pin.jacobianCenterOfMass(pm, pd, False)
         J = J_all[:, self._q_cols]
         com = pd.com[0].copy()  # as updated by jacobianCenterOfMass
-        frames = {
-            name: FrameTerms(pd.oMf[fid].homogeneous, J[6 * k : 6 * k + 6], accelerations[k])
-            for k, (name, fid) in enumerate(self._frame_ids.items())
-        }
         (cx, _, cz), (vx, _, vz) = com.tolist(), pd.vcom[0].tolist()
         ax, _, az = pd.acom[0].tolist()
         rho2 = cx * cx + cz * cz
         theta_jac = (cz / rho2) * J[-3] - (cx / rho2) * J[-1]
         theta_dot = (cz * vx - cx * vz) / rho2
         theta_jdot_qdot = (cz * ax - cx * az - 2.0 * theta_dot * (cx * vx + cz * vz)) / rho2
+        poses = [(name, pd.oMf[fid].homogeneous) for name, fid in data.frame_ids.items()]
+        jacobian_stack, jdot_qdot_stack, frames = stack_frame_terms(
+            poses, J[:-3], accelerations, theta_jac, theta_jdot_qdot
+        )
         return ModelTerms(
             M=block[:, :-1],
             H=block[:, -1],
@@ -329,9 +385,11 @@ class FullBodyModel:
             wheel_acc_offset=elim.wheel_acc_offset,
             com_in_frame0=com,
             theta=math.atan2(cx, cz),
-            theta_jacobian=theta_jac,
+            theta_jacobian=jacobian_stack[-1],
             theta_jdot_qdot=theta_jdot_qdot,
             frames=frames,
+            jacobian_stack=jacobian_stack,
+            jdot_qdot_stack=jdot_qdot_stack,
             wheel_radius=self.wheel_radius,
             axle_track=self.axle_track,
             planar=self.planar,

@@ -10,6 +10,7 @@ be checked without contact or discretisation effects of a physics engine.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -17,16 +18,9 @@ import pinocchio as pin
 from numpy.typing import NDArray
 from wip_msgs_py.state import FullState
 
+from wip_wbc.model import FrameTerms, stack_frame_terms
+
 FloatArray = NDArray[np.float64]
-
-
-@dataclass
-class SyntheticFrameTerms:
-    """Same fields as ``wip_wbc.model.FrameTerms``."""
-
-    pose_in_frame0: FloatArray
-    jacobian: FloatArray
-    jdot_qdot: FloatArray
 
 
 @dataclass
@@ -39,7 +33,9 @@ class SyntheticTerms:
     theta_jacobian: FloatArray
     theta_jdot_qdot: float
     com_in_frame0: FloatArray
-    frames: dict[str, SyntheticFrameTerms]
+    frames: dict[str, FrameTerms]
+    jacobian_stack: FloatArray
+    jdot_qdot_stack: FloatArray
     wheel_radius: float
     axle_track: float
     q: FloatArray = field(default_factory=lambda: np.zeros(0))
@@ -108,8 +104,12 @@ class SyntheticModel:
             q[base : base + 6] = [0.3 * s, -0.4, 0.2 * s, 1.0, 0.1 * s, -0.5]
         self.q_stance = q
 
-    def create_data(self) -> pin.Data:
-        """Pinocchio data."""
+    def create_data(self, frames: Sequence[str] | None = None) -> pin.Data:
+        """Pinocchio data; :meth:`compute` evaluates both hands whatever ``frames`` asks for
+        (which must be among them)."""
+        unknown = [f for f in frames or () if f not in self.end_effectors]
+        if unknown:
+            raise ValueError(f"synthetic model: unknown frames {unknown}")
         return self.pin_model.createData()
 
     def state(self, q: FloatArray, q_dot: FloatArray) -> FullState:
@@ -126,16 +126,13 @@ class SyntheticModel:
         pin.forwardKinematics(m, data, q, v, np.zeros(self.n))
         pin.computeJointJacobians(m, data, q)
         pin.updateFramePlacements(m, data)
-        frames = {}
         lwa = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+        poses, jacobians, accelerations = [], [], []
         for ee, fid in self._frame_ids.items():
-            J = pin.getFrameJacobian(m, data, fid, lwa)
             acc = pin.getFrameClassicalAcceleration(m, data, fid, lwa)
-            frames[ee] = SyntheticFrameTerms(
-                data.oMf[fid].homogeneous.copy(),
-                J.copy(),
-                np.concatenate((acc.linear, acc.angular)),
-            )
+            poses.append((ee, data.oMf[fid].homogeneous.copy()))
+            jacobians.append(pin.getFrameJacobian(m, data, fid, lwa))
+            accelerations.append(np.concatenate((acc.linear, acc.angular)))
         c = pin.centerOfMass(m, data, q, v, np.zeros(self.n))
         c_dot, c_acc = data.vcom[0].copy(), data.acom[0].copy()
         Jc = pin.jacobianCenterOfMass(m, data, q)
@@ -146,14 +143,19 @@ class SyntheticModel:
         theta_jdq = (z * c_acc[0] - x * c_acc[2]) / r2 - 2.0 * num * (
             x * c_dot[0] + z * c_dot[2]
         ) / (r2 * r2)
+        jacobian_stack, jdot_qdot_stack, frames = stack_frame_terms(
+            poses, np.vstack(jacobians), np.concatenate(accelerations), J_theta, float(theta_jdq)
+        )
         return SyntheticTerms(
             Mq=M,
             kappa_h=h,
             theta=float(np.arctan2(x, z)),
-            theta_jacobian=J_theta,
+            theta_jacobian=jacobian_stack[-1],
             theta_jdot_qdot=float(theta_jdq),
             com_in_frame0=c.copy(),
             frames=frames,
+            jacobian_stack=jacobian_stack,
+            jdot_qdot_stack=jdot_qdot_stack,
             wheel_radius=self.wheel_radius,
             axle_track=self.axle_track,
             q=q.copy(),
