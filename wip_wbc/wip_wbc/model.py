@@ -103,8 +103,8 @@ def stack_frame_terms(
         theta_jacobian: ``d theta / d q`` (n,) (eq. 5).
         theta_jdot_qdot: its drift ``theta_ddot - theta_jacobian @ q_ddot``.
     """
-    jacobian_stack = np.vstack((frame_jacobians, theta_jacobian))
-    jdot_qdot_stack = np.append(frame_jdot_qdots, theta_jdot_qdot)
+    jacobian_stack = np.concatenate((frame_jacobians, theta_jacobian[np.newaxis]))
+    jdot_qdot_stack = np.concatenate((frame_jdot_qdots, (theta_jdot_qdot,)))
     frames = {}
     for k, (name, pose) in enumerate(poses_in_frame0):
         rows = slice(6 * k, 6 * k + 6)

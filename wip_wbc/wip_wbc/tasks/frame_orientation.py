@@ -25,6 +25,7 @@ if TYPE_CHECKING:  # pragma: no cover - typing only
     from wip_wbc.model import ModelTerms
 
 _SERIES_BELOW_RAD = 1e-2
+_I3 = np.eye(3)
 
 
 def _beta(theta: float) -> tuple[float, float]:
@@ -43,7 +44,7 @@ def inverse_left_jacobian(phi: FloatArray) -> FloatArray:
     """``J_l^-1(phi) = I - 1/2 [phi]x + beta(|phi|) [phi]x^2``: ``d/dt log(E) = J_l^-1 omega``
     for ``E_dot = [omega]x E``."""
     K = pin.skew(phi)
-    return np.eye(3) - 0.5 * K + _beta(math.sqrt(phi @ phi))[0] * (K @ K)
+    return _I3 - 0.5 * K + _beta(math.sqrt(phi @ phi))[0] * (K @ K)
 
 
 def inverse_left_jacobian_dot(phi: FloatArray, phi_dot: FloatArray) -> FloatArray:
