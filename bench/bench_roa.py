@@ -26,6 +26,7 @@ from collections.abc import Sequence
 import numpy as np
 from wip_planner.params import WipParameters
 from wip_planner.planner import DdpPlanner
+from wip_tvlqr.roa import wip as roa_wip
 from wip_tvlqr.tvlqr import TvlqrSettings, lqr_fixed_point, tvlqr_along_plan
 
 from wip_tvlqr import roa
@@ -96,7 +97,7 @@ def run(
         funnel = os.environ.get("WIP_BENCH_ROA_FUNNEL", "1") != "0"
     out: dict[str, float] = {}
     model, gains, lqr, Q, R = _setup()
-    roa._TAYLOR_CACHE.clear()
+    roa_wip._TAYLOR_CACHE.clear()
     t0 = time.perf_counter()
     roa.wip_taylor_model(model)
     out["roa_taylor_build_s"] = time.perf_counter() - t0

@@ -151,7 +151,7 @@ def test_saturation_level_is_exact():
 
 
 def test_linear_substitution_and_whitening_preserve_the_polynomial():
-    from wip_tvlqr.roa import whiten
+    from wip_tvlqr.roa.lyapunov import whiten
 
     rng = np.random.default_rng(5)
     basis = MonomialBasis(3, 3)
