@@ -1,4 +1,4 @@
-"""The task interface (section III-B, eqs. 7-8 and 12-16).
+"""The task interface (section III-B, eqs. 7-16).
 
 A task reads some rows ``y`` of the model's stacked outputs (``ModelTerms.jacobian_stack``: the
 frames a task declares, then the COM angle of eq. 5) and is defined by
@@ -9,11 +9,15 @@ frames a task declares, then the COM angle of eq. 5) and is defined by
 
 from which ``compute_jacobian`` J = A J_y (eq. 7) and ``compute_jdot_qdot``
 J_dot q_dot = A J_y_dot q_dot + A_dot y_dot (eq. 8) follow, and ``evaluate`` bundles them into
-:class:`TaskTerms` with z_ddot^des of eq. (16).  Relative degree 2 tasks (positions,
-orientations, the COM angle) have ``eta = [e; e_dot]`` (eqs. 12-14, 21); a relative degree 1
-task has ``eta = [e]`` where ``e`` is already a velocity error and ``J q_ddot + J_dot q_dot`` its
-derivative.  A new task implements these three methods, ``source_rows`` and ``dim``, and sets
-``kind`` (the key of its gains, CLF weights and weighted-QP weight in ``config/wbc.yaml``).
+:class:`TaskTerms` with z_ddot^des of eq. (16).  The task is the virtual output
+``y_v = z`` of eq. (13), its operational state ``[z, z_dot]`` that of eq. (12); with
+``z_ddot = J q_ddot + J_dot q_dot`` and ``q_ddot`` from eq. (4) it has the input/output form of
+eqs. (10)-(11) and (14), and the controllers invert it with J^+ (eq. 9, stacked: eq. 17).
+Relative degree 2 tasks (positions, orientations, the COM angle) have ``eta = [e; e_dot]``
+(eqs. 14, 21); a relative degree 1 task has ``eta = [e]`` where ``e`` is already a velocity
+error and ``J q_ddot + J_dot q_dot`` its derivative.  A new task implements these three
+methods, ``source_rows`` and ``dim``, and sets ``kind`` (the key of its gains, CLF weights and
+weighted-QP weight in ``config/wbc.yaml``).
 """
 
 from __future__ import annotations
@@ -71,6 +75,10 @@ class TaskTerms:
 
 class Task(ABC):
     """Base class of an operational-space task (eqs. 7-8, 12-16).
+
+    Subclasses set ``kind`` and implement ``dim``, ``source_rows``, ``compute_error`` and
+    ``compute_map`` (and ``compute_adot_ydot`` where A varies); ``frames`` names the frames
+    they read.
 
     Args:
         name: unique task name (used in diagnostics, configuration and relaxation priorities).
