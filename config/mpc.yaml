@@ -5,6 +5,8 @@ wip_mpc:
     control_period_s: 0.01
     use_lockstep: true
     model_file: wip_model.yaml     # the simplified model's parameters (one file for all nodes)
+    plan_wait_s: 0.0               # lockstep (bringup sets 20): wall s to hold the state at an
+                                   # announced plan's start until the plan is in; 0: realtime
     mpc:
       horizon_steps: 10
       dt_s: 0.01

@@ -8,6 +8,13 @@ wip_planner:
     # Simplified two-body model (section II-B): its parameters live in ONE file, wip_model.yaml
     # (relative names are looked up in the config directory); wip.* set here would override it.
     model_file: wip_model.yaml
+    # Goals at any time (docs/goals_and_handover.md): a goal's plan starts plan_lead_s after the
+    # goal (the goal's sim-time stamp, else the newest com state), on a multiple of ddp.dt_s.
+    plan_lead_s: 1.0       # realtime: raised by 1.5x the measured latency when a plan comes late
+    start_wait_s: 0.0      # > 0 (lockstep, bringup sets 20): plan from the measured state at the
+                           # start, waited for this long; 0: from the state predicted there
+    goal_max_tilt_rad: 0.01  # a goal orientation tilted more than this from a heading: rejected
+    planning_nice: 10      # niceness of the planning thread: DDP yields the CPU to the loop
     ddp:
       dt_s: 0.1
       final_time_s: 20.0

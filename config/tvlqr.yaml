@@ -7,6 +7,8 @@ wip_tvlqr:
     control_period_s: 0.1          # the paper's TVLQR step
     use_lockstep: true             # answer each com_state on a period boundary, stamped with it
     model_file: wip_model.yaml     # the simplified model's parameters (one file for all nodes)
+    plan_wait_s: 0.0               # lockstep (bringup sets 20): wall s to hold the state at an
+                                   # announced plan's start until the plan is in; 0: realtime
     tvlqr:
       state_weights: [0.0, 10.0, 10.0, 10.0, 1.0, 1.0, 30.0, 30.0]
       terminal_weights: [0.0, 100.0, 100.0, 100.0, 10.0, 10.0, 300.0, 300.0]

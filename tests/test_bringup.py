@@ -301,3 +301,24 @@ def test_metrics_collector_counts_faults_from_diagnostics():
     assert (m.final_x_m, m.max_abs_theta_rad, m.com_states) == (0.5, 0.25, 1)
     c.status(80, "wbc: controller", 0, "ok", {"qp_error_ticks": "7"})  # a counter wins
     assert c.m.qp_failures == 7
+
+
+def test_summary_measures_against_the_last_accepted_goal():
+    """The goal error is measured against the goal of the planner's last published plan: a goal
+    seen later but rejected (here 25 m away) or superseded changes nothing."""
+    c = bringup.MetricsCollector(duration_s=10.0)
+    plan = {"goal_x": "1.0", "goal_y": "0.3", "goal_yaw": "0.3", "plans": "1", "reason": "goal"}
+    c.status(10, "wip_planner: plan", 0, "plan published", plan)
+    c.goal()  # the 25 m goal on the bus
+    c.status(20, "wip_planner: goal input", 2, "goal (25.000, 0.000) rejected", {})
+    c.odom(30, 1.001, 0.3, 0.31, 0.0)
+    assert c.m.accepted_goal == (1.0, 0.3, 0.3) and c.m.goals_seen == 1
+    assert c.m.goal_error_m == pytest.approx(0.001) and c.m.goal_yaw_error_rad == pytest.approx(
+        0.01
+    )
+    # a replan keeps the goal; a late plan (WARN) still counts; a failed plan (ERROR) does not
+    c.status(40, "wip_planner: plan", 0, "replan published", {**plan, "reason": "replan"})
+    c.status(50, "wip_planner: plan", 2, "NotConverged", {"plans": "2", "reason": "goal"})
+    assert c.m.accepted_goal == (1.0, 0.3, 0.3) and c.m.plans == 1
+    c.status(60, "wip_planner: plan", 1, "plan published", {**plan, "goal_x": "2.0", "plans": "3"})
+    assert c.m.accepted_goal == (2.0, 0.3, 0.3) and c.m.goal_error_m == pytest.approx(0.999)

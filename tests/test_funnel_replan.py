@@ -4,8 +4,10 @@ The plant (planar two-body model, RK4 at 0.01 s) publishes ``/wip/com_state`` at
 period boundary, waits for the ``/wip/balance_command`` stamped with it, holds its theta_ddot for
 the period.  At t = 5 s it applies the same COM impulse as ``test_monitor``: the tvlqr node's
 funnel status turns WARN, it publishes ``/wip/replan_request`` (std_msgs/Header stamped with the
-com state that left the funnel), the planner answers with a plan from that state, and the robot
-arrives.  With ``monitor.replan: false`` the same push makes the robot fall.
+com state that left the funnel), the planner answers with a plan from the state ``LEAD_S`` later,
+and the robot arrives.  With ``monitor.replan: false`` the same push makes the robot fall.  The
+nodes run as in lockstep (``LOCKSTEP``): the tvlqr node holds its answer at an announced plan's
+start until the plan is there, the planner plans from the com state at that start.
 """
 
 from __future__ import annotations
@@ -40,6 +42,9 @@ pytestmark = pytest.mark.dds
 BASE_NS = 1_000_000_000
 PERIOD_NS = 100_000_000
 T_FINAL_S = 30.0
+LEAD_S = 0.2
+LOCKSTEP_PLANNER = [Parameter("start_wait_s", value=10.0), Parameter("plan_lead_s", value=LEAD_S)]
+LOCKSTEP_TRACKER = [Parameter("plan_wait_s", value=10.0)]
 
 
 @pytest.fixture(scope="module")
@@ -59,11 +64,12 @@ def _run(cache_dir: str, replan: bool) -> dict:
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
     planar = Parameter("planar", value=True)
-    planner = PlannerNode(context=ctx, parameter_overrides=[planar])
+    planner = PlannerNode(context=ctx, parameter_overrides=[planar, *LOCKSTEP_PLANNER])
     tvlqr = TvlqrNode(
         context=ctx,
         parameter_overrides=[
             planar,
+            *LOCKSTEP_TRACKER,
             Parameter("monitor.enabled", value=True),
             Parameter("monitor.knot_stride", value=10),
             Parameter("monitor.cache_dir", value=cache_dir),
@@ -100,16 +106,16 @@ def _run(cache_dir: str, replan: bool) -> dict:
     model = tvlqr.model
     plant = Rk4Dynamics(model, 0.01)
     out: dict = {"fell_s": None}
+    states: dict[int, np.ndarray] = {}
     try:
         spin_until(ex, lambda: False, 0.3)  # discovery
         X = np.zeros(4)
         pub_com.publish(cv.com_state_to_msg(ComState(stamp_ns=BASE_NS, state=X, planar=True)))
         assert spin_until(ex, lambda: BASE_NS in cmds and planner._com is not None, 5.0)
         pub_goal.publish(_goal(5.0))
-        assert spin_until(ex, lambda: len(plans) == 1 and tvlqr.tracker.has_plan, 10.0)
-        # lockstep: sim time waits for the (background) certification of the first plan
-        assert spin_until(ex, tvlqr.funnel_ready, 60.0), "funnel not certified in 60 s"
+        assert spin_until(ex, lambda: tvlqr._pending_ns is not None, 10.0)  # announced
         u = cmds[BASE_NS]
+        certified = False
         for k in range(1, round(T_FINAL_S / 0.1) + 1):
             for _ in range(10):
                 X = np.asarray(plant.step(X.tolist(), [u]))
@@ -120,9 +126,14 @@ def _run(cache_dir: str, replan: bool) -> dict:
                 out["fell_s"] = t
                 break
             stamp = BASE_NS + k * PERIOD_NS
+            states[stamp] = X
             pub_com.publish(cv.com_state_to_msg(ComState(stamp_ns=stamp, state=X, planar=True)))
-            assert spin_until(ex, lambda s=stamp: s in cmds, 10.0), f"no command at t = {t:.1f}"
+            assert spin_until(ex, lambda s=stamp: s in cmds, 20.0), f"no command at t = {t:.1f}"
             u = cmds[stamp]
+            if not certified and tvlqr.tracker.has_plan:
+                # lockstep: sim time waits for the (background) certification of the first plan
+                assert spin_until(ex, tvlqr.funnel_ready, 60.0), "funnel not certified in 60 s"
+                certified = True
         spin_until(ex, lambda: False, 0.2)
     finally:
         ex.shutdown()
@@ -132,6 +143,7 @@ def _run(cache_dir: str, replan: bool) -> dict:
     funnel = [s for d in diags for s in d.status if s.name == DIAG_FUNNEL]
     out.update(
         X=X,
+        states=states,
         plans=plans,
         requests=requests,
         funnel=funnel,
@@ -156,11 +168,14 @@ def test_push_out_of_funnel_replan_request_recovers(cache) -> None:
     assert "inside funnel" in texts and "outside funnel" in texts
     assert warn and float(warn[0]["margin"]) >= 1.0
     # one replan request, stamped with a com state after the push; the planner answered it
+    # with a plan from the state LEAD_S later, taken over exactly there
     assert len(requests) == 1
     req_ns = cv.time_msg_to_ns(requests[0].stamp)
     assert BASE_NS + round(PUSH_T_S * 1e9) <= req_ns <= BASE_NS + round((PUSH_T_S + 0.3) * 1e9)
     assert len(plans) == 2
-    assert cv.plan_from_msg(plans[1]).stamp_ns == req_ns
+    replan = cv.plan_from_msg(plans[1])
+    assert replan.stamp_ns == req_ns + round(LEAD_S * 1e9)
+    np.testing.assert_array_equal(replan.states[0], r["states"][replan.stamp_ns])
     # the robot recovers and arrives
     assert r["fell_s"] is None
     assert abs(X[0] - 5.0) < 0.02 and abs(X[2]) < 0.01 and abs(X[3]) < 0.03, X
@@ -229,9 +244,14 @@ def _com(stamp_ns: int, X) -> JointState:
 
 
 def test_planner_replans_from_the_requested_com_state() -> None:
+    """A replan request names the com state it refers to: the plan starts LEAD_S after it, from
+    the com state there (lockstep); an unknown stamp refers to the newest com state."""
     h = _Nodes(
-        lambda **kw: PlannerNode(parameter_overrides=[Parameter("planar", value=True)], **kw)
+        lambda **kw: PlannerNode(
+            parameter_overrides=[Parameter("planar", value=True), *LOCKSTEP_PLANNER], **kw
+        )
     )
+    lead_ns = round(LEAD_S * 1e9)
     try:
         planner = h.nodes[0]
         h.pub_com.publish(_com(BASE_NS, np.zeros(4)))
@@ -241,24 +261,34 @@ def test_planner_replans_from_the_requested_com_state() -> None:
         assert status_level(h.statuses(names.DIAG_PLANNER_INPUT)[0]) == DiagLevel.ERROR
         assert "no goal" in h.statuses(names.DIAG_PLANNER_INPUT)[0].message
         h.pub_goal.publish(_goal(2.0))
+        h.spin(lambda: False, 0.2)
+        h.pub_com.publish(_com(BASE_NS + lead_ns, np.zeros(4)))  # the start of the goal's plan
         assert h.spin(lambda: len(h.plans) == 1, 20.0)
-        X1, X2 = np.array([0.3, 0.05, 0.4, 0.1]), np.array([0.5, 0.0, 0.2, 0.0])
-        h.pub_com.publish(_com(BASE_NS + PERIOD_NS, X1))
-        h.pub_com.publish(_com(BASE_NS + 2 * PERIOD_NS, X2))
-        assert h.spin(lambda: planner._com.stamp_ns == BASE_NS + 2 * PERIOD_NS, 5.0)
-        h.pub_req.publish(cv.make_header(BASE_NS + PERIOD_NS, "odom"))  # an older state
+        X1, X2, X3 = (
+            np.array(v) for v in ([0.3, 0.05, 0.4, 0.1], [0.5, 0, 0.2, 0], [0.6, 0, 0, 0])
+        )
+        h.pub_com.publish(_com(BASE_NS + 3 * PERIOD_NS, X1))
+        h.pub_com.publish(_com(BASE_NS + 4 * PERIOD_NS, X2))
+        assert h.spin(lambda: planner._com.stamp_ns == BASE_NS + 4 * PERIOD_NS, 5.0)
+        h.pub_req.publish(cv.make_header(BASE_NS + 3 * PERIOD_NS, "odom"))  # an older state
+        h.spin(lambda: False, 0.2)
+        h.pub_com.publish(_com(BASE_NS + 3 * PERIOD_NS + lead_ns, X3))
         assert h.spin(lambda: len(h.plans) == 2, 20.0)
         plan = cv.plan_from_msg(h.plans[1])
-        assert plan.stamp_ns == BASE_NS + PERIOD_NS
-        np.testing.assert_allclose(plan.states[0], X1, atol=1e-12)
+        assert plan.stamp_ns == BASE_NS + 3 * PERIOD_NS + lead_ns
+        np.testing.assert_allclose(plan.states[0], X3, atol=1e-12)
         assert abs(plan.states[-1, 0] - 2.0) < 0.05  # to the last goal
         assert h.spin(lambda: len(h.statuses(names.DIAG_PLANNER)) == 2, 5.0)
         ok = h.statuses(names.DIAG_PLANNER)[-1]
         assert ok.message == "replan published" and status_values(ok)["reason"] == "replan"
-        # unknown stamp: the newest state
-        h.pub_req.publish(cv.make_header(BASE_NS + 7 * PERIOD_NS, "odom"))
+        assert status_values(ok)["start_state"] == "measured"
+        # unknown (future) stamp: the newest com state
+        newest = BASE_NS + 3 * PERIOD_NS + lead_ns
+        h.pub_req.publish(cv.make_header(BASE_NS + 70 * PERIOD_NS, "odom"))
+        h.spin(lambda: False, 0.2)
+        h.pub_com.publish(_com(newest + lead_ns, X3))
         assert h.spin(lambda: len(h.plans) == 3, 20.0)
-        assert cv.plan_from_msg(h.plans[2]).stamp_ns == BASE_NS + 2 * PERIOD_NS
+        assert cv.plan_from_msg(h.plans[2]).stamp_ns == newest + lead_ns
     finally:
         h.close()
 
@@ -329,7 +359,7 @@ def test_tvlqr_keeps_commanding_while_the_funnel_is_pending(tmp_path) -> None:
     node._certify = held
     try:
         h.pub_plan.publish(cv.plan_to_msg(plan_to_wip_plan(plan, BASE_NS, "odom")))
-        assert h.spin(lambda: node.tracker.has_plan, 5.0)
+        assert h.spin(lambda: node.has_plan, 5.0)
         for k in range(3):
             h.pub_com.publish(_com(BASE_NS + k * PERIOD_NS, plan.X[k]))
             assert h.spin(lambda k=k: len(h.cmds) == k + 1, 5.0)

@@ -111,7 +111,8 @@ def test_planner_node_plans_on_goal_and_rejects_bad_goals(planner_harness) -> No
     h.pub_goal.publish(_goal(2.0, 0.0))
     assert h.spin(lambda: len(h.plans) == 1 and len(h.paths) == 1, 20.0)
     plan = cv.plan_from_msg(h.plans[0])
-    assert plan.stamp_ns == 2_000_000_000 and len(plan) == 201
+    # a wall-stamped goal: planned from the newest com state for a start plan_lead_s (1 s) later
+    assert plan.stamp_ns == 3_000_000_000 and len(plan) == 201
     assert list(h.plans[0].joint_names) == list(names.PLAN_JOINTS)
     assert abs(plan.states[-1, 6] - 2.0) < 0.01 and abs(plan.states[-1, 7]) < 0.01
     assert len(h.paths[0].poses) == 201 and h.paths[0].header.frame_id == "odom"
@@ -145,7 +146,7 @@ def test_tvlqr_node_answers_period_boundaries_deterministically() -> None:
         h.pub_com.publish(_com(plan_stamp - 200_000_000, np.zeros(8)))
         assert h.spin(lambda: len(h.commands) == 1, 5.0)
         h.pub_plan.publish(cv.plan_to_msg(plan_to_wip_plan(plan, plan_stamp, "odom")))
-        assert h.spin(lambda: h.node.tracker.has_plan, 5.0)
+        assert h.spin(lambda: h.node.has_plan, 5.0)
         rng = np.random.default_rng(0)
         sent = {}
         for k in range(31):  # 0 .. 0.3 s every 0.01 s
@@ -183,7 +184,7 @@ def test_mpc_node_answers_every_10ms_with_the_mpc_core() -> None:
     h = Harness(lambda **kw: MpcNode(**kw))
     try:
         h.pub_plan.publish(cv.plan_to_msg(plan_to_wip_plan(plan, plan_stamp, "odom")))
-        assert h.spin(lambda: h.node.tracker.has_plan, 5.0)
+        assert h.spin(lambda: h.node.has_plan, 5.0)
         mpc = MpcController(model, plan, MpcSettings())
         expected = []
         for k in range(5):

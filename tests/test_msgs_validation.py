@@ -63,7 +63,8 @@ def test_names_match_contract():
     assert names.PLAN_JOINTS[:3] == ("x", "psi", "theta")
     assert set(names.TOPIC_TYPE_NAMES) == set(names.ALL_TOPICS)
     # The 15 topics of the contract table plus the documented extension /wip/replan_request.
-    assert len(set(names.ALL_TOPICS)) == 16 and names.REPLAN_REQUEST in names.ALL_TOPICS
+    assert len(set(names.ALL_TOPICS)) == 17 and names.REPLAN_REQUEST in names.ALL_TOPICS
+    assert names.PLAN_PENDING in names.ALL_TOPICS
     assert names.EFFORT_COMMAND == "/wbc/effort_command"
     assert names.ODOM_FRAME == "odom" and names.BASE_LINK_FRAME == "base_link"
 

@@ -86,3 +86,10 @@ def yaw_of_wxyz(q_wxyz: ArrayLike) -> float:
     """Yaw (rotation about z, ZYX convention) of a unit quaternion ``(w, x, y, z)`` [rad]."""
     w, x, y, z = normalized_wxyz(q_wxyz)
     return float(np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z)))
+
+
+def tilt_of_wxyz(q_wxyz: ArrayLike) -> float:
+    """Angle [rad] between the rotated z axis of a unit quaternion ``(w, x, y, z)`` and z: 0 for
+    a rotation about z alone (a heading), pi/2 for a rotation pitched or rolled by 90 deg."""
+    _, x, y, _ = normalized_wxyz(q_wxyz)
+    return float(math.acos(min(1.0, max(-1.0, 1.0 - 2.0 * (x * x + y * y)))))

@@ -42,6 +42,10 @@ MARKERS: Final = "/wip/markers"
 REPLAN_REQUEST: Final = "/wip/replan_request"
 """std_msgs/Header, tvlqr -> planner (extension of the contract): plan again from the com state
 with this stamp (else the newest) to the current goal, sent when the state leaves the funnel."""
+PLAN_PENDING: Final = "/wip/plan_pending"
+"""std_msgs/Header, latched, planner -> tvlqr, mpc (extension of the contract): a plan starting at
+this stamp is being computed (stamp 0: none is); in lockstep the tracker holds the state at that
+stamp until the plan is there."""
 
 ALL_TOPICS: Final[tuple[str, ...]] = (
     JOINT_STATES,
@@ -60,6 +64,7 @@ ALL_TOPICS: Final[tuple[str, ...]] = (
     DIAGNOSTICS,
     MARKERS,
     REPLAN_REQUEST,
+    PLAN_PENDING,
 )
 
 TOPIC_TYPE_NAMES: Final[dict[str, str]] = {
@@ -79,6 +84,7 @@ TOPIC_TYPE_NAMES: Final[dict[str, str]] = {
     DIAGNOSTICS: "diagnostic_msgs/msg/DiagnosticArray",
     MARKERS: "visualization_msgs/msg/MarkerArray",
     REPLAN_REQUEST: "std_msgs/msg/Header",
+    PLAN_PENDING: "std_msgs/msg/Header",
 }
 """ROS 2 type name (``pkg/msg/Type``) of every contract topic; the bag tools use these."""
 

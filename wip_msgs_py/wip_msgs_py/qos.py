@@ -37,7 +37,8 @@ def state_qos(depth: int = STATE_DEPTH) -> QoSProfile:
 
 
 def latched_qos() -> QoSProfile:
-    """Reliable, transient-local, depth 1: ``/robot_description``, ``/wip/plan``, plan path."""
+    """Reliable, transient-local, depth 1: ``/robot_description``, ``/wip/plan``, plan path, plan
+    pending."""
     return QoSProfile(
         history=HistoryPolicy.KEEP_LAST,
         depth=1,
@@ -98,6 +99,7 @@ def topic_specs() -> dict[str, TopicSpec]:
         (names.DIAGNOSTICS, DiagnosticArray, default_qos()),
         (names.MARKERS, MarkerArray, default_qos()),
         (names.REPLAN_REQUEST, Header, goal_qos()),
+        (names.PLAN_PENDING, Header, latched_qos()),
     ]
     return {t: TopicSpec(t, m, q) for t, m, q in table}
 

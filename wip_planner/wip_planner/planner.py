@@ -197,16 +197,8 @@ class DdpPlanner:
         m = self.model
         X_init = np.asarray(X_init, dtype=float).reshape(m.nx)
         X_goal = np.asarray(X_goal, dtype=float).reshape(m.nx)
-        if not (np.all(np.isfinite(X_init)) and np.all(np.isfinite(X_goal))):
-            raise PlanningError("non-finite initial or goal state")
+        self.check_goal(X_init, X_goal)
         pos = (0, 0) if m.planar else (6, 7)
-        start_xy = np.array([X_init[pos[0]], 0.0 if m.planar else X_init[pos[1]]])
-        goal_xy = np.array([X_goal[pos[0]], 0.0 if m.planar else X_goal[pos[1]]])
-        distance = float(np.linalg.norm(goal_xy - start_xy))
-        if distance > s.max_goal_distance_m:
-            raise PlanningError(
-                f"goal {distance:.3f} m away exceeds max_goal_distance_m {s.max_goal_distance_m}"
-            )
         N = s.n_knots
         Q, Qf, R, Rd = s.weights_for(m)
         cost = TrackingCost(
@@ -257,6 +249,20 @@ class DdpPlanner:
             state_names=m.state_names,
             control_names=m.control_names,
         )
+
+    def check_goal(self, X_init: ArrayLike, X_goal: ArrayLike) -> None:
+        """Raise ``PlanningError`` for non-finite states or a goal (axle-midpoint position) more
+        than ``max_goal_distance_m`` from the initial state's."""
+        m = self.model
+        X_init = np.asarray(X_init, dtype=float).reshape(m.nx)
+        X_goal = np.asarray(X_goal, dtype=float).reshape(m.nx)
+        if not (np.all(np.isfinite(X_init)) and np.all(np.isfinite(X_goal))):
+            raise PlanningError("non-finite initial or goal state")
+        pos = [0] if m.planar else [6, 7]
+        distance = float(np.linalg.norm(X_goal[pos] - X_init[pos]))
+        limit = self.settings.max_goal_distance_m
+        if distance > limit:
+            raise PlanningError(f"goal {distance:.3f} m away exceeds max_goal_distance_m {limit}")
 
     def initial_guess(
         self,

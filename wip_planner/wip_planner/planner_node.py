@@ -1,21 +1,41 @@
 """ROS 2 node around the DDP planner (section III-A, eq. 6).
 
-Subscribes ``/goal_pose`` (PoseStamped in ``odom``; any stamp accepted, RViz stamps with wall
-time) and ``/wip/com_state`` (the initial state: the newest one received).  On every valid goal
-it plans from the newest com state and publishes latched ``/wip/plan`` (JointTrajectory over the
-virtual joints ``x, psi, theta, x0, y0``, or ``x, theta`` planar; stamp = the com state's stamp,
-the plan's t = 0) and latched ``/wip/plan_path`` (nav_msgs/Path of the axle midpoint), and reports
-solve time, iterations and cost on ``/diagnostics``.  A non-finite goal, a goal in another frame,
-a goal beyond ``ddp.max_goal_distance_m`` or a plan that fails (``PlanningError`` /
-``NotConverged``) is rejected with one log line and a diagnostics entry; the old plan stays.
+Subscribes ``/goal_pose`` (PoseStamped in ``odom``, yaw only) and ``/wip/com_state``.  Goals may
+come at any time, while the robot stands or drives to an earlier goal: each valid goal is
+accepted at once and planned in a worker thread, so the node keeps taking messages while DDP runs
+and a burst keeps only its latest goal.  The new plan starts at a **start stamp** T_s in the
+future: the first multiple of ``ddp.dt_s`` at or after the goal's reference time (its sim-time
+stamp, else the newest com state's stamp) plus ``plan_lead_s``; ``/wip/plan_pending``
+(std_msgs/Header, latched) announces T_s the moment the goal is accepted.  The start state is
+
+* measured, with ``start_wait_s`` > 0 (lockstep): the worker waits for the com state stamped T_s
+  (``tvlqr_node`` / ``mpc_node`` hold their answer to it until the plan is in, so the loop waits)
+  and plans from it;
+* predicted, with ``start_wait_s`` = 0 (realtime): the deviation from the current plan's nominal
+  (``wip_planner.replanning.predict_start``) carried from the reference state to T_s.
+
+A plan is published only while its start is ahead of the newest com state (measured: not
+passed); otherwise it is planned again for a later start (realtime: with the lead raised to 1.5
+times the latency just measured), at most ``MAX_LATE_ATTEMPTS`` times.  The tracker takes the plan
+over at T_s, so the hand-over is continuous (``wip_tvlqr.tvlqr.PlanSchedule``).  A goal superseded
+by a newer one before its plan is published is dropped and counted: one log line per burst, the
+counts on ``/diagnostics`` (and in the next plan's line).
+
+Published: latched ``/wip/plan`` (JointTrajectory over the virtual joints ``x, psi, theta, x0,
+y0``, or ``x, theta`` planar; stamp = T_s, the plan's t = 0) and latched ``/wip/plan_path``
+(nav_msgs/Path of the axle midpoint); ``/diagnostics``: solve time, iterations, cost, the goal,
+start, lead, latency and the goal counts.  A non-finite goal, a goal in another frame, a goal
+whose orientation is not a rotation about z (tilt above ``goal_max_tilt_rad``), a goal beyond
+``ddp.max_goal_distance_m`` or a plan that fails (``PlanningError`` / ``NotConverged``) is
+rejected with one log line and a diagnostics entry; the old plan stays.
 
 Replan requests (extension of the interface contract): ``/wip/replan_request``
 (std_msgs/Header, reliable, volatile, depth 5; published by ``tvlqr_node`` when the state has left
-the certified funnel).  The header's stamp names the com state to plan from: the planner keeps the
-last ``replan_history`` com states and plans from the one with that stamp (lockstep: the same
-state every run), else from the newest one; the goal is the last accepted ``/goal_pose``.  The new
-plan is published exactly like a goal's (stamp = the com state's stamp).  A request before any
-goal, or one whose plan fails, is rejected with a diagnostics entry (the old plan stays).
+the certified funnel).  The header's stamp names the com state to plan from (the last
+``replan_history`` com states are kept; else the newest); the goal is the goal of the last plan,
+and the plan is made like a goal's (start T_s after that state).  A request before any goal, or
+one whose plan fails, is rejected with a diagnostics entry (the old plan stays); one that comes
+while a goal is being planned is dropped (that plan replaces the old one anyway).
 
 The model parameters come from ``model_file`` (default ``wip_model.yaml`` in the config
 directory, the one file the planner, TVLQR and MPC nodes share); ``wip.*`` parameters override it.
@@ -25,9 +45,12 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
+import threading
+import time
 from collections import deque
-from dataclasses import fields
+from dataclasses import dataclass, fields
 from typing import Any
 
 import numpy as np
@@ -41,8 +64,11 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
 from trajectory_msgs.msg import JointTrajectory
 from wip_msgs_py.diagnostics import DiagLevel, make_array, make_status
+from wip_msgs_py.geometry import tilt_of_wxyz, yaw_of_wxyz
 from wip_msgs_py.node_cli import node_arg_parser
 from wip_msgs_py.qos import qos_for
+from wip_msgs_py.rejections import RejectionLog
+from wip_msgs_py.stamps import is_wall_clock
 from wip_msgs_py.sync_ros import run_node
 from wip_msgs_py.validation import InvalidInputError
 from wip_msgs_py.values import ComState, WipPlan
@@ -52,6 +78,7 @@ from wip_msgs_py import names
 from wip_planner.ddp import PlanningError
 from wip_planner.params import MODEL_FILE, WipParameters, load_model_file, resolve_model_file
 from wip_planner.planner import DdpPlanner, Plan, PlannerSettings
+from wip_planner.replanning import NominalPlan, goal_state, plan_start_ns, predict_start
 
 
 def declare_dataclass(node: Node, prefix: str, default: Any) -> dict[str, Any]:
@@ -137,8 +164,29 @@ def plan_path_msg(plan: Plan, stamp_ns: int, frame_id: str) -> Path:
     return msg
 
 
+MAX_LATE_ATTEMPTS = 3
+"""Plans in a row for one goal that may come too late for their start before one is published
+anyway (the tracker then takes it over late)."""
+MAX_LEAD_S = 10.0
+"""Upper bound of the learned lead (realtime) [s]."""
+REFERENCE_WAIT_S = 1.0
+"""Wall seconds the worker waits for a com state at a sim-time goal stamp that is ahead of the
+newest com state, before it plans from the newest."""
+
+
+@dataclass(frozen=True)
+class _Request:
+    """An accepted goal (or replan request) waiting to be planned."""
+
+    goal: tuple[float, float, float]
+    reason: str  # "goal" | "replan"
+    reference_ns: int | None  # the state it refers to (None: no com state yet)
+    start_ns: int  # T_s, the plan's t = 0
+    received_s: float  # wall (monotonic) time it was accepted
+
+
 class PlannerNode(Node):
-    """Plans on every goal; see the module docstring."""
+    """Plans every accepted goal in a worker thread; see the module docstring."""
 
     def __init__(self, **node_kwargs: Any) -> None:
         """``node_kwargs`` go to ``rclpy.node.Node`` (e.g. ``context``, ``parameter_overrides``)."""
@@ -148,15 +196,65 @@ class PlannerNode(Node):
         params = declare_model_parameters(self)
         settings = PlannerSettings(**declare_dataclass(self, "ddp", PlannerSettings()))
         history = int(self.declare_parameter("replan_history", 50).value)
+        self.lead_s = self._float_parameter(
+            "plan_lead_s", 1.0, "sim time from a goal to the start of its plan [s]"
+        )
+        self.start_wait_s = self._float_parameter(
+            "start_wait_s",
+            0.0,
+            "lockstep: wall seconds to wait for the com state at the plan's start and plan from "
+            "it (0: plan at once from the state predicted there, realtime)",
+        )
+        self.max_tilt_rad = self._float_parameter(
+            "goal_max_tilt_rad",
+            0.01,
+            "largest tilt of a goal's orientation from a rotation about z [rad]",
+        )
+        self.nice = int(
+            self.declare_parameter(
+                "planning_nice",
+                10,
+                ParameterDescriptor(
+                    description="niceness added to the planning thread (Linux), so that DDP "
+                    "yields the CPU to the control loop; 0: unchanged"
+                ),
+            ).value
+        )
+        if self.nice < 0:
+            raise ValueError(f"planning_nice must be >= 0, got {self.nice}")
         self.planner = DdpPlanner(params, settings, planar=self.planar)
         self._com: ComState | None = None
         self._recent: deque[ComState] = deque(maxlen=max(history, 1))
-        self._goal: tuple[float, float, float] | None = None
+        self._goal: tuple[float, float, float] | None = None  # goal of the last plan published
+        self._nominal: NominalPlan | None = None  # the last plan published and its start
+        self._learned_lead_s = 0.0
         self._plan_count = 0
         self._replan_count = 0
         self._rejected = 0
+        self._rejections = RejectionLog()
+        self._log_lock = threading.Lock()
+        self.counts = {
+            "goals_received": 0,
+            "goals_accepted": 0,
+            "goals_superseded": 0,
+            "solves": 0,
+            "late_replans": 0,
+        }
+        """Goal and plan counts since the start (also on ``/diagnostics``)."""
+        self._superseded_since_plan = 0
+        self.max_latency_s = 0.0
+        """Longest wall time from accepting a goal to publishing its plan [s]."""
+        # worker state, guarded by _lock
+        self._lock = threading.Lock()
+        self._wake = threading.Condition(self._lock)
+        self._request: _Request | None = None  # accepted, not yet taken by the worker
+        self._busy: _Request | None = None  # being planned
+        self._closing = False
         self._pub_plan = self.create_publisher(JointTrajectory, names.PLAN, qos_for(names.PLAN))
         self._pub_path = self.create_publisher(Path, names.PLAN_PATH, qos_for(names.PLAN_PATH))
+        self._pub_pending = self.create_publisher(
+            Header, names.PLAN_PENDING, qos_for(names.PLAN_PENDING)
+        )
         self._pub_diag = self.create_publisher(
             DiagnosticArray, names.DIAGNOSTICS, qos_for(names.DIAGNOSTICS)
         )
@@ -169,17 +267,35 @@ class PlannerNode(Node):
         self.create_subscription(
             Header, names.REPLAN_REQUEST, self._on_replan, qos_for(names.REPLAN_REQUEST)
         )
+        self._worker = threading.Thread(target=self._work, name="ddp-planner", daemon=True)
+        self._worker.start()
         self.get_logger().info(
             f"planner ready ({'planar' if self.planar else '3-D'} model, "
-            f"{settings.n_knots} knots of {settings.dt_s} s)"
+            f"{settings.n_knots} knots of {settings.dt_s} s; plans start {self.lead_s} s after "
+            f"their goal, from the {'measured' if self.start_wait_s > 0 else 'predicted'} state)"
         )
 
+    def _float_parameter(self, name: str, default: float, description: str) -> float:
+        value = float(
+            self.declare_parameter(
+                name, default, ParameterDescriptor(description=description)
+            ).value
+        )
+        if not (math.isfinite(value) and value >= 0.0):
+            raise ValueError(f"{name} must be finite and >= 0, got {value}")
+        return value
+
+    # ------------------------------------------------------------------ inputs (executor)
     def _on_com_state(self, msg: JointState) -> None:
         try:
-            self._com = cv.com_state_from_msg(msg)
-            self._recent.append(self._com)
+            com = cv.com_state_from_msg(msg)
         except InvalidInputError as exc:
             self._report_input(f"com state rejected: {exc}")
+            return
+        with self._wake:
+            self._com = com
+            self._recent.append(com)
+            self._wake.notify_all()
 
     def _report_input(self, text: str) -> None:
         self._rejected += 1
@@ -193,21 +309,51 @@ class PlannerNode(Node):
             )
         )
 
+    def _record(self, cause: str, detail: str, level: DiagLevel) -> None:
+        """A rejected (or superseded) goal: one log line and diagnostics entry per burst."""
+        with self._log_lock:  # the executor and the worker both record
+            line = self._rejections.record(cause, detail)
+            values = self._rejections.values()
+        if line is None:
+            return
+        (self.get_logger().warn if level == DiagLevel.WARN else self.get_logger().error)(line)
+        self._publish_diag(make_status(names.DIAG_PLANNER_INPUT, level, line, values))
+
     def _publish_diag(self, status: Any) -> None:
-        stamp = self._com.stamp_ns if self._com is not None else self.get_clock().now().nanoseconds
+        com = self._com
+        stamp = com.stamp_ns if com is not None else self.get_clock().now().nanoseconds
         self._pub_diag.publish(make_array(stamp, [status]))
 
     def _on_goal(self, msg: PoseStamped) -> None:
+        self.counts["goals_received"] += 1
         try:
             goal = cv.pose_from_msg(msg, expected_frame=self.frame_id)
         except InvalidInputError as exc:
             self._report_input(f"goal rejected (old plan kept): {exc}")
             return
-        w, _, _, z = goal.orientation_wxyz
-        yaw = 2.0 * math.atan2(z, w)
         px, py = float(goal.position_m[0]), float(goal.position_m[1])
-        if self._plan_to((px, py, yaw), self._com, "goal"):
-            self._goal = (px, py, yaw)
+        tilt = tilt_of_wxyz(goal.orientation_wxyz)
+        if tilt > self.max_tilt_rad:
+            self._record(
+                "goal: not yaw-only",
+                f"goal ({px:.3f}, {py:.3f}) has an orientation tilted {tilt:.4f} rad from a "
+                f"rotation about z (goal_max_tilt_rad {self.max_tilt_rad}); old plan kept",
+                DiagLevel.ERROR,
+            )
+            return
+        yaw = yaw_of_wxyz(goal.orientation_wxyz)
+        com = self._com
+        if com is not None:
+            X = com_state_to_model(com, self.planar)
+            try:
+                self.planner.check_goal(X, goal_state(self.planner, X, (px, py, yaw)))
+            except PlanningError as exc:
+                self._report_input(f"goal ({px:.3f}, {py:.3f}) rejected (old plan kept): {exc}")
+                return
+        stamp = goal.stamp_ns
+        sim_stamp = stamp if stamp > 0 and not is_wall_clock(stamp) else None
+        self.counts["goals_accepted"] += 1
+        self._submit((px, py, yaw), "goal", sim_stamp)
 
     def _on_replan(self, msg: Header) -> None:
         """Replan request: plan from the com state stamped ``msg.stamp`` (else the newest)."""
@@ -215,56 +361,237 @@ class PlannerNode(Node):
         if self._goal is None:
             self._report_input(f"replan request (stamp {stamp} ns) rejected: no goal yet")
             return
-        com = next((c for c in reversed(self._recent) if c.stamp_ns == stamp), self._com)
-        if com is None:
+        if self._com is None:
             self._report_input(f"replan request (stamp {stamp} ns) rejected: no com state yet")
+            return
+        with self._lock:
+            waiting = (self._request, self._busy)
+        if any(r is not None and r.reason == "goal" for r in waiting):
+            self.get_logger().info(
+                f"replan request (stamp {stamp} ns) dropped: a new goal is being planned"
+            )
             return
         self._replan_count += 1
         self.get_logger().warn(
             f"replan request {self._replan_count} (stamp {stamp} ns): planning from the com "
-            f"state stamped {com.stamp_ns} ns to goal ({self._goal[0]:.3f}, {self._goal[1]:.3f})"
+            f"state stamped {stamp} ns to goal ({self._goal[0]:.3f}, {self._goal[1]:.3f})"
         )
-        self._plan_to(self._goal, com, "replan")
+        self._submit(self._goal, "replan", stamp)
 
-    def _plan_to(self, goal: tuple[float, float, float], com: ComState | None, reason: str) -> bool:
-        """Plan from ``com`` (zeros without one) to ``goal`` = (x, y, yaw); publish; True if ok."""
-        px, py, yaw = goal
-        if com is not None:
-            X_init = com_state_to_model(com, self.planar)
-            stamp_ns = com.stamp_ns
-        else:
-            X_init = np.zeros(self.planner.model.nx)
-            stamp_ns = self.get_clock().now().nanoseconds
-        if self.planar:
-            X_goal = self.planner.goal_state(px)
-        else:
-            # heading distance x has no weight; aim it at the straight-line distance
-            x_goal = X_init[0] + math.hypot(px - X_init[6], py - X_init[7])
-            X_goal = self.planner.goal_state(x_goal, py, yaw)
-            X_goal[6] = px
+    def _submit(self, goal: tuple[float, float, float], reason: str, stamp_ns: int | None) -> None:
+        """Hand a goal to the worker (superseding a waiting one) and announce its plan's start.
+
+        The reference time is ``stamp_ns`` when given and not after the newest com state, else
+        the newest com state's stamp; the start is ``plan_lead_s`` (or the learned lead) later.
+        """
+        with self._wake:
+            com = self._com
+            if com is None:
+                reference, start = None, self.get_clock().now().nanoseconds
+            else:
+                reference = com.stamp_ns if stamp_ns is None else min(stamp_ns, com.stamp_ns)
+                dt = self.planner.settings.dt_s
+                start = plan_start_ns(reference, self._lead(), dt)
+                if start <= com.stamp_ns:  # an old reference: start after the newest state
+                    start = plan_start_ns(com.stamp_ns, dt, dt)
+            old = self._request
+            self._request = _Request(goal, reason, reference, start, time.monotonic())
+            if reference is not None:
+                self._pub_pending.publish(cv.make_header(start, self.frame_id))
+            self._wake.notify_all()
+        if old is not None and old.reason == "goal":
+            self._superseded(old)
+
+    def _lead(self) -> float:
+        """The lead of a new plan's start [s]: ``plan_lead_s``, raised by late plans (predicted
+        start only)."""
+        return self.lead_s if self.start_wait_s > 0 else max(self.lead_s, self._learned_lead_s)
+
+    def _superseded(self, req: _Request) -> None:
+        self.counts["goals_superseded"] += 1
+        self._superseded_since_plan += 1
+        px, py, yaw = req.goal
+        self._record(
+            "goal: superseded",
+            f"goal ({px:.3f}, {py:.3f}, yaw {yaw:.3f}) replaced by a newer goal before its plan "
+            "was published (the latest goal wins)",
+            DiagLevel.WARN,
+        )
+
+    # ------------------------------------------------------------------ worker thread
+    def _work(self) -> None:
+        """Plan the newest request, publish its plan, repeat."""
+        self._lower_priority()
+        while True:
+            with self._wake:
+                while self._request is None and not self._closing:
+                    self._wake.wait()
+                if self._closing:
+                    return
+                req, self._request = self._request, None
+                self._busy = req
+            try:
+                self._serve(req)
+            except Exception as exc:  # never let the worker die: report and go on
+                self._report_input(f"planning failed unexpectedly: {type(exc).__name__}: {exc}")
+            finally:
+                with self._lock:
+                    self._busy = None
+
+    def _lower_priority(self) -> None:
+        if self.nice <= 0 or not hasattr(os, "setpriority"):
+            return
         try:
-            plan = self.planner.plan(X_init, X_goal)
-        except PlanningError as exc:
-            what = "goal" if reason == "goal" else "replan request for goal"
-            text = f"{what} ({px:.3f}, {py:.3f}, yaw {yaw:.3f}) rejected, old plan kept: {exc}"
-            self._report_input(text)
-            self._publish_diag(
-                make_status(
-                    names.DIAG_PLANNER,
-                    DiagLevel.ERROR,
-                    f"{type(exc).__name__}: {exc}",
-                    {"iterations": len(exc.log), "plans": self._plan_count, "reason": reason},
+            tid = threading.get_native_id()
+            os.setpriority(os.PRIO_PROCESS, tid, os.getpriority(os.PRIO_PROCESS, tid) + self.nice)
+        except OSError as exc:
+            self.get_logger().warn(f"planning thread priority unchanged: {exc}")
+
+    def _newer(self) -> bool:
+        with self._lock:
+            return self._request is not None or self._closing
+
+    def _start_state(self, req: _Request) -> tuple[np.ndarray, np.ndarray, str] | None:
+        """``(X(T_s), u_prev, how)`` of the request's plan; None when superseded meanwhile."""
+        nu = self.planner.model.nu
+        if req.reference_ns is None:
+            return np.zeros(self.planner.model.nx), np.zeros(nu), "initial"
+        if self.start_wait_s > 0:
+            com = self._wait_for_com(req.start_ns, self.start_wait_s)
+            if com is None:
+                return None
+            if com.stamp_ns == req.start_ns:
+                nominal = self._nominal
+                u_prev = nominal.at(req.start_ns)[1] if nominal is not None else np.zeros(nu)
+                return com_state_to_model(com, self.planar), u_prev, "measured"
+        com = self._wait_for_com(req.reference_ns, REFERENCE_WAIT_S)
+        if com is None:
+            return None
+        with self._lock:
+            before = [c for c in self._recent if c.stamp_ns <= req.reference_ns]
+        ref = before[-1] if before else com
+        X, u_prev = predict_start(
+            com_state_to_model(ref, self.planar), ref.stamp_ns, req.start_ns, self._nominal, nu
+        )
+        return X, u_prev, "predicted"
+
+    def _wait_for_com(self, stamp_ns: int, timeout_s: float) -> ComState | None:
+        """The first com state at or after ``stamp_ns`` (waiting up to ``timeout_s`` wall
+        seconds; then the newest); None when a newer request came or the node closes."""
+        deadline = time.monotonic() + timeout_s
+        with self._wake:
+            while True:
+                if self._request is not None or self._closing:
+                    return None
+                after = [c for c in self._recent if c.stamp_ns >= stamp_ns]
+                if after:
+                    return after[0]
+                left = deadline - time.monotonic()
+                if left <= 0.0:
+                    return self._com
+                self._wake.wait(min(left, 0.1))
+
+    def _serve(self, req: _Request) -> None:
+        """Plan ``req`` (again, for a later start, while too late for its start), publish."""
+        for attempt in range(MAX_LATE_ATTEMPTS + 1):
+            start = self._start_state(req)
+            if start is None:
+                self._drop(req)
+                return
+            X_init, u_prev, how = start
+            try:
+                plan = self.planner.plan(
+                    X_init, goal_state(self.planner, X_init, req.goal), u_prev=u_prev
                 )
+            except PlanningError as exc:
+                self._failed(req, exc)
+                return
+            self.counts["solves"] += 1
+            with self._wake:
+                superseded = self._request is not None or self._closing
+                if not superseded:
+                    late_ns = self._late_ns(req, how)
+                    if late_ns is None or attempt == MAX_LATE_ATTEMPTS:
+                        self._publish(req, plan, how, late_ns or 0)
+                        return
+                    req = self._later(req, how)
+            if superseded:
+                self._drop(req)
+                return
+            self.get_logger().warn(
+                f"the plan for goal ({req.goal[0]:.3f}, {req.goal[1]:.3f}) came after the "
+                f"robot passed its start: planning again from t = {req.start_ns * 1e-9:.3f} s"
             )
-            return False
-        self._plan_count += 1
-        self._pub_plan.publish(cv.plan_to_msg(plan_to_wip_plan(plan, stamp_ns, self.frame_id)))
-        self._pub_path.publish(plan_path_msg(plan, stamp_ns, self.frame_id))
+
+    def _late_ns(self, req: _Request, how: str) -> int | None:
+        """How far the newest com state is past the start (None: the plan is in time).  Measured
+        start: the tracker holds the start state, so late means past it; predicted: the tracker
+        answers the start state at once, so reaching it is late."""
+        com = self._com
+        if com is None or how == "initial":
+            return None
+        late = com.stamp_ns > req.start_ns if how == "measured" else com.stamp_ns >= req.start_ns
+        return com.stamp_ns - req.start_ns if late else None
+
+    def _later(self, req: _Request, how: str) -> _Request:
+        """``req`` planned again from the newest state (lock held): measured, from the state
+        the loop waits at; predicted, with the lead raised to 1.5 times the latency measured."""
+        assert self._com is not None and req.reference_ns is not None
+        newest = self._com.stamp_ns
+        lead = 0.0
+        if how == "predicted":
+            self._learned_lead_s = min(1.5 * (newest - req.reference_ns) * 1e-9, MAX_LEAD_S)
+            lead = self._lead()
+        start = plan_start_ns(newest, lead, self.planner.settings.dt_s)
+        self._pub_pending.publish(cv.make_header(start, self.frame_id))
+        self.counts["late_replans"] += 1
+        return _Request(req.goal, req.reason, newest, start, req.received_s)
+
+    def _drop(self, req: _Request) -> None:
+        """A newer request replaced ``req`` while it was being planned."""
+        if req.reason == "goal" and not self._closing:
+            self._superseded(req)
+
+    def _failed(self, req: _Request, exc: PlanningError) -> None:
+        px, py, yaw = req.goal
+        with self._wake:
+            if self._request is None and req.reference_ns is not None:
+                self._pub_pending.publish(cv.make_header(0, self.frame_id))  # none coming
+        what = "goal" if req.reason == "goal" else "replan request for goal"
+        self._report_input(
+            f"{what} ({px:.3f}, {py:.3f}, yaw {yaw:.3f}) rejected, old plan kept: {exc}"
+        )
         self._publish_diag(
             make_status(
                 names.DIAG_PLANNER,
-                DiagLevel.OK,
-                "plan published" if reason == "goal" else "replan published",
+                DiagLevel.ERROR,
+                f"{type(exc).__name__}: {exc}",
+                {"iterations": len(exc.log), "plans": self._plan_count, "reason": req.reason},
+            )
+        )
+
+    def _publish(self, req: _Request, plan: Plan, how: str, late_s: float) -> None:
+        """Publish ``plan`` (start ``req.start_ns``); called with the lock held."""
+        px, py, yaw = req.goal
+        stamp_ns = req.start_ns
+        self._plan_count += 1
+        self._pub_plan.publish(cv.plan_to_msg(plan_to_wip_plan(plan, stamp_ns, self.frame_id)))
+        self._pub_path.publish(plan_path_msg(plan, stamp_ns, self.frame_id))
+        nominal = self._nominal
+        self._nominal = (
+            NominalPlan(plan, stamp_ns) if nominal is None else nominal.then(plan, stamp_ns)
+        )
+        if req.reason == "goal":
+            self._goal = req.goal
+        latency_s = time.monotonic() - req.received_s
+        self.max_latency_s = max(self.max_latency_s, latency_s)
+        superseded, self._superseded_since_plan = self._superseded_since_plan, 0
+        lead_s = (stamp_ns - req.reference_ns) * 1e-9 if req.reference_ns is not None else 0.0
+        self._publish_diag(
+            make_status(
+                names.DIAG_PLANNER,
+                DiagLevel.OK if late_s <= 0.0 else DiagLevel.WARN,
+                "plan published" if req.reason == "goal" else "replan published",
                 {
                     "solve_time_ms": plan.solve_time_s * 1e3,
                     "iterations": plan.iterations,
@@ -274,15 +601,33 @@ class PlannerNode(Node):
                     "goal_yaw": yaw,
                     "plans": self._plan_count,
                     "replans": self._replan_count,
-                    "reason": reason,
+                    "reason": req.reason,
+                    "start_s": stamp_ns * 1e-9,
+                    "start_state": how,
+                    "lead_s": lead_s,
+                    "late_s": max(late_s, 0.0),
+                    "latency_s": latency_s,
+                    "max_latency_s": self.max_latency_s,
+                    "superseded_since_last_plan": superseded,
+                    **self.counts,
                 },
             )
         )
+        more = f"; {superseded} goal(s) superseded since the last plan" if superseded else ""
         self.get_logger().info(
-            f"plan {self._plan_count} ({reason}): goal ({px:.3f}, {py:.3f}, yaw {yaw:.3f}) in "
-            f"{plan.solve_time_s * 1e3:.1f} ms, {plan.iterations} iterations, cost {plan.cost:.4g}"
+            f"plan {self._plan_count} ({req.reason}): goal ({px:.3f}, {py:.3f}, yaw {yaw:.3f}) "
+            f"from the {how} state at t = {stamp_ns * 1e-9:.3f} s, {lead_s:.3f} s after its "
+            f"reference; {plan.solve_time_s * 1e3:.1f} ms, {plan.iterations} iterations, cost "
+            f"{plan.cost:.4g}, {latency_s:.3f} s after the goal{more}"
         )
-        return True
+
+    def destroy_node(self) -> None:
+        """Stop the worker (a DDP solve in progress finishes first, up to 10 s)."""
+        with self._wake:
+            self._closing = True
+            self._wake.notify_all()
+        self._worker.join(timeout=10.0)
+        super().destroy_node()
 
 
 def _parse_cli(argv: list[str]) -> argparse.Namespace:
@@ -290,9 +635,10 @@ def _parse_cli(argv: list[str]) -> argparse.Namespace:
         "planner_node",
         __doc__,
         "ROS parameters: planar, frame_id, model_file (wip.* defaults, config/"
-        "wip_model.yaml), wip.* (WipParameters), ddp.* (PlannerSettings), replan_history; load "
-        "them with --ros-args --params-file config/planner.yaml.  Answers /wip/replan_request "
-        "(std_msgs/Header) by planning from the com state with that stamp to the current goal.",
+        "wip_model.yaml), wip.* (WipParameters), ddp.* (PlannerSettings), replan_history, "
+        "plan_lead_s, start_wait_s, goal_max_tilt_rad, planning_nice; load them with --ros-args "
+        "--params-file config/planner.yaml.  Answers /wip/replan_request (std_msgs/Header) by "
+        "planning from the com state with that stamp to the current goal.",
     )
     return parser.parse_args(argv[1:])
 

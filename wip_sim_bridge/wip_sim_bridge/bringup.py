@@ -110,6 +110,12 @@ def _ros_args(base_yaml: str | None, override: Path, extra: Sequence[str] = ()) 
 
 LOCKSTEP_WAIT_S = 30.0
 """lockstep: wall seconds the wbc waits at a boundary for the balance command of that stamp."""
+LOCKSTEP_PLAN_WAIT_S = 20.0
+"""lockstep: wall seconds the high level holds the state at an announced plan's start for the
+plan, and the planner waits for that state (less than ``LOCKSTEP_WAIT_S``)."""
+LOCKSTEP_PLAN_LEAD_S = 0.3
+"""lockstep: sim time from a goal to its plan's start (the loop waits there for the plan, so
+the lead only has to cover the goal's way to the planner and its announcement)."""
 
 
 def high_level_period_s(high_level: str) -> float:
@@ -147,6 +153,15 @@ def node_parameters(opts: Options, sc: Scenario) -> dict[str, dict[str, Any]]:
     if opts.high_level != "none":
         out["planner"] = {"use_sim_time": True, "planar": planar, "wip": wip}
         out[opts.high_level] = {"use_sim_time": True, "planar": planar, "wip": wip}
+        if opts.mode == "lockstep":
+            # a goal's plan starts from the measured state at its start, where the loop waits
+            # for it: exact hand-over, the same run every time for the scenario's goals
+            out["planner"].update(
+                start_wait_s=LOCKSTEP_PLAN_WAIT_S,
+                plan_lead_s=LOCKSTEP_PLAN_LEAD_S,
+                planning_nice=0,  # nothing runs while the loop waits for the plan
+            )
+            out[opts.high_level]["plan_wait_s"] = LOCKSTEP_PLAN_WAIT_S
     if opts.low_level == "responder":
         out["responder"] = {"use_sim_time": True}
     else:
@@ -233,12 +248,14 @@ class Metrics:
     goal_error_m: float = math.nan
     goal_yaw_error_rad: float = math.nan
     goals_seen: int = 0
+    accepted_goal: tuple[float, float, float] = (math.nan, math.nan, math.nan)
     first_tracking_mode: str = ""
 
     def as_dict(self) -> dict[str, Any]:
         """Flat JSON-friendly dict (tuples as lists)."""
         d = {k: getattr(self, k) for k in self.__dataclass_fields__}
         d["final_position_m"] = list(self.final_position_m)
+        d["accepted_goal"] = list(self.accepted_goal)
         return d
 
 
@@ -263,11 +280,25 @@ class MetricsCollector:
         self._qp_counter = 0
         self._qp_error_reports = 0
 
-    def goal(self, x: float, y: float, yaw: float) -> None:
-        """A ``/goal_pose`` seen on the bus (from bringup or any other node): the newest one is
-        the goal the final pose is compared with."""
-        self._goal = (x, y, yaw)
+    def goal(self) -> None:
+        """A ``/goal_pose`` seen on the bus (from bringup or any other node; accepted or not)."""
         self.m.goals_seen += 1
+
+    def accepted_goal(self, x: float, y: float, yaw: float) -> None:
+        """The goal of a plan the planner published: the newest one is the goal the final pose
+        is compared with (a goal the planner rejected or superseded never is)."""
+        self._goal = (x, y, yaw)
+        self.m.accepted_goal = (x, y, yaw)
+        if math.isfinite(self.m.final_position_m[0]):
+            self._goal_error()
+
+    def _goal_error(self) -> None:
+        if self._goal is None:
+            return
+        gx, gy, gyaw = self._goal
+        x, y = self.m.final_position_m
+        self.m.goal_error_m = math.hypot(x - gx, y - gy)
+        self.m.goal_yaw_error_rad = abs(math.remainder(self.m.final_yaw_rad - gyaw, math.tau))
 
     def within(self, stamp_ns: int) -> bool:
         """True for a stamp inside the run."""
@@ -289,10 +320,7 @@ class MetricsCollector:
         self.m.final_position_m = (x, y)
         self.m.final_yaw_rad = yaw
         self.m.max_abs_pitch_rad = max(self.m.max_abs_pitch_rad, abs(pitch))
-        if self._goal is not None:
-            gx, gy, gyaw = self._goal
-            self.m.goal_error_m = math.hypot(x - gx, y - gy)
-            self.m.goal_yaw_error_rad = abs(math.remainder(yaw - gyaw, math.tau))
+        self._goal_error()
 
     def hand_errors(self, stamp_ns: int, errors: dict[str, float]) -> None:
         """End-effector position errors measured at ``stamp_ns`` (see :class:`HandErrorMeter`)."""
@@ -321,8 +349,12 @@ class MetricsCollector:
             self.m.watchdog_zero_trips = max(
                 self.m.watchdog_zero_trips, int(_num(values.get("zero_trips", "0")) or 0)
             )
-        elif name.startswith("wip_planner: plan") and level == 0:
+        elif name.startswith("wip_planner: plan") and level <= 1 and "goal_x" in values:
+            # a published plan (WARN: taken over late)
             self.m.plans = max(self.m.plans, int(_num(values.get("plans", "0")) or 0))
+            if values.get("reason") == "goal":
+                goal = (_num(values["goal_x"]), _num(values["goal_y"]), _num(values["goal_yaw"]))
+                self.accepted_goal(*goal)
         elif name.startswith(("wip_tvlqr: tracking", "wip_mpc: tracking")):
             if not self.m.first_tracking_mode:
                 self.m.first_tracking_mode = message
@@ -437,7 +469,12 @@ def format_summary(m: Metrics, header: str, failed: Sequence[str]) -> str:
         ("max |theta| (COM angle)", f"{m.max_abs_theta_rad:.4f} rad"),
         ("max |base pitch|", f"{m.max_abs_pitch_rad:.4f} rad"),
         ("EE error final / max", f"{m.ee_error_m:.4g} m / {m.max_ee_error_m:.4g} m"),
-        ("goal error position / yaw", f"{m.goal_error_m:.4g} m / {m.goal_yaw_error_rad:.4g} rad"),
+        (
+            "goal error position / yaw",
+            f"{m.goal_error_m:.4g} m / {m.goal_yaw_error_rad:.4g} rad from the last accepted "
+            f"goal ({m.accepted_goal[0]:.4g}, {m.accepted_goal[1]:.4g}, "
+            f"yaw {m.accepted_goal[2]:.4g}); {m.goals_seen} goal(s) seen",
+        ),
         ("falls", str(m.falls)),
         ("effort clamps", str(m.clamps)),
         ("QP failures / wbc ERRORs", f"{m.qp_failures} / {m.wbc_errors}"),

@@ -302,9 +302,7 @@ class StackMonitor(Node):
 
     def _on_goal(self, msg: PoseStamped) -> None:
         self.callbacks += 1
-        q = msg.pose.orientation
-        yaw, _ = _yaw_pitch([q.w, q.x, q.y, q.z])
-        self.collector.goal(msg.pose.position.x, msg.pose.position.y, yaw)
+        self.collector.goal()
 
     def _on_plan(self, msg: JointTrajectory) -> None:
         self.plan_count += 1
@@ -450,7 +448,9 @@ class StackMonitor(Node):
         t = self.sim_time_ns
         while self._pending_goals and round(self._pending_goals[0].time_s * 1e9) <= t:
             g = self._pending_goals.pop(0)
-            self.goal_pub.publish(goal_msg(g, t))
+            # stamped with its scheduled time, not when it is sent: the planner refers to the
+            # state at the stamp, the same in every lockstep run
+            self.goal_pub.publish(goal_msg(g, round(g.time_s * 1e9)))
             self.get_logger().info(f"goal ({g.x}, {g.y}, yaw {g.yaw}) at t = {t * 1e-9:.3f} s")
         while self._pending_targets and round(self._pending_targets[0].time_s * 1e9) <= t:
             target = self._pending_targets.pop(0)

@@ -18,7 +18,8 @@ from wip_planner.planner import Plan
 from wip_planner.planner_node import declare_dataclass
 
 from wip_tvlqr.mpc import MpcController, MpcSettings
-from wip_tvlqr.tvlqr_node import BalanceCommandNode, Policy, parse_cli
+from wip_tvlqr.tvlqr import Policy
+from wip_tvlqr.tvlqr_node import BalanceCommandNode, parse_cli
 
 MPC_NODE = "wip_mpc"
 
@@ -34,11 +35,18 @@ class MpcNode(BalanceCommandNode):
         super().__init__(MPC_NODE, default_period_s=0.01, **node_kwargs)
         self.mpc_settings = MpcSettings(**declare_dataclass(self, "mpc", MpcSettings()))
         self._mpc: MpcController | None = None
+        self._prepared: tuple[Plan, MpcController] | None = None
 
     def make_policy(self, plan: Plan) -> Policy:
-        """A fresh MPC on the new plan."""
-        self._mpc = MpcController(self.model, plan, self.mpc_settings)
-        return self._mpc.control
+        """A fresh MPC on the new plan (followed from the plan's start on)."""
+        mpc = MpcController(self.model, plan, self.mpc_settings)
+        self._prepared = (plan, mpc)
+        return mpc.control
+
+    def plan_installed(self, plan: Plan, stamp_ns: int) -> None:
+        """The new plan's MPC reports from now on."""
+        if self._prepared is not None and self._prepared[0] is plan:
+            self._mpc = self._prepared[1]
 
     def extra_diag_values(self) -> dict[str, Any]:
         """MPC iterations, solve time and non-converged step count."""

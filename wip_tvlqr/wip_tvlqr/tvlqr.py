@@ -13,6 +13,10 @@ Hamiltonian H = [[A, -B R^-1 B^T], [-Q, -A^T]] and Phi = expm(-H h),
 (the S = Y X^-1 solution of d/dt [X; Y] = H [X; Y]); all the matrix exponentials of a plan are
 computed in one batched call.  Gains K(t) = R^-1 B(t)^T S(t) (eq. 35); policy
 u = u0 - K (X - X0) (eq. 36).  S(t) is exposed for the region-of-attraction verification.
+
+``BalanceTracker`` runs a plan's policy or station keeping; ``PlanSchedule`` switches it to a new
+plan exactly at the plan's start stamp and reports each switch (``Handover``), so a plan made
+ahead for the state the robot will be in is taken over there (``docs/goals_and_handover.md``).
 """
 
 from __future__ import annotations
@@ -346,6 +350,11 @@ class BalanceTracker:
         """True once a plan policy is set."""
         return self._policy is not None
 
+    @property
+    def hold_point(self) -> FloatArray | None:
+        """The state station keeping holds (None before the first state or plan)."""
+        return None if self._hold is None else self._hold.copy()
+
     def hold_at(self, X: ArrayLike) -> None:
         """Station keeping at X's position and heading (upright, at rest)."""
         self._hold = hold_point(self.model, X)
@@ -371,3 +380,106 @@ class BalanceTracker:
         assert self._hold is not None
         lqr = self._lqr
         return np.clip(-lqr.K @ (X - self._hold), -lqr.u_max, lqr.u_max), "hold"
+
+
+Policy = Callable[[float, FloatArray], FloatArray]
+
+
+@dataclass(frozen=True)
+class Handover:
+    """One switch of a :class:`PlanSchedule` to a new plan.
+
+    Attributes:
+        stamp_ns: the state answered first along the new plan [ns].
+        plan_stamp_ns: the new plan's start stamp (its t = 0) [ns].
+        u_before: what the previous policy (plan or station keeping) commands for that state.
+        u_after: what the new plan's policy commands for it.
+        reference_jump: the new plan's nominal state minus the previous reference (plan nominal
+            or station-keeping point) at ``stamp_ns``.
+    """
+
+    stamp_ns: int
+    plan_stamp_ns: int
+    u_before: FloatArray
+    u_after: FloatArray
+    reference_jump: FloatArray
+
+    @property
+    def late_s(self) -> float:
+        """How long after the plan's start the switch happened [s] (0: exactly at it)."""
+        return (self.stamp_ns - self.plan_stamp_ns) * 1e-9
+
+    @property
+    def command_jump(self) -> FloatArray:
+        """u_after - u_before: the step the switch adds to the command."""
+        return self.u_after - self.u_before
+
+
+class PlanSchedule:
+    """A :class:`BalanceTracker`, the plan it follows and the next plan, switched in at its start.
+
+    A plan is offered with its start stamp (its t = 0, integer ns); the tracker keeps following
+    the current plan (or station keeping) until the first state stamped at or after that start,
+    then follows the new one, so in lockstep the switch happens exactly at the plan's start, from
+    the state it was planned from.  A plan offered after its start has passed is switched in at
+    the next state (late; :attr:`Handover.late_s`).  Each switch is reported as a
+    :class:`Handover`: the command and reference steps it causes.
+    """
+
+    def __init__(self, tracker: BalanceTracker) -> None:
+        """Schedule plans for ``tracker``."""
+        self.tracker = tracker
+        self.plan: Plan | None = None
+        """The plan followed now (None: station keeping before any plan)."""
+        self.stamp_ns = 0
+        """Start stamp of :attr:`plan` [ns]."""
+        self._next: tuple[Plan, int, Policy] | None = None
+
+    @property
+    def next_stamp_ns(self) -> int | None:
+        """Start stamp of the plan waiting for its start (None: none)."""
+        return None if self._next is None else self._next[1]
+
+    def offer(self, plan: Plan, stamp_ns: int, policy: Policy) -> None:
+        """Follow ``policy`` along ``plan`` from ``stamp_ns`` on (replaces a plan offered before
+        whose start has not come)."""
+        self._next = (plan, int(stamp_ns), policy)
+
+    def t_plan_s(self, stamp_ns: int) -> float:
+        """Time since the current plan's start [s]."""
+        return (stamp_ns - self.stamp_ns) * 1e-9
+
+    def reference(self, stamp_ns: int) -> FloatArray | None:
+        """The state followed at ``stamp_ns``: the plan's nominal within it, else the
+        station-keeping point (None before the first state)."""
+        t = self.t_plan_s(stamp_ns)
+        if self.plan is not None and 0.0 <= t <= float(self.plan.times_s[-1]):
+            return self.plan.sample(t)[0]
+        return self.tracker.hold_point
+
+    def control(
+        self, stamp_ns: int, X: ArrayLike
+    ) -> tuple[FloatArray, str, float, Handover | None]:
+        """``(u, mode, t_plan_s, handover)`` for the state ``X`` stamped ``stamp_ns``; the
+        handover is not None when this state switched to a new plan."""
+        X = np.asarray(X, dtype=float)
+        handover = None
+        if self._next is not None and stamp_ns >= self._next[1]:
+            plan, start_ns, policy = self._next
+            self._next = None
+            u_before, _ = self.tracker.control(self.t_plan_s(stamp_ns), X)
+            ref_before = self.reference(stamp_ns)
+            self.tracker.set_policy(policy, float(plan.times_s[-1]), plan.X[-1])
+            self.plan, self.stamp_ns = plan, start_ns
+            ref_after = self.reference(stamp_ns)
+            jump = (
+                ref_after - ref_before
+                if ref_after is not None and ref_before is not None
+                else np.zeros_like(X)
+            )
+            handover = Handover(stamp_ns, start_ns, u_before, u_before, jump)
+        t_plan = self.t_plan_s(stamp_ns)
+        u, mode = self.tracker.control(t_plan, X)
+        if handover is not None:
+            handover = replace(handover, u_after=u.copy())
+        return u, mode, t_plan, handover

@@ -1,8 +1,17 @@
 """ROS 2 node: TVLQR (section III-C, eqs. 29-36) along ``/wip/plan`` -> ``/wip/balance_command``,
 with the live region-of-attraction monitor (section V, eqs. 37-39).
 
-Subscribes latched ``/wip/plan`` and ``/wip/com_state``.  On a new plan it linearises along it
-and integrates the Riccati equation (``tvlqr_along_plan``).  It answers the first com state of
+Subscribes latched ``/wip/plan``, ``/wip/plan_pending`` and ``/wip/com_state``.  On a new plan it
+linearises along it and integrates the Riccati equation (``tvlqr_along_plan``) at once, and
+switches to it at the plan's stamp (its t = 0; ``wip_tvlqr.tvlqr.PlanSchedule``): until then the
+previous plan (or station keeping) goes on, so a plan planned ahead for the state the robot will
+be in is taken over exactly there; a plan whose stamp has passed is taken over at the next state
+(late).  Each switch logs one line with what it changed (command and reference steps, lateness)
+and shows them on ``/diagnostics`` (``handover_*``).  ``/wip/plan_pending`` (std_msgs/Header,
+from ``planner_node``) announces the stamp of a plan being computed (0: none); with
+``plan_wait_s`` > 0 (lockstep) the node holds its answer to the state at or after that stamp until
+the plan is there (at most ``plan_wait_s`` wall seconds), so the loop waits for it, as for any
+lower-rate input in lockstep.  It answers the first com state of
 every control period (``control_period_s``, default 0.1 s; periods counted on the com state's
 stamp, so in lockstep the state stamped exactly on each boundary is answered, deterministically)
 with a one-point ``/wip/balance_command`` stamped with that state's stamp:
@@ -37,13 +46,15 @@ import argparse
 import sys
 import threading
 import time
-from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Point
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
+from rclpy.timer import Timer
 from rclpy.utilities import remove_ros_args
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
@@ -55,7 +66,7 @@ from wip_msgs_py.qos import qos_for
 from wip_msgs_py.rejections import BurstLimiter
 from wip_msgs_py.sync_ros import run_node
 from wip_msgs_py.validation import InvalidInputError
-from wip_msgs_py.values import BalanceCommand
+from wip_msgs_py.values import BalanceCommand, ComState
 from wip_planner.model import WipModel
 from wip_planner.planner import Plan
 from wip_planner.planner_node import (
@@ -74,9 +85,15 @@ from wip_tvlqr.monitor import (
     slice_points,
     slice_states,
 )
-from wip_tvlqr.tvlqr import BalanceTracker, TvlqrGains, TvlqrSettings, tvlqr_along_plan
-
-Policy = Callable[[float, np.ndarray], np.ndarray]
+from wip_tvlqr.tvlqr import (
+    BalanceTracker,
+    Handover,
+    PlanSchedule,
+    Policy,
+    TvlqrGains,
+    TvlqrSettings,
+    tvlqr_along_plan,
+)
 
 
 class _AbandonedError(Exception):
@@ -109,7 +126,32 @@ class BalanceCommandNode(Node):
         self.tvlqr_settings = TvlqrSettings(**declare_dataclass(self, "tvlqr", TvlqrSettings()))
         Q, _, R = self.tvlqr_settings.weights_for(self.model)
         self.tracker = BalanceTracker(self.model, Q, R, self.tvlqr_settings.u_max_for(self.model))
-        self._plan_stamp_ns = 0
+        self.schedule = PlanSchedule(self.tracker)
+        self.plan_wait_s = float(
+            self.declare_parameter(
+                "plan_wait_s",
+                0.0,
+                ParameterDescriptor(
+                    description="lockstep: wall seconds to hold the answer to the state at an "
+                    "announced plan's start until the plan arrives (0: never hold, realtime)"
+                ),
+            ).value
+        )
+        if not self.plan_wait_s >= 0.0:
+            raise ValueError(f"plan_wait_s must be >= 0, got {self.plan_wait_s}")
+        self._pending_ns: int | None = None  # announced start of a plan being computed
+        self._held: ComState | None = None  # the state held back for it
+        self._hold_timer: Timer | None = None
+        if self.plan_wait_s > 0.0:
+            self._hold_timer = self.create_timer(
+                self.plan_wait_s,
+                self._on_hold_timeout,
+                clock=Clock(clock_type=ClockType.STEADY_TIME),
+            )
+            self._hold_timer.cancel()
+        self._handover: Handover | None = None
+        self._handovers = 0
+        self._last_answered_ns: int | None = None
         self._last_period: int | None = None
         self._last_diag_ns: int | None = None
         self._answered = 0
@@ -123,8 +165,16 @@ class BalanceCommandNode(Node):
         )
         self.create_subscription(JointTrajectory, names.PLAN, self._on_plan, qos_for(names.PLAN))
         self.create_subscription(
+            Header, names.PLAN_PENDING, self._on_plan_pending, qos_for(names.PLAN_PENDING)
+        )
+        self.create_subscription(
             JointState, names.COM_STATE, self._on_com_state, qos_for(names.COM_STATE)
         )
+
+    @property
+    def has_plan(self) -> bool:
+        """A plan is followed, or received and waiting for its start."""
+        return self.tracker.has_plan or self.schedule.next_stamp_ns is not None
 
     # ------------------------------------------------------------------ to override
     def make_policy(self, plan: Plan) -> Policy:
@@ -183,16 +233,50 @@ class BalanceCommandNode(Node):
             iterations=0,
             planar=self.planar,
         )
-        self.tracker.set_policy(self.make_policy(plan), float(plan.times_s[-1]), plan.X[-1])
-        self._plan_stamp_ns = wplan.stamp_ns
+        self.schedule.offer(plan, wplan.stamp_ns, self.make_policy(plan))
+        last = self._last_answered_ns
+        when = (
+            f"starts {(wplan.stamp_ns - last) * 1e-9:.3f} s after the last state answered"
+            if last is not None and wplan.stamp_ns > last
+            else "taken over at the next state"
+        )
         self.get_logger().info(
             f"plan received: {len(wplan)} samples, t_f {plan.times_s[-1]:.2f} s, "
-            f"stamp {wplan.stamp_ns} ns"
+            f"stamp {wplan.stamp_ns} ns ({when})"
         )
-        self.plan_installed(plan, wplan.stamp_ns)
+        if self._pending_ns is not None and wplan.stamp_ns >= self._pending_ns:
+            self._pending_ns = None
+        self._answer_held()
+
+    def _on_plan_pending(self, msg: Header) -> None:
+        """A plan starting at ``msg.stamp`` is being computed (stamp 0: none is)."""
+        stamp = cv.time_msg_to_ns(msg.stamp)
+        next_ns = self.schedule.next_stamp_ns
+        received = next_ns is not None and next_ns >= stamp
+        self._pending_ns = None if stamp == 0 or received else stamp
+        held = self._held
+        if held is not None and (self._pending_ns is None or held.stamp_ns < self._pending_ns):
+            self._answer_held()  # no longer waited for
+
+    def _answer_held(self) -> None:
+        """Answer the held state (if any) now that its plan came or is no longer awaited."""
+        held, self._held = self._held, None
+        if self._hold_timer is not None:
+            self._hold_timer.cancel()
+        if held is not None:
+            self._answer(held)
+
+    def _on_hold_timeout(self) -> None:
+        if self._held is not None:
+            self.get_logger().warn(
+                f"the plan announced for t = {(self._pending_ns or 0) * 1e-9:.3f} s did not come "
+                f"within plan_wait_s {self.plan_wait_s} s: answering with the current plan"
+            )
+            self._pending_ns = None
+        self._answer_held()
 
     def plan_installed(self, plan: Plan, stamp_ns: int) -> None:
-        """Hook: called after a new plan's policy is in place."""
+        """Hook: called once a new plan's policy is followed (at its start stamp)."""
 
     def command_sent(self, stamp_ns: int, t_plan_s: float, X: np.ndarray, mode: str) -> None:
         """Hook: called after each balance command (for the com state stamped ``stamp_ns``)."""
@@ -208,9 +292,27 @@ class BalanceCommandNode(Node):
         if self._last_period is not None and period <= self._last_period:
             return
         self._last_period = period
+        if self._held is not None:
+            # a newer period while holding: the loop does not wait for us (not lockstep)
+            self._answer_held()
+        elif (
+            self._hold_timer is not None
+            and self._pending_ns is not None
+            and com.stamp_ns >= self._pending_ns
+        ):
+            self._held = com  # lockstep: the loop waits here until the plan is in
+            self._hold_timer.reset()
+            return
+        self._answer(com)
+
+    def _answer(self, com: ComState) -> None:
+        """Publish the balance command for ``com`` (along the schedule's plan)."""
+        stamp = com.stamp_ns
         X = com_state_to_model(com, self.planar)
-        t_plan = (com.stamp_ns - self._plan_stamp_ns) * 1e-9
-        u, mode = self.tracker.control(t_plan, X)
+        u, mode, t_plan, handover = self.schedule.control(com.stamp_ns, X)
+        self._last_answered_ns = com.stamp_ns
+        if handover is not None:
+            self._report_handover(handover)
         if not np.all(np.isfinite(u)):
             self._reject(f"controller returned a non-finite command {u}; not published", stamp)
             return
@@ -236,11 +338,46 @@ class BalanceCommandNode(Node):
                 "t_plan_s": t_plan,
                 "answered": self._answered,
                 "theta_ddot": float(u[0]),
+                "handovers": self._handovers,
             }
+            values.update(self._handover_values())
             values.update(self.extra_diag_values())
             self._pub_diag.publish(
                 make_array(com.stamp_ns, [make_status(self.diag_name, DiagLevel.OK, mode, values)])
             )
+
+    def _handover_values(self) -> dict[str, Any]:
+        """The last plan switch's figures (``handover_*`` diagnostics values)."""
+        h = self._handover
+        if h is None:
+            return {}
+        th = self.model.index("theta")
+        values: dict[str, Any] = {
+            "handover_stamp_s": h.stamp_ns * 1e-9,
+            "handover_late_s": h.late_s,
+            "handover_theta_ddot_jump": float(h.command_jump[0]),
+            "handover_theta_ref_jump": float(h.reference_jump[th]),
+        }
+        if not self.planar:
+            values["handover_tau0_jump"] = float(h.command_jump[1])
+            values["handover_position_ref_jump_m"] = float(np.hypot(*h.reference_jump[6:8]))
+        return values
+
+    def _report_handover(self, h: Handover) -> None:
+        """One log line and (with the next diagnostics) the ``handover_*`` values per switch."""
+        self._handover = h
+        self._handovers += 1
+        v = self._handover_values()
+        where = "at its start" if h.late_s == 0.0 else f"{h.late_s:.3f} s after its start (late)"
+        tau0 = "" if self.planar else f", tau0 {v['handover_tau0_jump']:+.4g} N m"
+        position = "" if self.planar else f", position {v['handover_position_ref_jump_m']:.4g} m"
+        self.get_logger().info(
+            f"plan stamped {h.plan_stamp_ns} ns taken over at t = {h.stamp_ns * 1e-9:.3f} s, "
+            f"{where}: command step theta_ddot {v['handover_theta_ddot_jump']:+.4g} rad/s^2{tau0}; "
+            f"reference step theta {v['handover_theta_ref_jump']:+.4g} rad{position}"
+        )
+        self._last_diag_ns = None  # the next command's diagnostics carry it
+        self.plan_installed(self.schedule.plan, h.plan_stamp_ns)  # type: ignore[arg-type]
 
 
 class TvlqrNode(BalanceCommandNode):
@@ -251,6 +388,7 @@ class TvlqrNode(BalanceCommandNode):
         super().__init__(names.TVLQR_NODE, default_period_s=0.1, **node_kwargs)
         self._gains_ms = float("nan")
         self._gains: TvlqrGains | None = None
+        self._prepared: tuple[Plan, TvlqrGains, float] | None = None  # the latest plan's gains
         pair = MonitorSettings().marker_pair(self.planar)
         self.monitor_settings = MonitorSettings(
             **declare_dataclass(self, "monitor", MonitorSettings(marker_states=pair))
@@ -293,11 +431,10 @@ class TvlqrNode(BalanceCommandNode):
 
     # ------------------------------------------------------------------ policy
     def make_policy(self, plan: Plan) -> Policy:
-        """Gains along the plan (eq. 35); policy eq. 36."""
+        """Gains along the plan (eq. 35); policy eq. 36 (followed from the plan's start on)."""
         t0 = time.perf_counter()
         gains = tvlqr_along_plan(self.model, plan, self.tvlqr_settings)
-        self._gains_ms = (time.perf_counter() - t0) * 1e3
-        self._gains = gains
+        self._prepared = (plan, gains, (time.perf_counter() - t0) * 1e3)
         return gains.control
 
     def extra_diag_values(self) -> dict[str, Any]:
@@ -344,7 +481,10 @@ class TvlqrNode(BalanceCommandNode):
                 self._done = (generation, result)
 
     def plan_installed(self, plan: Plan, stamp_ns: int) -> None:
-        """New plan: drop the old certificate, certify this one (background or here)."""
+        """New plan followed: its gains; drop the old certificate, certify this one (background
+        or here)."""
+        if self._prepared is not None and self._prepared[0] is plan:
+            _, self._gains, self._gains_ms = self._prepared
         self._generation += 1
         self._cert, self._cert_error, self._monitor = None, None, None
         self._replan_sent = False
@@ -472,7 +612,7 @@ class TvlqrNode(BalanceCommandNode):
         f = cert.funnel
         out = MarkerArray()
         clear = Marker()
-        clear.header = cv.make_header(self._plan_stamp_ns, names.ODOM_FRAME)
+        clear.header = cv.make_header(self.schedule.stamp_ns, names.ODOM_FRAME)
         clear.ns = "funnel"
         clear.action = Marker.DELETEALL
         out.markers.append(clear)
@@ -488,7 +628,7 @@ class TvlqrNode(BalanceCommandNode):
             if not np.all(np.isfinite(pts)):
                 continue
             m = Marker()
-            m.header = cv.make_header(self._plan_stamp_ns, names.ODOM_FRAME)
+            m.header = cv.make_header(self.schedule.stamp_ns, names.ODOM_FRAME)
             m.ns = "funnel"
             m.id = int(k)
             m.type = Marker.LINE_STRIP
