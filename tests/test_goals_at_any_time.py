@@ -48,6 +48,8 @@ pytestmark = pytest.mark.dds
 SENDER = [sys.executable, str(Path(__file__).with_name("send_goals.py"))]
 RUN_S = 24.0
 """Sim time of a run: the 20 s plan of a goal sent at 4 s has settled to ~1 mm by then."""
+REALTIME_RUN_S = 30.0
+"""Realtime runs: on a loaded machine a plan's start may be several seconds after its goal."""
 GOAL_TOLERANCE_M = 0.02
 YAW_TOLERANCE_RAD = 0.02
 MAX_STEP = (1.5, 3.0)
@@ -198,7 +200,11 @@ def test_goal_while_driving_lockstep(tmp_path):
 def test_goal_while_standing_realtime(tmp_path):
     goal = (1.0, 0.3, 0.3)
     run = run_with_goals(
-        tmp_path, "realtime", "balance", [["--at", "4.0", "--goal", "1", "0.3", "0.3"]]
+        tmp_path,
+        "realtime",
+        "balance",
+        [["--at", "4.0", "--goal", "1", "0.3", "0.3"]],
+        REALTIME_RUN_S,
     )
     check_reached(run, goal, "realtime, standing", every_step=False)
 
@@ -207,7 +213,11 @@ def test_goal_while_standing_realtime(tmp_path):
 def test_goal_while_driving_realtime(tmp_path):
     goal = (2.0, 0.5, 0.5)
     run = run_with_goals(
-        tmp_path, "realtime", "drive", [["--at", "4.0", "--goal", "2", "0.5", "0.5"]]
+        tmp_path,
+        "realtime",
+        "drive",
+        [["--at", "4.0", "--goal", "2", "0.5", "0.5"]],
+        REALTIME_RUN_S,
     )
     check_reached(run, goal, "realtime, driving", every_step=False)
 
@@ -236,9 +246,10 @@ def test_burst_of_200_goals_latest_wins(tmp_path):
     ]
     print(
         f"burst: received {received}, superseded {superseded}, plans published {burst_plans}, "
-        f"solves {final['solves']}, late replans {final['late_replans']}; planner lag of the "
-        f"last goal {lags[-1]:.3f} s, max {max(lags):.3f} s; superseded reported in "
-        f"{superseded_lines} log line(s) and {len(superseded_statuses)} status(es)"
+        f"solves {final['solves']} (+{final['solves_abandoned']} abandoned), late replans "
+        f"{final['late_replans']}; planner lag of the last goal {lags[-1]:.3f} s, max "
+        f"{max(lags):.3f} s; superseded reported in {superseded_lines} log line(s) and "
+        f"{len(superseded_statuses)} status(es)"
     )
     assert 0 < received <= 200 and superseded == received - burst_plans
     assert int(final["solves"]) <= 6 and max(lags) <= 5.0

@@ -70,6 +70,20 @@ def test_predicted_start_carries_the_deviation_along_the_nominal():
     np.testing.assert_array_equal(u, [0.0, 0.0])
 
 
+def test_a_solve_stops_when_asked():
+    from wip_planner.ddp import Abandoned
+
+    planner = DdpPlanner(WipParameters(), PlannerSettings(final_time_s=4.0), planar=True)
+    asked = []
+
+    def stop() -> bool:
+        asked.append(1)
+        return len(asked) > 2
+
+    with pytest.raises(Abandoned, match="before iteration 3"):
+        planner.plan(np.zeros(4), planner.goal_state(1.0), stop=stop)
+
+
 def _planar_setup():
     params = WipParameters()
     planner = DdpPlanner(params, PlannerSettings(final_time_s=8.0), planar=True)

@@ -12,6 +12,7 @@ backward pass to a handful of small matrix products per knot.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -31,6 +32,10 @@ class PlanningError(RuntimeError):
 
 class NotConverged(PlanningError):  # noqa: N818 (name fixed by the interface contract)
     """DDP hit its iteration limit or could not make progress before meeting its tolerance."""
+
+
+class Abandoned(PlanningError):  # noqa: N818 (what happened, not an error kind)
+    """The caller's ``stop`` asked to end the solve (e.g. its goal was superseded)."""
 
 
 class DiscreteDynamics(Protocol):
@@ -292,12 +297,21 @@ class BoxDdp:
         return np.array(zs), np.array(us)
 
     # ------------------------------------------------------------------ solve
-    def solve(self, z0: ArrayLike, U_init: ArrayLike, raise_on_failure: bool = True) -> DdpResult:
+    def solve(
+        self,
+        z0: ArrayLike,
+        U_init: ArrayLike,
+        raise_on_failure: bool = True,
+        stop: Callable[[], bool] | None = None,
+    ) -> DdpResult:
         """Run DDP from z0 with the initial control guess U_init (N, nu).
+
+        ``stop`` is asked before every iteration; True ends the solve.
 
         Raises:
             NotConverged: if the tolerance is not met within ``max_iterations`` (or no progress
                 is possible) and ``raise_on_failure``; the exception carries the log.
+            Abandoned: ``stop`` returned True.
             PlanningError: on a non-finite initial rollout.
         """
         t_start = time.perf_counter()
@@ -315,6 +329,8 @@ class BoxDdp:
         kff = np.zeros((N, m))
         it = 0
         for it in range(1, opt.max_iterations + 1):
+            if stop is not None and stop():
+                raise Abandoned(f"solve stopped before iteration {it}", log)
             back = None
             while back is None:
                 back = self._backward(Z, U, mu)

@@ -9,6 +9,7 @@ final state misses the goal by more than ``goal_tolerance_m`` is an error, never
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
@@ -179,6 +180,7 @@ class DdpPlanner:
         X_goal: ArrayLike,
         U_init: ArrayLike | None = None,
         u_prev: ArrayLike | None = None,
+        stop: Callable[[], bool] | None = None,
     ) -> Plan:
         """Solve eq. (6) from X_init to X_goal.
 
@@ -187,6 +189,7 @@ class DdpPlanner:
             X_goal: goal state (nx,) (see ``goal_state``).
             U_init: initial control guess (N, nu); zeros by default.
             u_prev: control applied before t = 0 (for the control-change penalty); zeros.
+            stop: asked before every DDP iteration; True abandons the solve (``Abandoned``).
 
         Raises:
             PlanningError: non-finite input, goal beyond ``max_goal_distance_m``, or a final
@@ -225,7 +228,7 @@ class DdpPlanner:
             U0 = self.initial_guess(X_init, X_goal, Q, R, u_max)
         else:
             U0 = np.asarray(U_init, dtype=float)
-        res = solver.solve(np.concatenate([X_init, up]), U0)
+        res = solver.solve(np.concatenate([X_init, up]), U0, stop=stop)
         X = res.Z[:, : m.nx]
         if not np.all(np.isfinite(X)):
             raise PlanningError("DDP returned a non-finite trajectory", res.log)

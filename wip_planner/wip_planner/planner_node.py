@@ -3,7 +3,8 @@
 Subscribes ``/goal_pose`` (PoseStamped in ``odom``, yaw only) and ``/wip/com_state``.  Goals may
 come at any time, while the robot stands or drives to an earlier goal: each valid goal is
 accepted at once and planned in a worker thread, so the node keeps taking messages while DDP runs
-and a burst keeps only its latest goal.  The new plan starts at a **start stamp** T_s in the
+and a burst keeps only its latest goal (a solve for a goal superseded meanwhile stops at its next
+DDP iteration).  The new plan starts at a **start stamp** T_s in the
 future: the first multiple of ``ddp.dt_s`` at or after the goal's reference time (its sim-time
 stamp, else the newest com state's stamp) plus ``plan_lead_s``; ``/wip/plan_pending``
 (std_msgs/Header, latched) announces T_s the moment the goal is accepted.  The start state is
@@ -15,11 +16,13 @@ stamp, else the newest com state's stamp) plus ``plan_lead_s``; ``/wip/plan_pend
   (``wip_planner.replanning.predict_start``) carried from the reference state to T_s.
 
 A plan is published only while its start is ahead of the newest com state (measured: not
-passed); otherwise it is planned again for a later start (realtime: with the lead raised to 1.5
-times the latency just measured), at most ``MAX_LATE_ATTEMPTS`` times.  The tracker takes the plan
-over at T_s, so the hand-over is continuous (``wip_tvlqr.tvlqr.PlanSchedule``).  A goal superseded
-by a newer one before its plan is published is dropped and counted: one log line per burst, the
-counts on ``/diagnostics`` (and in the next plan's line).
+passed); otherwise it is planned again for a later start, at most ``MAX_LATE_ATTEMPTS`` times.
+Predicted starts use a lead of at least 1.5 times the last plan's latency (sim time from its
+reference state to its publication), so on a slow machine plans start later but on time.  The
+tracker takes the plan over at T_s, so the hand-over is continuous
+(``wip_tvlqr.tvlqr.PlanSchedule``).  A goal superseded by a newer one before its plan is published
+is dropped and counted: one log line per burst, the counts on ``/diagnostics`` (and in the next
+plan's line).
 
 Published: latched ``/wip/plan`` (JointTrajectory over the virtual joints ``x, psi, theta, x0,
 y0``, or ``x, theta`` planar; stamp = T_s, the plan's t = 0) and latched ``/wip/plan_path``
@@ -75,7 +78,7 @@ from wip_msgs_py.values import ComState, WipPlan
 
 from wip_msgs_py import conversions as cv
 from wip_msgs_py import names
-from wip_planner.ddp import PlanningError
+from wip_planner.ddp import Abandoned, PlanningError
 from wip_planner.params import MODEL_FILE, WipParameters, load_model_file, resolve_model_file
 from wip_planner.planner import DdpPlanner, Plan, PlannerSettings
 from wip_planner.replanning import NominalPlan, goal_state, plan_start_ns, predict_start
@@ -169,6 +172,9 @@ MAX_LATE_ATTEMPTS = 3
 anyway (the tracker then takes it over late)."""
 MAX_LEAD_S = 10.0
 """Upper bound of the learned lead (realtime) [s]."""
+LATE_MARGIN_NS = 50_000_000
+"""Predicted start: a plan ready less than this before its start [ns] counts as late (it must
+reach the tracker, which computes its gains, before the state at the start does)."""
 REFERENCE_WAIT_S = 1.0
 """Wall seconds the worker waits for a com state at a sim-time goal stamp that is ahead of the
 newest com state, before it plans from the newest."""
@@ -238,6 +244,7 @@ class PlannerNode(Node):
             "goals_accepted": 0,
             "goals_superseded": 0,
             "solves": 0,
+            "solves_abandoned": 0,
             "late_replans": 0,
         }
         """Goal and plan counts since the start (also on ``/diagnostics``)."""
@@ -403,8 +410,8 @@ class PlannerNode(Node):
             self._superseded(old)
 
     def _lead(self) -> float:
-        """The lead of a new plan's start [s]: ``plan_lead_s``, raised by late plans (predicted
-        start only)."""
+        """The lead of a new plan's start [s]: ``plan_lead_s``, or (predicted start) more when
+        the last plan's latency asks for it."""
         return self.lead_s if self.start_wait_s > 0 else max(self.lead_s, self._learned_lead_s)
 
     def _superseded(self, req: _Request) -> None:
@@ -501,8 +508,15 @@ class PlannerNode(Node):
             X_init, u_prev, how = start
             try:
                 plan = self.planner.plan(
-                    X_init, goal_state(self.planner, X_init, req.goal), u_prev=u_prev
+                    X_init,
+                    goal_state(self.planner, X_init, req.goal),
+                    u_prev=u_prev,
+                    stop=self._newer,
                 )
+            except Abandoned:
+                self.counts["solves_abandoned"] += 1
+                self._drop(req)
+                return
             except PlanningError as exc:
                 self._failed(req, exc)
                 return
@@ -510,6 +524,7 @@ class PlannerNode(Node):
             with self._wake:
                 superseded = self._request is not None or self._closing
                 if not superseded:
+                    self._learn_latency(req, how)
                     late_ns = self._late_ns(req, how)
                     if late_ns is None or attempt == MAX_LATE_ATTEMPTS:
                         self._publish(req, plan, how, late_ns or 0)
@@ -523,25 +538,32 @@ class PlannerNode(Node):
                 f"robot passed its start: planning again from t = {req.start_ns * 1e-9:.3f} s"
             )
 
+    def _learn_latency(self, req: _Request, how: str) -> None:
+        """Predicted start: the next leads are 1.5 times this plan's latency in sim time (from
+        its reference state to the newest state now), at least ``plan_lead_s``."""
+        if how == "predicted" and self._com is not None and req.reference_ns is not None:
+            latency_s = (self._com.stamp_ns - req.reference_ns) * 1e-9
+            self._learned_lead_s = min(1.5 * latency_s, MAX_LEAD_S)
+
     def _late_ns(self, req: _Request, how: str) -> int | None:
         """How far the newest com state is past the start (None: the plan is in time).  Measured
         start: the tracker holds the start state, so late means past it; predicted: the tracker
-        answers the start state at once, so reaching it is late."""
+        answers the start state as it comes, so coming within ``LATE_MARGIN_NS`` of it is late."""
         com = self._com
         if com is None or how == "initial":
             return None
-        late = com.stamp_ns > req.start_ns if how == "measured" else com.stamp_ns >= req.start_ns
+        if how == "measured":
+            late = com.stamp_ns > req.start_ns
+        else:
+            late = com.stamp_ns + LATE_MARGIN_NS >= req.start_ns
         return com.stamp_ns - req.start_ns if late else None
 
     def _later(self, req: _Request, how: str) -> _Request:
         """``req`` planned again from the newest state (lock held): measured, from the state
-        the loop waits at; predicted, with the lead raised to 1.5 times the latency measured."""
+        the loop waits at; predicted, with the lead learned from this plan's latency."""
         assert self._com is not None and req.reference_ns is not None
         newest = self._com.stamp_ns
-        lead = 0.0
-        if how == "predicted":
-            self._learned_lead_s = min(1.5 * (newest - req.reference_ns) * 1e-9, MAX_LEAD_S)
-            lead = self._lead()
+        lead = self._lead() if how == "predicted" else 0.0
         start = plan_start_ns(newest, lead, self.planner.settings.dt_s)
         self._pub_pending.publish(cv.make_header(start, self.frame_id))
         self.counts["late_replans"] += 1
@@ -574,6 +596,7 @@ class PlannerNode(Node):
         """Publish ``plan`` (start ``req.start_ns``); called with the lock held."""
         px, py, yaw = req.goal
         stamp_ns = req.start_ns
+        self._busy = None  # published: a replan request from now on is for this plan
         self._plan_count += 1
         self._pub_plan.publish(cv.plan_to_msg(plan_to_wip_plan(plan, stamp_ns, self.frame_id)))
         self._pub_path.publish(plan_path_msg(plan, stamp_ns, self.frame_id))
