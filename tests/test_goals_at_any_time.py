@@ -50,6 +50,11 @@ RUN_S = 24.0
 """Sim time of a run: the 20 s plan of a goal sent at 4 s has settled to ~1 mm by then."""
 REALTIME_RUN_S = 30.0
 """Realtime runs: on a loaded machine a plan's start may be several seconds after its goal."""
+REALTIME_ARGS = ("--control-period", "0.02", "--wbc-param", "stale_timeout_s:=0.1")
+REALTIME_ARGS += ("--sim-param", "command_timeout:=0.1", "--sim-param", "command_hold:=0.1")
+"""As ``test_watchdog``'s realtime run: 50 Hz and 0.1 s timeouts, so that a shared 2-core
+machine keeps up in realtime (at 100 Hz its low level misses the sim's 0.15 s watchdog now and
+then while other jobs run, and the robot falls without any goal)."""
 GOAL_TOLERANCE_M = 0.02
 YAW_TOLERANCE_RAD = 0.02
 MAX_STEP = (1.5, 3.0)
@@ -85,7 +90,8 @@ class Run:
 def run_with_goals(
     tmp_path: Path, mode: str, scenario: str, senders: list[list[str]], duration: float = RUN_S
 ) -> Run:
-    """bringup (recorded) with each ``senders`` entry's goals sent from its own process."""
+    """bringup (recorded) with each ``senders`` entry's goals sent from its own process
+    (realtime: with ``REALTIME_ARGS``)."""
     procs = [
         subprocess.Popen(
             [*SENDER, *args], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
@@ -95,6 +101,7 @@ def run_with_goals(
     try:
         d = tmp_path / "run"
         args = ("--scenario", scenario, "--mode", mode, "--duration", str(duration))
+        args += REALTIME_ARGS if mode == "realtime" else ()
         s = run_bringup(d, *FULL, *SLOW_ARGS, *args, "--record", str(d / "bag"), timeout=400.0)
         outputs = [p.communicate(timeout=30)[0] for p in procs]
     finally:
