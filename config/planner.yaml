@@ -10,7 +10,7 @@ wip_planner:
     model_file: wip_model.yaml
     # Goals at any time (docs/goals_and_handover.md): a goal's plan starts plan_lead_s after the
     # goal (the goal's sim-time stamp, else the newest com state), on a multiple of ddp.dt_s.
-    plan_lead_s: 1.0       # realtime: at least 1.5x the last plan's latency (sim time)
+    plan_lead_s: 1.5       # realtime: at least 1.5x the last plan's latency (sim time)
     start_wait_s: 0.0      # > 0 (lockstep, bringup sets 20): plan from the measured state at the
                            # start, waited for this long; 0: from the state predicted there
     goal_max_tilt_rad: 0.01  # a goal orientation tilted more than this from a heading: rejected

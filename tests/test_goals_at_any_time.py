@@ -48,7 +48,7 @@ pytestmark = pytest.mark.dds
 SENDER = [sys.executable, str(Path(__file__).with_name("send_goals.py"))]
 RUN_S = 24.0
 """Sim time of a run: the 20 s plan of a goal sent at 4 s has settled to ~1 mm by then."""
-REALTIME_RUN_S = 30.0
+REALTIME_RUN_S = 36.0
 """Realtime runs: on a loaded machine a plan's start may be several seconds after its goal."""
 REALTIME_ARGS = ("--control-period", "0.02", "--wbc-param", "stale_timeout_s:=0.1")
 REALTIME_ARGS += ("--sim-param", "command_timeout:=0.1", "--sim-param", "command_hold:=0.1")

@@ -111,8 +111,8 @@ def test_planner_node_plans_on_goal_and_rejects_bad_goals(planner_harness) -> No
     h.pub_goal.publish(_goal(2.0, 0.0))
     assert h.spin(lambda: len(h.plans) == 1 and len(h.paths) == 1, 20.0)
     plan = cv.plan_from_msg(h.plans[0])
-    # a wall-stamped goal: planned from the newest com state for a start plan_lead_s (1 s) later
-    assert plan.stamp_ns == 3_000_000_000 and len(plan) == 201
+    # a wall-stamped goal: planned from the newest com state for a start plan_lead_s (1.5 s) later
+    assert plan.stamp_ns == 3_500_000_000 and len(plan) == 201
     assert list(h.plans[0].joint_names) == list(names.PLAN_JOINTS)
     assert abs(plan.states[-1, 6] - 2.0) < 0.01 and abs(plan.states[-1, 7]) < 0.01
     assert len(h.paths[0].poses) == 201 and h.paths[0].header.frame_id == "odom"

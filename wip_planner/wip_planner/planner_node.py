@@ -203,7 +203,7 @@ class PlannerNode(Node):
         settings = PlannerSettings(**declare_dataclass(self, "ddp", PlannerSettings()))
         history = int(self.declare_parameter("replan_history", 50).value)
         self.lead_s = self._float_parameter(
-            "plan_lead_s", 1.0, "sim time from a goal to the start of its plan [s]"
+            "plan_lead_s", 1.5, "sim time from a goal to the start of its plan [s]"
         )
         self.start_wait_s = self._float_parameter(
             "start_wait_s",
