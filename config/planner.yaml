@@ -14,7 +14,7 @@ wip_planner:
     start_wait_s: 0.0      # > 0 (lockstep, bringup sets 20): plan from the measured state at the
                            # start, waited for this long; 0: from the state predicted there
     goal_max_tilt_rad: 0.01  # a goal orientation tilted more than this from a heading: rejected
-    planning_nice: 10      # niceness of the planning thread: DDP yields the CPU to the loop
+    planning_nice: 5       # niceness of the planning thread: DDP yields the CPU to the loop
     ddp:
       dt_s: 0.1
       final_time_s: 20.0

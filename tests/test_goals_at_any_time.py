@@ -61,7 +61,7 @@ MAX_STEP = (1.5, 3.0)
 """Largest allowed step of theta_ddot [rad/s^2] and tau0 [N m] between consecutive balance
 commands.  The DDP plans' own steps (their first knot's control included) are up to 0.91 rad/s^2
 and 1.8 N m in these runs; a plan taken over after the robot's timeline moved on stepped by
-2.8-7.9 rad/s^2 and 7-13 N m."""
+2.1-7.9 rad/s^2 and 6-13 N m in lockstep, 1.7-2.0 rad/s^2 and 6-8 N m in realtime."""
 SLOW_ARGS = ("--stall-timeout", "60")  # lockstep waits for plans; a loaded machine is slow
 
 
@@ -130,13 +130,9 @@ def run_with_goals(
     return run
 
 
-def check_reached(
-    run: Run, goal: tuple[float, float, float], label: str, every_step: bool = True
-) -> None:
-    """No fall, the goal reached, the hand-over continuous (``every_step``: no step between any
-    two consecutive commands beyond ``MAX_STEP``; else the hand-overs' own steps, for realtime
-    runs on a shared machine, where a late low-level tick disturbs the robot now and then);
-    prints the figures."""
+def check_reached(run: Run, goal: tuple[float, float, float], label: str) -> None:
+    """No fall, the goal reached, the hand-over continuous (no step between any two consecutive
+    commands beyond ``MAX_STEP``, each switch at its plan's start); prints the figures."""
     s = run.summary
     x, y = s["final_position_m"]
     steps = run.max_steps()
@@ -154,8 +150,7 @@ def check_reached(
     )
     assert s["falls"] == 0 and s["qp_failures"] == 0, s["_output"]
     assert s["sim_time_s"] == pytest.approx(run.summary["duration_s"]), s["_output"]
-    if every_step:
-        assert steps[0] <= MAX_STEP[0] and steps[1] <= MAX_STEP[1], steps
+    assert steps[0] <= MAX_STEP[0] and steps[1] <= MAX_STEP[1], steps
     assert s["goal_error_m"] <= GOAL_TOLERANCE_M, s["_output"]
     assert s["goal_yaw_error_rad"] <= YAW_TOLERANCE_RAD, s["_output"]
     assert s["accepted_goal"] == pytest.approx(list(goal), abs=1e-9), s["_output"]
@@ -213,7 +208,7 @@ def test_goal_while_standing_realtime(tmp_path):
         [["--at", "4.0", "--goal", "1", "0.3", "0.3"]],
         REALTIME_RUN_S,
     )
-    check_reached(run, goal, "realtime, standing", every_step=False)
+    check_reached(run, goal, "realtime, standing")
 
 
 @pytest.mark.slow
@@ -226,7 +221,7 @@ def test_goal_while_driving_realtime(tmp_path):
         [["--at", "4.0", "--goal", "2", "0.5", "0.5"]],
         REALTIME_RUN_S,
     )
-    check_reached(run, goal, "realtime, driving", every_step=False)
+    check_reached(run, goal, "realtime, driving")
 
 
 @pytest.mark.slow

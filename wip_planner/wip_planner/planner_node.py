@@ -219,7 +219,7 @@ class PlannerNode(Node):
         self.nice = int(
             self.declare_parameter(
                 "planning_nice",
-                10,
+                5,
                 ParameterDescriptor(
                     description="niceness added to the planning thread (Linux), so that DDP "
                     "yields the CPU to the control loop; 0: unchanged"
@@ -535,7 +535,8 @@ class PlannerNode(Node):
                 return
             self.get_logger().warn(
                 f"the plan for goal ({req.goal[0]:.3f}, {req.goal[1]:.3f}) came after the "
-                f"robot passed its start: planning again from t = {req.start_ns * 1e-9:.3f} s"
+                f"robot passed its start ({plan.solve_time_s * 1e3:.0f} ms, {plan.iterations} "
+                f"iterations): planning again from t = {req.start_ns * 1e-9:.3f} s"
             )
 
     def _learn_latency(self, req: _Request, how: str) -> None:
