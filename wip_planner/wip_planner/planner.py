@@ -9,6 +9,7 @@ final state misses the goal by more than ``goal_tolerance_m`` is an error, never
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
@@ -179,6 +180,7 @@ class DdpPlanner:
         X_goal: ArrayLike,
         U_init: ArrayLike | None = None,
         u_prev: ArrayLike | None = None,
+        stop: Callable[[], bool] | None = None,
     ) -> Plan:
         """Solve eq. (6) from X_init to X_goal.
 
@@ -187,6 +189,7 @@ class DdpPlanner:
             X_goal: goal state (nx,) (see ``goal_state``).
             U_init: initial control guess (N, nu); zeros by default.
             u_prev: control applied before t = 0 (for the control-change penalty); zeros.
+            stop: asked before every DDP iteration; True abandons the solve (``Abandoned``).
 
         Raises:
             PlanningError: non-finite input, goal beyond ``max_goal_distance_m``, or a final
@@ -197,16 +200,8 @@ class DdpPlanner:
         m = self.model
         X_init = np.asarray(X_init, dtype=float).reshape(m.nx)
         X_goal = np.asarray(X_goal, dtype=float).reshape(m.nx)
-        if not (np.all(np.isfinite(X_init)) and np.all(np.isfinite(X_goal))):
-            raise PlanningError("non-finite initial or goal state")
+        self.check_goal(X_init, X_goal)
         pos = (0, 0) if m.planar else (6, 7)
-        start_xy = np.array([X_init[pos[0]], 0.0 if m.planar else X_init[pos[1]]])
-        goal_xy = np.array([X_goal[pos[0]], 0.0 if m.planar else X_goal[pos[1]]])
-        distance = float(np.linalg.norm(goal_xy - start_xy))
-        if distance > s.max_goal_distance_m:
-            raise PlanningError(
-                f"goal {distance:.3f} m away exceeds max_goal_distance_m {s.max_goal_distance_m}"
-            )
         N = s.n_knots
         Q, Qf, R, Rd = s.weights_for(m)
         cost = TrackingCost(
@@ -233,7 +228,7 @@ class DdpPlanner:
             U0 = self.initial_guess(X_init, X_goal, Q, R, u_max)
         else:
             U0 = np.asarray(U_init, dtype=float)
-        res = solver.solve(np.concatenate([X_init, up]), U0)
+        res = solver.solve(np.concatenate([X_init, up]), U0, stop=stop)
         X = res.Z[:, : m.nx]
         if not np.all(np.isfinite(X)):
             raise PlanningError("DDP returned a non-finite trajectory", res.log)
@@ -257,6 +252,20 @@ class DdpPlanner:
             state_names=m.state_names,
             control_names=m.control_names,
         )
+
+    def check_goal(self, X_init: ArrayLike, X_goal: ArrayLike) -> None:
+        """Raise ``PlanningError`` for non-finite states or a goal (axle-midpoint position) more
+        than ``max_goal_distance_m`` from the initial state's."""
+        m = self.model
+        X_init = np.asarray(X_init, dtype=float).reshape(m.nx)
+        X_goal = np.asarray(X_goal, dtype=float).reshape(m.nx)
+        if not (np.all(np.isfinite(X_init)) and np.all(np.isfinite(X_goal))):
+            raise PlanningError("non-finite initial or goal state")
+        pos = [0] if m.planar else [6, 7]
+        distance = float(np.linalg.norm(X_goal[pos] - X_init[pos]))
+        limit = self.settings.max_goal_distance_m
+        if distance > limit:
+            raise PlanningError(f"goal {distance:.3f} m away exceeds max_goal_distance_m {limit}")
 
     def initial_guess(
         self,
