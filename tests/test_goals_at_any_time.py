@@ -111,15 +111,18 @@ def run_with_goals(
                 p.wait()
     sent = [json.loads(o.strip().splitlines()[-1]) for o in outputs]
     run = Run(s, (d / "planner.log").read_text(), (d / "tvlqr.log").read_text(), sent)
-    topics = [names.BALANCE_COMMAND, names.COM_STATE, names.PLAN, names.DIAGNOSTICS]
+    balance, com_state, plan = (
+        names.resolve_topic(t) for t in (names.BALANCE_COMMAND, names.COM_STATE, names.PLAN)
+    )
+    topics = [balance, com_state, plan, names.resolve_topic(names.DIAGNOSTICS)]
     for m, msg in BagReader(d / "bag").decoded(topics):
-        if m.topic == names.BALANCE_COMMAND:
+        if m.topic == balance:
             c = cv.balance_command_from_msg(msg)
             run.commands[c.stamp_ns] = (c.theta_ddot_rad_s2, c.tau0_nm)
-        elif m.topic == names.COM_STATE:
+        elif m.topic == com_state:
             com = cv.com_state_from_msg(msg)
             run.com_states[com.stamp_ns] = com.state
-        elif m.topic == names.PLAN:
+        elif m.topic == plan:
             run.plans.append(cv.plan_from_msg(msg))
         else:
             stamp = cv.time_msg_to_ns(msg.header.stamp)
