@@ -6,6 +6,9 @@ VENV := $(abspath .venv)
 PY := $(VENV)/bin/python
 PKGS := wip_msgs_py wip_planner wip_tvlqr wip_wbc wip_sim_bridge
 STAMP := $(VENV)/.installed
+# the compiled whole-body tick (wip_wbc._kernel): a change of its sources rebuilds it (in
+# wip_wbc/build/kernel, incrementally) when the venv is brought up to date
+KERNEL_SRC := wip_wbc/CMakeLists.txt $(wildcard wip_wbc/src/*.cpp wip_wbc/src/*.hpp)
 
 ifeq ($(ROS_DISTRO),jazzy)
   BASE_PY ?= $(shell command -v python3)
@@ -25,7 +28,7 @@ export PYTHONDONTWRITEBYTECODE := 1
 
 venv: $(STAMP)
 
-$(STAMP): requirements.lock $(foreach p,$(PKGS),$(p)/setup.py $(p)/package.xml)
+$(STAMP): requirements.lock $(foreach p,$(PKGS),$(p)/setup.py $(p)/package.xml) $(KERNEL_SRC)
 	@test -n "$(BASE_PY)" || { echo "Python 3.12 not found (pyenv or python3.12 on PATH)"; exit 1; }
 	@$(BASE_PY) -c 'import sys; assert sys.version_info[:2] == (3, 12), sys.version' \
 	  || { echo "$(BASE_PY) is not Python 3.12"; exit 1; }
@@ -57,4 +60,4 @@ lock: venv
 	mv requirements.lock.new requirements.lock
 
 clean:
-	rm -rf $(VENV) build install log
+	rm -rf $(VENV) build install log wip_wbc/build wip_wbc/wip_wbc/_kernel.*.so

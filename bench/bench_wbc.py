@@ -2,14 +2,21 @@
 
 ``run()`` returns (wall-clock, this machine, one process):
 
-* ``wbc_tick_us_median`` / ``wbc_tick_us_p99``: one WBC tick on Krang 3-D with the RES-CLF-QP
-  (estimator + model + tasks + QP + output, from the sensor readings: the simulator's own sensor
-  pass, ~30-40 us of ``mj_forward``, is not counted), over 2 s of closed loop in which the left hand
-  steps 10 cm and the torso is pushed with 40 N (goals <= 250 / <= 1000);
+* ``wbc_tick_us_median`` / ``wbc_tick_us_p99``: one whole-body tick, ``controller.step`` of the
+  compiled RES-CLF-QP (:mod:`wip_wbc.compiled`) on Krang 3-D, replayed on the observations of
+  2 s of closed loop in which the left hand steps 10 cm and the torso is pushed with 40 N;
+* ``wbc_tick_floor_us``: on the same model and states, timed interleaved with those ticks, the
+  raw Pinocchio calls the tick needs, called from Python: crba, non-linear effects, kinematics
+  with velocity (and zero acceleration), joint Jacobians, frame placements, COM at the
+  acceleration level with its Jacobian, both hands' frame Jacobians and classical
+  accelerations; ``wbc_tick_over_floor`` = median tick / median floor (goals <= 2, moonshot 1;
+  p99 <= 3x the median);
+* ``wbc_tick_us_median_reference``: the Python reference tick, interleaved the same way;
+* ``wbc_tick_us_median_weighted_qp`` (``..._reference``): the weighted QP of [8], likewise;
+* ``wbc_loop_tick_us_median``: the closed loop's own tick time, estimator (Python) included;
 * ``wbc_qp_us_median``: the tick's solve ladder (``WbcOutput.qp_time_s``: the closed-form optimum,
   and where a torque limit binds the QP build, proxsuite and its verification);
 * ``wbc_closed_form_fraction``: the share of those ticks whose QP optimum was the closed form;
-* ``wbc_tick_us_median_weighted_qp``: the same tick with the weighted QP of [8];
 * ``<robot>_<controller>_step_rate_per_s`` (measured mean decay rate of V of the stepped hand's
   position CLF, promised 7.32 1/s) and ``..._standing_drift_mm``;
 * ``<robot>_<controller>_max_push_n``: largest 0.2 s forward torso push recovered (no fall, hands
@@ -18,7 +25,10 @@
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
+import pinocchio as pin
 from wip_wbc.closed_loop import (
     TORSO_BODY,
     make_loop,
@@ -26,16 +36,34 @@ from wip_wbc.closed_loop import (
     scenario_standing,
     scenario_step,
 )
-from wip_wbc.controllers import QP_CLOSED_FORM
+from wip_wbc.controllers import QP_CLOSED_FORM, make_controller
+from wip_wbc.model import FullBodyModel
 
 ROBOTS = ("krang", "krang_planar")
 CONTROLLERS = ("res_clf_qp", "weighted_qp")
 
 
-def tick_times_us(robot: str = "krang", controller: str = "res_clf_qp", seconds: float = 2.0):
-    """Per-tick WBC wall times [us], solve-ladder times [us] and the closed-form fraction over
-    the benchmark scenario."""
+class _Recorder:
+    """A controller that records the observations it answers (everything else forwarded)."""
+
+    def __init__(self, controller) -> None:
+        self.controller = controller
+        self.observations: list = []
+
+    def step(self, observation, dt):
+        self.observations.append(observation)
+        return self.controller.step(observation, dt)
+
+    def __getattr__(self, name):
+        return getattr(self.controller, name)
+
+
+def scenario(robot: str = "krang", controller: str = "res_clf_qp", seconds: float = 2.0):
+    """The closed-loop scenario (hand step, 40 N push): its observations, per-tick loop times
+    [us], solve-ladder times [us] and closed-form fraction."""
     loop = make_loop(robot, controller)
+    recorder = _Recorder(loop.controller)
+    loop.controller = recorder
     ee = loop.model.end_effectors[0]
     loop.run(loop.config.control_period_s)
     target = loop.controller.hand_target(ee)
@@ -49,19 +77,78 @@ def tick_times_us(robot: str = "krang", controller: str = "res_clf_qp", seconds:
         qp.append(out.qp_time_s * 1e6)
         closed += out.qp_solver == QP_CLOSED_FORM
     ticks = np.array(loop.tick_times_s[2:]) * 1e6
-    return ticks, np.array(qp), closed / len(qp)
+    return recorder.observations, loop.config, ticks, np.array(qp), closed / len(qp)
+
+
+def floor_call(model: FullBodyModel, data):
+    """The raw Pinocchio calls of one tick, from Python (after ``model._fill``)."""
+    pm, pd = model.pin_model, data.pin_data
+    frames = [pm.getFrameId(ee) for ee in model.end_effectors]
+    lwa = pin.LOCAL_WORLD_ALIGNED
+    level = pin.KinematicLevel.ACCELERATION
+
+    def call() -> None:
+        q = data.q_full
+        pin.crba(pm, pd, q)
+        pin.nonLinearEffects(pm, pd, q, data.v_full)
+        pin.forwardKinematics(pm, pd, q, data.v_rel, data.a_zero)
+        pin.computeJointJacobians(pm, pd)
+        pin.updateFramePlacements(pm, pd)
+        pin.centerOfMass(pm, pd, level, True)
+        for fid in frames:
+            pin.getFrameJacobian(pm, pd, fid, lwa)
+            pin.getFrameClassicalAcceleration(pm, pd, fid, lwa)
+        pin.jacobianCenterOfMass(pm, pd, False)
+
+    return call
+
+
+def interleaved_us(observations, config, robot: str = "krang", passes: int = 3):
+    """Per tick [us] of the compiled tick, the floor and the reference tick, timed one after
+    the other on each recorded observation (fresh controllers each pass)."""
+    model = FullBodyModel.load(robot)
+    data = model.create_data()
+    floor = floor_call(model, data)
+    dt = config.control_period_s
+    clock = time.perf_counter
+    times: dict[str, list[float]] = {"compiled": [], "floor": [], "reference": []}
+    for _ in range(passes):
+        compiled = make_controller(model, config, backend="compiled")
+        reference = make_controller(model, config, backend="reference")
+        for obs in observations:
+            t0 = clock()
+            compiled.step(obs, dt)
+            t1 = clock()
+            model._fill(data, obs.state)
+            t2 = clock()
+            floor()
+            t3 = clock()
+            reference.step(obs, dt)
+            t4 = clock()
+            times["compiled"].append(t1 - t0)
+            times["floor"].append(t3 - t2)
+            times["reference"].append(t4 - t3)
+    return {k: np.array(v[2:]) * 1e6 for k, v in times.items()}
 
 
 def run(max_push: bool = True) -> dict[str, float]:
     """Run the benchmark; see the module docstring for the keys."""
     out: dict[str, float] = {}
-    ticks, qp, closed = tick_times_us("krang", "res_clf_qp")
-    out["wbc_tick_us_median"] = float(np.median(ticks))
-    out["wbc_tick_us_p99"] = float(np.percentile(ticks, 99))
+    observations, config, loop_ticks, qp, closed = scenario("krang", "res_clf_qp")
+    t = interleaved_us(observations, config)
+    out["wbc_tick_us_median"] = float(np.median(t["compiled"]))
+    out["wbc_tick_us_p99"] = float(np.percentile(t["compiled"], 99))
+    out["wbc_tick_floor_us"] = float(np.median(t["floor"]))
+    out["wbc_tick_over_floor"] = out["wbc_tick_us_median"] / out["wbc_tick_floor_us"]
+    out["wbc_tick_p99_over_median"] = out["wbc_tick_us_p99"] / out["wbc_tick_us_median"]
+    out["wbc_tick_us_median_reference"] = float(np.median(t["reference"]))
+    out["wbc_loop_tick_us_median"] = float(np.median(loop_ticks))
     out["wbc_qp_us_median"] = float(np.median(qp))
     out["wbc_closed_form_fraction"] = closed
-    ticks_w, _, _ = tick_times_us("krang", "weighted_qp")
-    out["wbc_tick_us_median_weighted_qp"] = float(np.median(ticks_w))
+    observations_w, config_w, _, _, _ = scenario("krang", "weighted_qp")
+    t_w = interleaved_us(observations_w, config_w, passes=1)
+    out["wbc_tick_us_median_weighted_qp"] = float(np.median(t_w["compiled"]))
+    out["wbc_tick_us_median_weighted_qp_reference"] = float(np.median(t_w["reference"]))
     for robot in ROBOTS:
         for controller in CONTROLLERS:
             key = f"{robot}_{controller}"

@@ -5,6 +5,7 @@ wbc_node:
   ros__parameters:
     robot: krang                # config/robots/<robot>.urdf: krang | krang_planar
     controller: res_clf_qp      # res_clf_qp | weighted_qp | pseudo_inverse
+    backend: compiled           # the tick in C++ (wip_wbc.compiled) | reference (the Python)
     control_period_s: 0.002     # in-process lockstep period; the node answers every state it gets
     stale_timeout_s: 0.05       # state older than this (sim time) -> output stops, ERROR [s]
     com_state_period_s: 0.01    # /wip/com_state for the first state of each such period (and

@@ -53,13 +53,16 @@ def outputs(out: WbcOutput) -> dict[str, np.ndarray]:
     }
 
 
-def controller(g: np.lib.npyio.NpzFile, run: str) -> WholeBodyController:
-    """A fresh controller configured as recorded for ``run``."""
+def controller(
+    g: np.lib.npyio.NpzFile, run: str, backend: str = "reference"
+) -> WholeBodyController:
+    """A fresh controller configured as recorded for ``run``: the Python reference (whose
+    numbers the recording holds), or with ``backend="compiled"`` the compiled tick."""
     robot, kind, overrides = g[f"{run}/meta"]
     base = WbcConfig.from_yaml(config_path("wbc.yaml"))
     params = {f: getattr(base, f) for f in base.__dataclass_fields__}
     params.update(ast.literal_eval(str(overrides)), controller=str(kind))
-    return make_controller(FullBodyModel.load(str(robot)), WbcConfig(**params))
+    return make_controller(FullBodyModel.load(str(robot)), WbcConfig(**params), backend=backend)
 
 
 def observations(g: np.lib.npyio.NpzFile, run: str, planar: bool) -> Iterator[Observation]:

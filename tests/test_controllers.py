@@ -2,6 +2,7 @@
 (section V), safe output, weighted QP of [8]."""
 
 import dataclasses
+import functools
 
 import golden_ticks
 import numpy as np
@@ -17,10 +18,15 @@ from wip_wbc.controllers import (
     ResClfQpController,
     WbcStatus,
     WeightedQpController,
-    make_controller,
 )
+from wip_wbc.controllers import make_controller as _make_controller
 from wip_wbc.qp import NoSolutionFound, QpSettings, QpWorkspace
 from wip_wbc.synthetic import SyntheticModel, integrate
+
+
+# These tests exercise the Python reference (on the synthetic model, which the compiled tick
+# cannot build: tests/test_compiled.py holds the compiled tick to this reference).
+make_controller = functools.partial(_make_controller, backend="reference")
 
 
 @pytest.fixture(scope="module")

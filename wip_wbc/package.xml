@@ -7,6 +7,14 @@
   <maintainer email="wip-wbc@example.org">WIP whole-body control team</maintainer>
   <license>BSD-3-Clause</license>
 
+  <!-- the compiled tick (src/, built by setup.py's CMake build_ext) -->
+  <build_depend>cmake</build_depend>
+  <build_depend>eigen</build_depend>
+  <build_depend>pinocchio</build_depend>
+  <build_depend>proxsuite</build_depend>
+  <build_depend>pybind11-dev</build_depend>
+  <build_depend>python3-dev</build_depend>
+
   <exec_depend>wip_msgs_py</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>pinocchio</exec_depend>

@@ -14,6 +14,8 @@ from typing import Any
 import yaml
 
 CONTROLLER_TYPES = ("res_clf_qp", "weighted_qp", "pseudo_inverse")
+TICK_BACKENDS = ("compiled", "reference")
+"""``WbcConfig.backend``: the compiled tick (``wip_wbc.compiled``) or the Python reference."""
 
 
 def flatten_parameters(d: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
@@ -33,6 +35,8 @@ class WbcConfig:
 
     Attributes:
         controller: ``res_clf_qp`` | ``weighted_qp`` | ``pseudo_inverse``.
+        backend: ``compiled`` (the tick in C++, :mod:`wip_wbc.compiled`) | ``reference`` (the
+            Python controllers of :mod:`wip_wbc.controllers`, same numbers to 1e-9).
         control_period_s: control period [s].
         gains: per task kind (``balance``, ``position``, ``orientation``, ``posture``) or task
             name, ``[kp, kd]`` of eq. (16).
@@ -53,6 +57,7 @@ class WbcConfig:
     """
 
     controller: str = "res_clf_qp"
+    backend: str = "compiled"
     control_period_s: float = 0.002
     gains: dict[str, list[float]] = field(
         default_factory=lambda: {
@@ -105,6 +110,8 @@ class WbcConfig:
     def __post_init__(self) -> None:
         if self.controller not in CONTROLLER_TYPES:
             raise ValueError(f"controller must be one of {CONTROLLER_TYPES}, got {self.controller}")
+        if self.backend not in TICK_BACKENDS:
+            raise ValueError(f"backend must be one of {TICK_BACKENDS}, got {self.backend!r}")
         if self.control_period_s <= 0.0:
             raise ValueError(f"control_period_s must be > 0, got {self.control_period_s}")
         if not 0.0 < self.epsilon <= 1.0:

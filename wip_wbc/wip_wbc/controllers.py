@@ -48,7 +48,7 @@ from scipy.linalg.lapack import dposv
 from wip_msgs_py.state import FullState
 
 from wip_wbc.clf import ClfEvaluation, StackClf, StackClfEvaluation, TaskClf
-from wip_wbc.config import WbcConfig
+from wip_wbc.config import TICK_BACKENDS, WbcConfig
 from wip_wbc.qp import INF, NoSolutionFound, QpProblem, QpSettings, QpWorkspace, TorqueLimits
 from wip_wbc.tasks import (
     ComAngleTask,
@@ -366,6 +366,13 @@ def build_task_stack(model: FullBodyModel, config: WbcConfig) -> TaskStack:
     return TaskStack(tasks)
 
 
+def observation_is_finite(observation: Observation) -> bool:
+    """True when the state (x, psi, q, nu) and the balance command are all finite."""
+    s, b = observation.state, observation.balance
+    values = (s.x, s.psi, b.theta, b.theta_dot, b.theta_ddot, b.tau0)
+    return math.isfinite(float(np.add.reduce(s.nu)) + float(np.add.reduce(s.q)) + sum(values))
+
+
 def _qp_settings(config: WbcConfig) -> QpSettings:
     return QpSettings(
         eps_abs=config.qp_eps_abs,
@@ -595,9 +602,7 @@ class WholeBodyController:
     def step(self, observation: Observation, dt: float) -> WbcOutput:
         """One control tick: torques answering ``observation``; ``dt`` is the control period [s]."""
         t_start = time.perf_counter()
-        s, b = observation.state, observation.balance
-        values = (s.x, s.psi, b.theta, b.theta_dot, b.theta_ddot, b.tau0)
-        if not math.isfinite(float(np.add.reduce(s.nu)) + float(np.add.reduce(s.q)) + sum(values)):
+        if not observation_is_finite(observation):
             return self.zero_output(t_start, "non-finite observation")
         try:
             tick = self.prepare(observation)
@@ -969,7 +974,19 @@ CONTROLLERS: dict[str, type[WholeBodyController]] = {
 
 
 def make_controller(
-    model: FullBodyModel, config: WbcConfig, q_nominal: FloatArray | None = None
+    model: FullBodyModel,
+    config: WbcConfig,
+    q_nominal: FloatArray | None = None,
+    backend: str | None = None,
 ) -> WholeBodyController:
-    """Controller named by ``config.controller``."""
+    """Controller named by ``config.controller``, its tick compiled
+    (:class:`wip_wbc.compiled.CompiledController`) or this module's Python reference, as
+    ``backend`` (default ``config.backend``) says: ``"compiled"`` | ``"reference"``."""
+    backend = config.backend if backend is None else backend
+    if backend == "compiled":
+        from wip_wbc.compiled import CompiledController
+
+        return CompiledController(model, config, q_nominal=q_nominal)
+    if backend != "reference":
+        raise ValueError(f"backend must be one of {TICK_BACKENDS}, got {backend!r}")
     return CONTROLLERS[config.controller](model, config, q_nominal=q_nominal)

@@ -163,6 +163,7 @@ class FullBodyModel:
         if robot not in END_EFFECTORS:
             raise ValueError(f"unknown robot {robot!r}; expected one of {tuple(END_EFFECTORS)}")
         self.robot = robot
+        self.urdf_path = str(urdf_path)
         self.planar = robot == "krang_planar"
         root = ET.parse(urdf_path).getroot()
         movable = [j for j in root.findall("joint") if j.get("type") in ("revolute", "continuous")]
