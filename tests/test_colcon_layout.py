@@ -1,7 +1,8 @@
 """The workspace builds with colcon into a ROS 2 install layout, and every executable runs.
 
 One ``colcon build`` of all ament_python packages into a temporary directory (never the source
-tree), then per package: the ament index marker, ``share/<pkg>/package.xml`` (format 3 with
+tree; wip_wbc's compiled tick is built there too, by its setup.py's CMake ``build_ext``), then
+per package: the ament index marker, ``share/<pkg>/package.xml`` (format 3 with
 exec_depends), every console_script of its setup.py installed as ``lib/<pkg>/<exe>`` and
 answering ``--help`` with exit code 0 when run from the install; and wip_msgs_py's config/ is
 installed where :func:`wip_msgs_py.paths.config_dir` finds it.
@@ -59,7 +60,8 @@ def install(tmp_path_factory) -> Path:
         "--executor",
         "sequential",
     ]
-    proc = subprocess.run(cmd, cwd=base, env=env, capture_output=True, text=True, timeout=240)
+    # wip_wbc's build compiles its kernel (wip_wbc/src: 2-4 min on this VM, more under load)
+    proc = subprocess.run(cmd, cwd=base, env=env, capture_output=True, text=True, timeout=1500)
     assert proc.returncode == 0, proc.stdout[-4000:] + proc.stderr[-4000:]
     return base / "install"
 
@@ -139,8 +141,9 @@ def test_install_layout_and_executables(install):
 
 def test_installed_packages_import_from_install_and_find_config(install):
     code = (
-        "import wip_msgs_py, wip_sim_bridge, wip_msgs_py.paths as p\n"
+        "import wip_msgs_py, wip_sim_bridge, wip_msgs_py.paths as p, wip_wbc._kernel as k\n"
         "print(wip_msgs_py.__file__)\nprint(wip_sim_bridge.__file__)\nprint(p.config_dir())\n"
+        "print(k.__file__)\n"
     )
     proc = subprocess.run(
         [sys.executable, "-c", code],
@@ -151,8 +154,11 @@ def test_installed_packages_import_from_install_and_find_config(install):
         cwd=install,
     )
     assert proc.returncode == 0, proc.stderr
-    msgs_file, bridge_file, config = proc.stdout.split()
+    msgs_file, bridge_file, config, kernel_file = proc.stdout.split()
     assert Path(msgs_file).is_relative_to(install / "wip_msgs_py")
+    assert Path(kernel_file).is_relative_to(
+        install / "wip_wbc"
+    )  # the compiled tick, built by colcon
     assert Path(bridge_file).is_relative_to(install / "wip_sim_bridge")
     expected = install / "wip_msgs_py" / "share" / "wip_msgs_py" / "config"
     assert Path(config) == expected

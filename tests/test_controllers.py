@@ -23,7 +23,6 @@ from wip_wbc.controllers import make_controller as _make_controller
 from wip_wbc.qp import NoSolutionFound, QpSettings, QpWorkspace
 from wip_wbc.synthetic import SyntheticModel, integrate
 
-
 # These tests exercise the Python reference (on the synthetic model, which the compiled tick
 # cannot build: tests/test_compiled.py holds the compiled tick to this reference).
 make_controller = functools.partial(_make_controller, backend="reference")

@@ -61,7 +61,9 @@ class CMakeBuild(build_ext):
         # an editable install (pip's build_temp is a fresh temporary directory) builds in the
         # source tree's build/, kept between builds like setup.py's and colcon's build_temp
         editable = getattr(self, "editable_mode", False)
-        build_dir = (HERE / "build" / "kernel" if editable else Path(self.build_temp) / "kernel").resolve()
+        build_dir = (
+            HERE / "build" / "kernel" if editable else Path(self.build_temp) / "kernel"
+        ).resolve()
         build_dir.mkdir(parents=True, exist_ok=True)
         generator = ["-G", "Ninja"] if shutil.which("ninja") else []
         configure = [

@@ -128,7 +128,10 @@ def model_spec(model: FullBodyModel) -> _kernel.ModelSpec:
     ).reshape(-1, 3)
     s.joint_placements = np.array([_rows_of(pm.jointPlacements[k]) for k in joints]).reshape(-1, 12)
     s.inertias = np.array(
-        [[I.mass, *I.lever.tolist(), *np.asarray(I.inertia).reshape(-1).tolist()] for I in pm.inertias]
+        [
+            [body.mass, *body.lever.tolist(), *np.asarray(body.inertia).reshape(-1).tolist()]
+            for body in pm.inertias
+        ]
     )
     s.gravity = np.array(pm.gravity.linear, dtype=float)
     s.q_neutral = pin.neutral(pm)
@@ -176,7 +179,9 @@ class CompiledController(WholeBodyController):
         self.name = c.controller
         self.reference = CONTROLLERS[c.controller](model, c, q_nominal=q_nominal)
         n = model.n
-        zero = FullState(0.0, 0.0, 0.0, 0.0, np.zeros(n), np.zeros(n + (1 if model.planar else 2)), model.planar)
+        zero = FullState(
+            0.0, 0.0, 0.0, 0.0, np.zeros(n), np.zeros(n + (1 if model.planar else 2)), model.planar
+        )
         limits = self._limits(model.compute(self.data, zero))
         self._kernel = _kernel.Kernel(model_spec(model), self._controller_spec(limits))
         self._out = self._kernel.out
@@ -306,7 +311,11 @@ class CompiledController(WholeBodyController):
             self._sync_latched()
         bal = self._balance_task
         if bal is not None:
-            bal.theta_ref, bal.theta_dot_ref, bal.theta_ddot_ref = b.theta, b.theta_dot, b.theta_ddot
+            bal.theta_ref, bal.theta_dot_ref, bal.theta_ddot_ref = (
+                b.theta,
+                b.theta_dot,
+                b.theta_ddot,
+            )
         out = self._out.copy()
         _, solver, iterations, strict, qp, message, non_finite, qp_time, theta, _ = out[
             self._sl_scalars
