@@ -331,7 +331,10 @@ class CompiledController(WholeBodyController):
         )
         self.ticks += 1
         self.status_counts[wbc_status] += 1
-        return WbcOutput(
+        # WbcOutput's frozen-dataclass __init__ sets its 13 fields through object.__setattr__
+        # (4 us, an eighth of the tick); the same instance, its __dict__ filled at once
+        result = object.__new__(WbcOutput)
+        result.__dict__.update(
             tau=out[self._sl_tau],
             gamma=out[self._sl_gamma],
             q_ddot=out[self._sl_q_ddot],
@@ -344,8 +347,9 @@ class CompiledController(WholeBodyController):
             tick_time_s=time.perf_counter() - t_start,
             theta=theta,
             com_in_frame0=out[self._sl_com],
-            diagnostics=CompiledDiagnostics(self, out),  # type: ignore[arg-type]
+            diagnostics=CompiledDiagnostics(self, out),
         )
+        return result
 
     def _message(self, kind: int, strict: int, qp: int, out: FloatArray) -> str:
         """The reference's message of an output of message kind ``kind`` (kernel.hpp)."""
