@@ -10,7 +10,8 @@
   with velocity (and zero acceleration), joint Jacobians, frame placements, COM at the
   acceleration level with its Jacobian, both hands' frame Jacobians and classical
   accelerations; ``wbc_tick_over_floor`` = median tick / median floor (goals <= 2, moonshot 1;
-  p99 <= 3x the median);
+  p99 <= 3x the median, ``wbc_tick_p99_over_median``); ``wbc_tick_floor_us_p99`` shows how much
+  of a p99 is the machine (the floor's calls change nothing between ticks);
 * ``wbc_tick_us_median_reference``: the Python reference tick, interleaved the same way;
 * ``wbc_tick_us_median_weighted_qp`` (``..._reference``): the weighted QP of [8], likewise;
 * ``wbc_loop_tick_us_median``: the closed loop's own tick time, estimator (Python) included;
@@ -139,6 +140,7 @@ def run(max_push: bool = True) -> dict[str, float]:
     out["wbc_tick_us_median"] = float(np.median(t["compiled"]))
     out["wbc_tick_us_p99"] = float(np.percentile(t["compiled"], 99))
     out["wbc_tick_floor_us"] = float(np.median(t["floor"]))
+    out["wbc_tick_floor_us_p99"] = float(np.percentile(t["floor"], 99))
     out["wbc_tick_over_floor"] = out["wbc_tick_us_median"] / out["wbc_tick_floor_us"]
     out["wbc_tick_p99_over_median"] = out["wbc_tick_us_p99"] / out["wbc_tick_us_median"]
     out["wbc_tick_us_median_reference"] = float(np.median(t["reference"]))
