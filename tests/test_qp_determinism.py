@@ -25,8 +25,9 @@ def test_the_portable_build_is_the_one_loaded():
 def test_a_dense_qp_gives_one_solution_whatever_the_heap_layout():
     """The weighted QP of [8] (dense H) on Krang right after a 10 cm hand step, solved cold 200
     times by fresh workspaces with the heap shifted between solves: with proxsuite's AVX-512
-    build (on this machine) two distinct solutions came out, 1e-13 apart."""
-    loop = make_loop("krang", "weighted_qp")
+    build (on this machine) two distinct solutions came out, 1e-13 apart.  The QP is the
+    reference tick's (the compiled tick's proxsuite is compiled without AVX)."""
+    loop = make_loop("krang", "weighted_qp", backend="reference")
     ctrl = loop.controller
     ee = loop.model.end_effectors[0]
     loop.tick()

@@ -171,7 +171,7 @@ class CompiledController(WholeBodyController):
     ) -> None:
         if not isinstance(model, FullBodyModel):
             raise TypeError(
-                f"the compiled tick builds its Pinocchio model from a FullBodyModel's URDF, "
+                f"the compiled tick builds its Pinocchio model from a FullBodyModel's joints, "
                 f"not from a {type(model).__name__}; use backend='reference'"
             )
         super().__init__(model, config, None, q_nominal)
