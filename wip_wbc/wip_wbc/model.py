@@ -215,6 +215,7 @@ class FullBodyModel:
     def __init__(self, robot: str, urdf_path: str) -> None:
         """Build from a URDF; use :meth:`load` for the project's robots."""
         self.robot = robot
+        self.urdf_path = str(urdf_path)
         self.planar = robot == "krang_planar"
         root = ET.parse(urdf_path).getroot()
         movable = [j for j in root.findall("joint") if j.get("type") in ("revolute", "continuous")]
