@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import functools
 import time
+from collections.abc import Sequence
 
 import numpy as np
 import pinocchio as pin
@@ -47,11 +48,15 @@ from wip_wbc.controllers import (
 from wip_wbc.model import FullBodyModel
 from wip_wbc.qp import Residuals, TorqueLimits
 from wip_wbc.qp_backend import proxsuite
-from wip_wbc.tasks import ComAngleTask, FrameOrientationTask, FramePositionTask
+from wip_wbc.tasks import ComAngleTask, FrameOrientationTask, FramePositionTask, FrameTask
 
 FloatArray = NDArray[np.float64]
 
 _KINDS = {"pseudo_inverse": 0, "res_clf_qp": 1, "weighted_qp": 2}
+_TASK_KINDS = {"balance": 0, "position": 1, "orientation": 2}
+"""The kernel's code of each task kind it implements (``Task.kind``)."""
+_BUILT_IN_TASKS = (ComAngleTask, FramePositionTask, FrameOrientationTask)
+"""The task classes whose math the kernel mirrors (a subclass may change it: refused)."""
 _STATUSES = (WbcStatus.OK, WbcStatus.RELAXED, WbcStatus.ERROR)
 _SOLVERS = ("", QP_CLOSED_FORM, QP_PROXSUITE)
 _QP_STATUS_NAMES = {
@@ -110,9 +115,9 @@ def _rows_of(placement: pin.SE3) -> list[float]:
     return [*placement.rotation.reshape(-1).tolist(), *placement.translation.tolist()]
 
 
-def model_spec(model: FullBodyModel) -> _kernel.ModelSpec:
+def model_spec(model: FullBodyModel, frames: Sequence[str]) -> _kernel.ModelSpec:
     """The kernel's description of ``model``: its joints (a composite root first, the URDF's
-    joints after it), projection, end-effector frames and current inertias."""
+    joints after it), projection, the ``frames`` its tasks read and current inertias."""
     pm = model.pin_model
     if pm.joints[1].shortname() != "JointModelComposite":
         raise ValueError("the kernel expects FullBodyModel's composite root joint")
@@ -143,9 +148,12 @@ def model_spec(model: FullBodyModel) -> _kernel.ModelSpec:
     s.n_base = int(lay.n_base)
     s.wheel_radius = float(model.wheel_radius)
     s.S = model._projection.S
-    frames = [pm.frames[model._frame_ids[ee]] for ee in model.end_effectors]
-    s.ee_joints = [int(f.parentJoint) for f in frames]
-    s.ee_placements = np.array([_rows_of(f.placement) for f in frames]).reshape(-1, 12)
+    unknown = [f for f in frames if not pm.existFrame(f)]
+    if unknown:
+        raise ValueError(f"{model.robot}: unknown frames {unknown}")
+    pin_frames = [pm.frames[pm.getFrameId(f)] for f in frames]
+    s.ee_joints = [int(f.parentJoint) for f in pin_frames]
+    s.ee_placements = np.array([_rows_of(f.placement) for f in pin_frames]).reshape(-1, 12)
     s.q_cols = [int(i) for i in model._q_cols]
     return s
 
@@ -183,7 +191,9 @@ class CompiledController(WholeBodyController):
             0.0, 0.0, 0.0, 0.0, np.zeros(n), np.zeros(n + (1 if model.planar else 2)), model.planar
         )
         limits = self._limits(model.compute(self.data, zero))
-        self._kernel = _kernel.Kernel(model_spec(model), self._controller_spec(limits))
+        frames = self.stack.frames
+        self._ee_index = {ee: k for k, ee in enumerate(frames)}
+        self._kernel = _kernel.Kernel(model_spec(model, frames), self._controller_spec(limits))
         self._out = self._kernel.out
         L = self._kernel.layout
         na, N = limits.n_act, len(self.stack)
@@ -200,25 +210,22 @@ class CompiledController(WholeBodyController):
         self._relaxed = tuple(getattr(self.reference, "relaxed_tasks", ()))
         self._sl_slack = slice(L["slack"], L["slack"] + len(self._relaxed))
         self._sl_residuals = slice(L["residuals"], L["residuals"] + 4)
-        self._ee_index = {ee: k for k, ee in enumerate(model.end_effectors)}
         self._n, self._planar = n, model.planar
 
     def _controller_spec(self, limits: TorqueLimits) -> _kernel.ControllerSpec:
         """Everything the reference builds once, for the kernel."""
-        c, ref, model = self.config, self.reference, self.model
+        c, ref = self.config, self.reference
         spec = _kernel.ControllerSpec()
         spec.kind = _KINDS[c.controller]
         tasks, row = [], 0
         for t in self.stack:
             ts = _kernel.TaskSpec()
-            if isinstance(t, ComAngleTask):
-                ts.kind = 0
-            elif isinstance(t, FramePositionTask | FrameOrientationTask):
-                ts.kind = 1 if isinstance(t, FramePositionTask) else 2
-                ts.ee = model.end_effectors.index(t.frame)
-                ts.axes = list(t.axes)
-            else:
+            if t.kind not in _TASK_KINDS or not isinstance(t, _BUILT_IN_TASKS):
                 raise TypeError(f"the compiled tick knows the built-in tasks only, not {t!r}")
+            ts.kind = _TASK_KINDS[t.kind]
+            if isinstance(t, FrameTask):
+                ts.ee = self._ee_index[t.frame]
+                ts.axes = list(t.axes)
             ts.row, ts.dim = row, t.dim
             row += t.dim
             tasks.append(ts)
