@@ -36,6 +36,12 @@ wbc_node:
     qp_eps_abs: 1.0e-9          # proxsuite eps_abs (<= 1e-7, see the warm-start trap)
     qp_max_iter: 50             # proxsuite outer iterations; bounds the time an undetected
     qp_max_iter_in: 50          # infeasible QP takes (solved ones need <= 19 outer, 43 inner)
+    # how far and how fast a hand target may pull the hand (wip_wbc/targets.py): a target
+    # farther than this from the hand's nominal position (frame 0) is moved onto that ball, and
+    # a target farther than max_step from the current reference is approached at max_speed
+    target_max_offset_m: 0.15
+    target_max_step_m: 0.12
+    target_max_speed_m_s: 0.25
     # weighted QP of [8]: cost weights per task name (or kind), plus speed and regularization
     weights:
       balance: 1000.0

@@ -138,20 +138,22 @@ def test_effort_answers_each_state_and_rejects_bad_targets(harness):
         h.sim.apply_effort(tau)
         h.sim.step(2)
     # a non-finite target is rejected, counted, and the target is unchanged
+    counts = h.wbc.inputs.rejections.counts
     before = h.wbc.controller.hand_target("hand").copy()
     bad = PoseStamped(header=cv.make_header(0, "frame0"))
     bad.pose.position.x = float("nan")
     bad.pose.orientation.w = 1.0
     h.pubs[names.LEFT_HAND_TARGET].publish(bad)
-    assert h.spin(lambda: h.wbc.rejected.get("hand target", 0) == 1)
+    assert h.spin(lambda: counts.get("wbc/left_hand/target: non_finite", 0) == 1)
     wrong_frame = PoseStamped(header=cv.make_header(0, "map"))
     wrong_frame.pose.orientation.w = 1.0
     h.pubs[names.LEFT_HAND_TARGET].publish(wrong_frame)
-    assert h.spin(lambda: h.wbc.rejected.get("hand target", 0) == 2)
+    assert h.spin(lambda: counts.get("wbc/left_hand/target: wrong_frame", 0) == 1)
     np.testing.assert_array_equal(h.wbc.controller.hand_target("hand"), before)
-    # a valid target in frame 0 is applied with the next state's tick
+    # a valid target in frame 0 (within the target limits) is applied with the next state's tick
+    x, _, z = h.wbc.targets.nominal("hand")[:3, 3] + [0.05, 0.0, 0.0]
     good = PoseStamped(header=cv.make_header(0, "frame0"))
-    good.pose.position.x, good.pose.position.z = 0.5, 0.9
+    good.pose.position.x, good.pose.position.z = x, z
     good.pose.orientation.w = 1.0
     h.pubs[names.LEFT_HAND_TARGET].publish(good)
     assert h.spin(lambda: bool(h.wbc._new_targets))
@@ -160,7 +162,7 @@ def test_effort_answers_each_state_and_rejects_bad_targets(harness):
     h.clock(t_ns)
     h.publish_state(t_ns)
     assert h.spin(lambda: len(h.efforts) > 3)
-    assert h.wbc.controller.hand_target("hand")[0, 3] == 0.5
+    assert h.wbc.controller.hand_target("hand")[0, 3] == x
 
 
 @pytest.mark.dds
@@ -214,7 +216,7 @@ def test_stale_state_stops_output_with_error(harness):
     h = harness
     h.clock(2_000_000_000)
     h.publish_state(1_000_000_000)  # 1 s old, timeout 0.05 s
-    assert h.spin(lambda: h.wbc.rejected.get("stale state", 0) == 1)
+    assert h.spin(lambda: h.wbc.inputs.rejections.counts.get("state: stale", 0) == 1)
     assert h.spin(
         lambda: any(
             status_level(s) == 2 and "stale" in s.message for d in h.diags for s in d.status
@@ -222,7 +224,8 @@ def test_stale_state_stops_output_with_error(harness):
     )
     assert h.efforts == []
     assert isinstance(h.diags[-1], DiagnosticArray)
-    assert "rejected_stale state" in status_values(h.diags[-1].status[0])
+    inputs = [s for s in h.diags[-1].status if s.name == names.DIAG_WBC_INPUT]
+    assert status_values(inputs[0])["rejected: state: stale"] == "1"
 
 
 @pytest.mark.dds

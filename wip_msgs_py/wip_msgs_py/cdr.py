@@ -68,6 +68,8 @@ class CdrError(InvalidInputError):
     """Bytes that are not a little-endian CDR serialization of the expected message type
     (truncated, garbled, another encapsulation)."""
 
+    fault = "malformed"
+
 
 # --- writing (the templates) ----------------------------------------------------------------
 

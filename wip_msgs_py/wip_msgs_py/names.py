@@ -160,6 +160,8 @@ DIAG_TVLQR_INPUT: Final = "wip_tvlqr: input"
 DIAG_WBC_QP: Final = "wip_wbc: qp"
 DIAG_WBC_INPUT: Final = "wip_wbc: input"
 DIAG_WBC_WATCHDOG: Final = "wip_wbc: watchdog"
+DIAG_WBC_TARGETS: Final = "wip_wbc: hand targets"
+"""WARN while a hand's current target is limited (how far / how fast, ``wip_wbc.targets``)."""
 
 HARDWARE_ID_SIM: Final = "mujoco"
 """``hardware_id`` of the simulator's diagnostics."""

@@ -3,13 +3,18 @@
 Every node rejects bad input with one clear log line per cause, counts it, shows the counts on
 ``/diagnostics`` and turns its input status WARN while inputs are being rejected
 (``ARCHITECTURE.md``, "Faults and bad input").  :class:`RejectionLog` does the bookkeeping; the
-node logs the lines it returns and publishes :meth:`RejectionLog.values`.
+node logs the lines it returns and publishes :meth:`RejectionLog.values`.  :class:`InputGuard`
+puts it together with the stamp rules of :mod:`wip_msgs_py.stamps`: one per node.
 """
 
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
+from typing import NamedTuple
+
+from wip_msgs_py.stamps import StampError, StampGate, StampRules
+from wip_msgs_py.validation import InvalidInputError
 
 
 class BurstLimiter:
@@ -101,3 +106,81 @@ class RejectionLog:
             out["rejected_since_last_report"] = sum(since_report.values())
         out["last_rejection"] = self.last_error
         return out
+
+
+class InputReport(NamedTuple):
+    """A node's input status for ``/diagnostics`` (:meth:`InputGuard.report`).
+
+    Attributes:
+        warn: inputs were rejected since the previous report (or ``warnings`` were given).
+        message: ``"ok"``, or the causes rejected since the previous report with their counts.
+        values: :meth:`RejectionLog.values` with the since-report count.
+    """
+
+    warn: bool
+    message: str
+    values: dict[str, object]
+
+
+class InputGuard:
+    """The inputs of one node: its stamp rules, a :class:`StampGate` per input, the per-cause
+    :class:`RejectionLog` and the input status it reports (ROS-free).
+
+    ``log`` receives the lines to log (the node's WARN logger); a cause is ``"<input>:
+    <reason>"``, for stamps ``"<input>: <fault>"`` (e.g. ``"joint_states: wrong_clock"``).
+    """
+
+    def __init__(
+        self,
+        rules: StampRules,
+        log: Callable[[str], None],
+        quiet_s: float = 1.0,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        """``rules``: the node's stamp rules (each gate may change some fields); ``quiet_s``
+        and ``clock``: as :class:`RejectionLog`."""
+        self.rules = rules
+        self.rejections = RejectionLog(quiet_s, clock)
+        self._log = log
+        self.last_warned = False
+        """The last report was WARN (a node reporting on events sends one OK report after)."""
+
+    def gate(self, what: str, **changes: object) -> StampGate:
+        """A gate for input ``what`` under the node's rules with ``changes`` (fields of
+        :class:`StampRules`, e.g. ``zero_means_now=True``)."""
+        return StampGate(what, self.rules.but(**changes) if changes else self.rules)
+
+    def admit(self, gate: StampGate, stamp_ns: int, now_ns: int) -> int | None:
+        """The stamp to use (:meth:`StampGate.admit`), or None after counting and logging its
+        rejection under the cause ``"<input>: <fault>"``."""
+        try:
+            return gate.admit(stamp_ns, now_ns)
+        except StampError as exc:
+            self.reject_error(gate.what, exc)
+            return None
+
+    def reject_error(self, what: str, exc: InvalidInputError) -> bool:
+        """:meth:`reject` an input ``what`` for ``exc``, under the cause ``"<what>: <fault>"``."""
+        return self.reject(f"{what}: {exc.fault}", exc.detail)
+
+    def reject(self, cause: str, detail: str) -> bool:
+        """Count one rejection of ``cause`` and log its line if it starts a burst (returned
+        True then)."""
+        line = self.rejections.record(cause, detail)
+        if line is not None:
+            self._log(line)
+        return line is not None
+
+    @property
+    def pending(self) -> bool:
+        """Rejections happened since the last report."""
+        return bool(self.rejections.since_report)
+
+    def report(self, warnings: Sequence[str] = ()) -> InputReport:
+        """The input status since the previous report: WARN while inputs were rejected (or for
+        ``warnings``, e.g. a second publisher on a topic), with every cause's count."""
+        since = self.rejections.take_since_report()
+        parts = [f"rejected {cause} ({n})" for cause, n in sorted(since.items())]
+        parts += list(warnings)
+        self.last_warned = bool(parts)
+        return InputReport(bool(parts), "; ".join(parts) or "ok", self.rejections.values(since))

@@ -9,22 +9,30 @@ stamp or raises :class:`StampError` naming one :class:`StampFault`:
    wall-clock time, stamps before it sim time (a simulation starts at 0 and never runs 30
    years).  A node on sim time rejects a wall-clock stamp, a node on wall time a sim-time stamp;
 2. **future** - a stamp more than ``future_tolerance_ns`` after now;
-3. **backwards** - a stamp before the last stamp this gate admitted (an equal stamp is admitted:
-   duplicates are the consumer's business, e.g. lockstep re-publication of the initial state);
+3. **backwards** - for a stream (``monotonic``), a stamp before the last stamp this gate admitted
+   (an equal stamp is admitted: duplicates are the consumer's business, e.g. lockstep
+   re-publication of the initial state).  A stamp admitted from the future (within the
+   tolerance) is remembered as the now it was judged at: a second publisher a little ahead of
+   the real one cannot make the real stream look backwards and lock it out;
 4. **stale** - a stamp more than ``max_age_ns`` before now, for inputs that have a maximum age.
 
 Where ``zero_means_now`` is set (goal poses and hand targets, which ``ros2 topic pub`` sends with
-a zero stamp), a zero stamp is taken as now.  Checks run in the order above; a rejected stamp
-changes nothing: neither the gate's last admitted stamp nor, since the node only advances its
-"now" from admitted stamps, the node's notion of now.
+a zero stamp), a zero stamp is taken as now.  Requests (goals, hand targets, replan requests,
+plans) are not streams: they come from several senders whose clocks follow ``/clock`` at
+different phases, so they are judged for the clock and the future only (``monotonic=False``).
+
+Checks run in the order above; a rejected stamp changes nothing: neither the gate's last
+admitted stamp nor, since a node advances its "now" only from admitted stamps, the node's notion
+of now.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 from dataclasses import dataclass
 
-from wip_msgs_py.simtime import NS_PER_S, ns_to_seconds
+from wip_msgs_py.simtime import NS_PER_S, ns_to_seconds, seconds_to_ns
 from wip_msgs_py.validation import InvalidInputError
 
 WALL_CLOCK_FLOOR_NS = 946_684_800 * NS_PER_S
@@ -57,10 +65,16 @@ class StampError(InvalidInputError):
         super().__init__(
             f"{what} stamped {ns_to_seconds(stamp_ns):.9f} s rejected ({fault}): {detail}"
         )
-        self.fault = fault
+        self.fault: StampFault = fault  # type: ignore[assignment]
+        self._detail = f"stamped {ns_to_seconds(stamp_ns):.9f} s: {detail}"
         self.what = what
         self.stamp_ns = stamp_ns
         self.now_ns = now_ns
+
+    @property
+    def detail(self) -> str:
+        """The stamp and the rule it broke, without the input's name (for per-cause logs)."""
+        return self._detail
 
 
 @dataclass(frozen=True)
@@ -72,12 +86,26 @@ class StampRules:
         future_tolerance_ns: how far after now a stamp may be [ns].
         max_age_ns: how far before now a stamp may be [ns]; None: any age.
         zero_means_now: a zero stamp means "now" (unstamped goals and targets).
+        monotonic: the input is a stream whose stamps must not go backwards.
     """
 
     sim_time: bool
     future_tolerance_ns: int = DEFAULT_FUTURE_TOLERANCE_NS
     max_age_ns: int | None = None
     zero_means_now: bool = False
+    monotonic: bool = True
+
+    @classmethod
+    def for_node(cls, sim_time: bool, future_tolerance_s: float, **kwargs: object) -> StampRules:
+        """The rules of a node on sim time (or not) with the tolerance given in seconds, as the
+        ``stamp_future_tolerance_s`` parameter every node declares; ``kwargs``: other fields."""
+        if not future_tolerance_s >= 0.0:
+            raise ValueError(f"stamp_future_tolerance_s must be >= 0, got {future_tolerance_s}")
+        return cls(sim_time, seconds_to_ns(future_tolerance_s), **kwargs)  # type: ignore[arg-type]
+
+    def but(self, **changes: object) -> StampRules:
+        """These rules with some fields changed (one input's variant of the node's rules)."""
+        return dataclasses.replace(self, **changes)  # type: ignore[arg-type]
 
     def __post_init__(self) -> None:
         """Reject negative tolerances."""
@@ -95,7 +123,8 @@ class StampRules:
         Args:
             stamp_ns: the received stamp (already mapped from zero to now where that applies).
             now_ns: the receiving node's now [ns].
-            last_ns: the last stamp admitted on this input, None before the first.
+            last_ns: the last stamp admitted on this input (capped at the now it was judged at),
+                None before the first.
         """
         wall = is_wall_clock(stamp_ns)
         if wall and self.sim_time:
@@ -117,7 +146,7 @@ class StampRules:
                 f"{ns_to_seconds(ahead_ns):.6f} s ahead of this node's clock "
                 f"(tolerance {ns_to_seconds(self.future_tolerance_ns)} s)",
             )
-        if last_ns is not None and stamp_ns < last_ns:
+        if self.monotonic and last_ns is not None and stamp_ns < last_ns:
             return (
                 StampFault.BACKWARDS,
                 f"{ns_to_seconds(last_ns - stamp_ns):.6f} s before the last stamp accepted",
@@ -141,11 +170,12 @@ class StampGate:
 
     def admit(self, stamp_ns: int, now_ns: int) -> int:
         """Check ``stamp_ns`` against ``now_ns``; return the stamp to use (now for an admitted
-        zero stamp where zero means now) and remember it, or raise :class:`StampError`."""
+        zero stamp where zero means now) and remember it (at most ``now_ns``: module
+        docstring), or raise :class:`StampError`."""
         if stamp_ns == 0 and self.rules.zero_means_now:
             stamp_ns = now_ns
         verdict = self.rules.judge(stamp_ns, now_ns, self.last_ns)
         if verdict is not None:
             raise StampError(verdict[0], self.what, stamp_ns, now_ns, verdict[1])
-        self.last_ns = stamp_ns
+        self.last_ns = min(stamp_ns, now_ns)
         return stamp_ns

@@ -25,35 +25,60 @@ _SUM_TEST_MAX_LEN = 64
 
 
 class InvalidInputError(ValueError):
-    """Base class of every rejected input (malformed, non-finite, wrong names or frame)."""
+    """Base class of every rejected input (malformed, non-finite, wrong names or frame).
+
+    ``fault`` names the kind of rejection in the per-cause logs and ``/diagnostics``
+    (:class:`wip_msgs_py.rejections.InputGuard`); ``detail`` is the message.
+    """
+
+    fault: str = "invalid"
+
+    @property
+    def detail(self) -> str:
+        """The rejection in one line."""
+        return str(self)
 
 
 class NonFiniteValueError(InvalidInputError):
     """A value is NaN or infinite."""
 
+    fault = "non_finite"
+
 
 class LengthMismatchError(InvalidInputError):
     """Arrays that must have matching lengths (or a fixed shape) do not."""
+
+    fault = "malformed"
 
 
 class UnknownJointError(InvalidInputError):
     """A joint name is not one of the names this consumer knows."""
 
+    fault = "unknown_joint"
+
 
 class MissingJointError(InvalidInputError):
     """A joint name that this consumer requires is absent."""
+
+    fault = "missing_joint"
 
 
 class DuplicateJointError(InvalidInputError):
     """A joint name appears more than once."""
 
+    fault = "duplicate_joint"
+
 
 class WrongFrameError(InvalidInputError):
     """A message is expressed in a frame other than the one required."""
 
+    fault = "wrong_frame"
+
 
 class InvalidQuaternionError(InvalidInputError):
     """A quaternion is zero or far from unit norm."""
+
+    fault = "bad_quaternion"
 
 
 def finite_array(what: str, values: ArrayLike, shape: tuple[int, ...] | None = None) -> FloatArray:

@@ -13,7 +13,7 @@ It composes the same cores the nodes wrap, with the nodes' conventions:
   zero-order hold), so theta_ddot_ref is the second derivative of theta_ref;
 * low level (``wbc_node``): ``make_controller`` (RES-CLF-QP or weighted QP), fed the estimator's
   state (or the ground truth), hand targets = initial hand pose + the scenario's offsets
-  (frame 0);
+  (frame 0), through the target limits (``wip_wbc.targets.HandTargetFilter``);
 * simulator (``sim_node``): ``Simulator`` with the scenario's robot, tray, cup and initial pose;
   the efforts answer the state of the same tick, then the physics advances one control period.
 
@@ -375,6 +375,7 @@ class Runner:
         from wip_wbc.controllers import make_controller
         from wip_wbc.estimator import StateEstimator
         from wip_wbc.model import FullBodyModel
+        from wip_wbc.targets import HandTargetFilter, TargetLimits
 
         self.spec = spec
         sc = spec.experiment.scenario
@@ -402,6 +403,7 @@ class Runner:
             weights={**p.wbc.weights, **{k: float(v) for k, v in spec.wbc_weights.items()}},
         )
         self.controller = make_controller(self.model, self.wbc_config)
+        self.targets = HandTargetFilter(TargetLimits.from_config(self.wbc_config))
         self.estimator = StateEstimator.for_model(self.model)
         truth = self.sim.full_state()
         self.estimator.reset(truth.x, truth.x0, truth.y0)
@@ -536,8 +538,12 @@ class Runner:
                 theta_ddot=float(u[0]),
                 tau0=tau0,
             )
-            targets = self._hand_targets(t, initial_pose)
-            out = self.controller.step(Observation(state, cmd, targets), dt)
+            if not self.targets.latched:  # the poses the controller latches on its first tick
+                self.targets.latch(model.end_effector_poses(self._data, state))
+            for ee, T in self._hand_targets(t, initial_pose).items():
+                self.targets.request(ee, T, t)
+            references = self.targets.references(t)
+            out = self.controller.step(Observation(state, cmd, references), dt)
 
             # ground truth of this tick
             truth = sim.full_state()

@@ -2,8 +2,9 @@
 in lockstep (no DDS).  Used by the closed-loop tests and the benchmark.
 
 Each tick: read the sensors -> estimate the state (or take the ground truth) -> the balance
-reference answers the simplified state -> ``controller.step`` -> apply the efforts -> advance
-the physics by one control period.
+reference answers the simplified state -> new hand targets pass the target limits
+(:class:`wip_wbc.targets.HandTargetFilter`, as in ``wbc_node``) -> ``controller.step`` -> apply
+the efforts -> advance the physics by one control period.
 
 The balance policy is any callable ``(SimplifiedState, t) -> BalanceReference``.  The default,
 :class:`LqrStationKeeping`, is the infinite-horizon LQR of the simplified model at its fixed
@@ -33,6 +34,7 @@ from wip_wbc.controllers import (
 )
 from wip_wbc.estimator import SimplifiedState, StateEstimator, simplified_state
 from wip_wbc.model import FullBodyModel
+from wip_wbc.targets import HandTargetFilter, TargetLimitation, TargetLimits
 
 FloatArray = NDArray[np.float64]
 BalancePolicy = Callable[[SimplifiedState, float], BalanceReference]
@@ -202,6 +204,10 @@ class ClosedLoop:
         ):
             raise ValueError("control period must be a multiple of physics_dt")
         self.hand_targets: dict[str, FloatArray] = {}
+        """The targets requested so far (before the target limits)."""
+        self.targets = HandTargetFilter(TargetLimits.from_config(self.config))
+        self.limitations: list[TargetLimitation] = []
+        """Every requested target the target limits changed, in order."""
         self.tick_times_s: list[float] = []
         """Wall time of each WBC tick, from the sensor readings to the torques (estimator + model
         + tasks + QP + output) [s]; the simulator's sensor pass is not in it."""
@@ -223,7 +229,7 @@ class ClosedLoop:
 
     def tick(self, hand_targets: Mapping[str, FloatArray] | None = None) -> TickRecord:
         """One control period; ``hand_targets`` (new 4x4 targets in frame 0) are sent once, as a
-        target message would be, and held by the controller."""
+        target message would be, pass the target limits, and are held by the controller."""
         new_targets = dict(hand_targets or {})
         self.hand_targets.update(new_targets)
         t = self.sim.time_s
@@ -234,9 +240,16 @@ class ClosedLoop:
         t1 = time.perf_counter()
         theta, theta_dot = self.com_angle(state)  # the high level's input (not timed)
         command = self.balance(simplified_state(state, theta, theta_dot), t)  # type: ignore[misc]
+        if not self.targets.latched:  # the poses the controller latches on this first tick
+            self.targets.latch(self.model.end_effector_poses(self._data, state))  # type: ignore[arg-type]
+        for ee, T in new_targets.items():
+            limitation = self.targets.request(ee, T, t)
+            if limitation is not None:
+                self.limitations.append(limitation)
+        references = self.targets.references(t)
         t2 = time.perf_counter()
         out = self.controller.step(
-            Observation(state, command, new_targets), self.config.control_period_s
+            Observation(state, command, references), self.config.control_period_s
         )
         # the WBC's tick: estimator + model + tasks + QP + output
         self.tick_times_s.append(t1 - t0 + time.perf_counter() - t2)

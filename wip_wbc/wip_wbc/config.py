@@ -50,6 +50,10 @@ class WbcConfig:
         qp_eps_abs: proxsuite absolute tolerance.
         qp_max_iter, qp_max_iter_in: proxsuite's outer and inner iteration limits; they bound a
             tick's solve time when a QP is infeasible but not detected as such.
+        target_max_offset_m, target_max_step_m, target_max_speed_m_s: how far a hand target
+            may be from the hand's nominal position [m], how far the reference may jump to a new
+            target [m] and how fast it approaches a farther one [m/s]
+            (:mod:`wip_wbc.targets`).
     """
 
     controller: str = "res_clf_qp"
@@ -101,6 +105,9 @@ class WbcConfig:
     qp_eps_abs: float = 1.0e-9
     qp_max_iter: int = 50
     qp_max_iter_in: int = 50
+    target_max_offset_m: float = 0.15
+    target_max_step_m: float = 0.12
+    target_max_speed_m_s: float = 0.25
 
     def __post_init__(self) -> None:
         if self.controller not in CONTROLLER_TYPES:

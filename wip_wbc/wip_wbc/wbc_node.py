@@ -15,10 +15,27 @@ V_dot + c V per task, slack used, rejected inputs).  The 1 kHz topics (``/joint_
 ``/imu/data`` in, ``/wbc/effort_command`` out) are taken and published serialized, decoded and
 encoded by :mod:`wip_msgs_py.cdr` with the same validation as the message conversions.
 
+Inputs are checked before they are used (:class:`wip_msgs_py.rejections.InputGuard`): a
+malformed or non-finite message, a ``/joint_states`` whose names are not the robot's actuated
+joints (position and velocity of each, any order) or an ``/imu/data`` not in ``base_link`` is
+rejected before it can take part in the stamp join; so is a stamp from the wrong clock, one more
+than ``stamp_future_tolerance_s`` ahead of now, or a stream's stamp going backwards
+(:mod:`wip_msgs_py.stamps`).  "Now" is the node clock (sim time with ``use_sim_time``), or the
+newest joined state's stamp if later (the ``/clock`` after a burst of queued states may come
+after them): only a complete, admitted state moves it.  A second message for a stamp already
+held, with other content, is rejected (the first one stays: a hostile message never displaces a
+good one).  Each cause has its own log line per burst; ``wip_wbc: input`` on ``/diagnostics``
+lists every cause's count and is WARN while inputs are being rejected, or while a state topic
+has more than one publisher (a second publisher with the robot's names and plausible stamps
+cannot be told apart from the simulator: exclude it with namespaces or SROS2).
+
+Hand targets pass the target limits before the controller gets them (how far and how fast a
+target may pull the hand, :mod:`wip_wbc.targets`): a limited target is logged once (WARN) and
+``wip_wbc: hand targets`` is WARN while a hand's current target is limited.
+
 Faults: a state older than ``stale_timeout_s`` (node clock, sim time with ``use_sim_time``) or
-no state for that long -> no output and an ERROR diagnostic; a malformed or non-finite message
-is rejected with one log line per burst and counted; the controller itself never returns a
-non-finite torque (its ERROR output is defined in :mod:`wip_wbc.controllers`).
+no state for that long -> no output and an ERROR diagnostic; the controller itself never returns
+a non-finite torque (its ERROR output is defined in :mod:`wip_wbc.controllers`).
 """
 
 from __future__ import annotations
@@ -35,15 +52,17 @@ from rclpy.utilities import remove_ros_args
 from wip_msgs_py.diagnostics import DiagLevel, make_array, make_status
 from wip_msgs_py.node_cli import node_arg_parser, parameters_epilog
 from wip_msgs_py.qos import topic_specs
-from wip_msgs_py.rejections import BurstLimiter
+from wip_msgs_py.rejections import InputGuard
+from wip_msgs_py.stamps import DEFAULT_FUTURE_TOLERANCE_NS, StampRules
 from wip_msgs_py.sync import PeriodGate, StampBuffer, StampJoiner
 from wip_msgs_py.sync_ros import run_node
-from wip_msgs_py.validation import InvalidInputError
+from wip_msgs_py.validation import InvalidInputError, WrongFrameError
 
 from wip_msgs_py import names
 from wip_wbc.config import WbcConfig, flatten_parameters
 from wip_wbc.controllers import BalanceReference, Observation, WbcStatus, make_controller
 from wip_wbc.estimator import StateEstimator
+from wip_wbc.targets import HandTargetFilter, TargetLimits
 
 NODE_PARAMETERS: dict[str, tuple[Any, str]] = {
     "robot": ("krang", "config/robots/<robot>.urdf: krang | krang_planar"),
@@ -64,8 +83,15 @@ NODE_PARAMETERS: dict[str, tuple[Any, str]] = {
         [0.0] * 9,
         "payload inertia about its COM in payload_frame axes, 3x3 row-major [kg m^2]",
     ),
-    "log_quiet_period_s": (1.0, "one log line per burst of rejected inputs [wall s]"),
+    "log_quiet_period_s": (1.0, "one log line per burst of each cause of rejected inputs [wall s]"),
+    "stamp_future_tolerance_s": (
+        DEFAULT_FUTURE_TOLERANCE_NS * 1e-9,
+        "how far ahead of this node's clock an input's stamp may be [s]",
+    ),
 }
+INPUT_REPORT_WALL_S = 0.5
+"""Wall seconds without a diagnostics report after which pending rejections are reported by
+the timer (the node reports with its ticks; it does not tick while every state is rejected)."""
 
 
 def _parameter_table() -> dict[str, tuple[Any, str]]:
@@ -78,6 +104,11 @@ def _parameter_table() -> dict[str, tuple[Any, str]]:
 def _parse_cli(argv: list[str]) -> argparse.Namespace:
     epilog = parameters_epilog(_parameter_table(), "wbc.yaml")
     return node_arg_parser("wbc_node", __doc__, epilog).parse_args(argv[1:])
+
+
+def _input_name(topic: str) -> str:
+    """An input's name in logs and ``/diagnostics``: its topic, relative."""
+    return topic.lstrip("/")
 
 
 def _yaw_transform(x0: float, y0: float, z: float, psi: float) -> np.ndarray:
@@ -139,8 +170,23 @@ class WbcNode(Node):
             raise ValueError(f"com_state_period_s must be >= 0, got {com_period_s}")
         self._com_gate = PeriodGate(round(com_period_s * 1e9))
         self._frame0 = str(p["frame0_id"])
-        self._limiter = BurstLimiter(float(p["log_quiet_period_s"]))
+        use_sim_time = bool(self.get_parameter("use_sim_time").value)
+        rules = StampRules.for_node(use_sim_time, float(p["stamp_future_tolerance_s"]))
+        self.inputs = InputGuard(rules, self.get_logger().warning, float(p["log_quiet_period_s"]))
+        """Stamp gates, per-cause rejection counts and the input status."""
+        self._state_gates = {
+            "joints": self.inputs.gate(_input_name(names.JOINT_STATES)),
+            "imu": self.inputs.gate(_input_name(names.IMU)),
+        }
+        self._balance_gate = self.inputs.gate(_input_name(names.BALANCE_COMMAND))
+        self._actuated = tuple(self.model.actuated_joint_names)
         self._joiner = StampJoiner(("joints", "imu"))
+        self._joined_raw: dict[str, bytes] = {}  # the raw messages of the last joined stamp
+        self._newest_joined_ns = 0
+        self.targets = HandTargetFilter(TargetLimits.from_config(self.config))
+        """The target limits (how far and how fast a target may pull the hand)."""
+        self._fk_data = self.model.create_data()
+        self._last_diag_wall = time.monotonic()
         self._balance = StampBuffer[BalanceReference](256)
         self._pending: list[tuple[int, Any, Any]] = []
         # Estimate of the head pending state (stamp, FullState): computed once per stamp, and
@@ -152,12 +198,10 @@ class WbcNode(Node):
         self._new_targets: dict[str, Any] = {}
         self._waiting_since: float | None = None
         self._last_state_ns: int | None = None
-        self._newest_state_ns = 0  # newest /joint_states or /imu/data stamp received
         self._last_diag_ns: int | None = None
         self._last_out = None
         self._last_estimate = None
         self._stale_reported = False
-        self.rejected: dict[str, int] = {}
         self.outputs = 0
 
         specs = topic_specs()
@@ -179,19 +223,16 @@ class WbcNode(Node):
         }
         sub(names.BALANCE_COMMAND, self._on_balance)
         hands = self.model.end_effectors
-        left, right = (hands[0], hands[1]) if len(hands) > 1 else (hands[0], None)
-        sub(names.LEFT_HAND_TARGET, lambda m: self._on_target(left, m))
-        if right is not None:
-            sub(names.RIGHT_HAND_TARGET, lambda m: self._on_target(right, m))
+        hand_topics = zip(hands, (names.LEFT_HAND_TARGET, names.RIGHT_HAND_TARGET), strict=False)
+        self._target_gates = {}
+        for ee, topic in hand_topics:
+            self._target_gates[ee] = self.inputs.gate(
+                _input_name(topic), zero_means_now=True, monotonic=False
+            )
+            sub(topic, lambda m, ee=ee: self._on_target(ee, m))
         self.create_timer(0.02, self._on_timer)
 
     # --- inputs ------------------------------------------------------------------------------
-
-    def _reject(self, what: str, exc: Exception) -> None:
-        self.rejected[what] = self.rejected.get(what, 0) + 1
-        burst = self._limiter.event()
-        if burst is not None:
-            self.get_logger().warning(f"rejected {what}: {exc} ({burst} in this burst)")
 
     def _on_state_msg(self, key: str) -> Any:
         """Callback of the ``key`` ("joints" / "imu") state subscription.
@@ -213,29 +254,54 @@ class WbcNode(Node):
 
         return callback
 
-    def _take_state(self, key: str, msg: Any) -> None:
+    def _take_state(self, key: str, msg: bytes) -> None:
+        """Check one serialized state message and hand it to the stamp join (module docstring)."""
+        gate = self._state_gates[key]
         try:
             value = self._conv[key](msg)
+            if key == "joints":  # the robot's actuated joints, looked up by name
+                value = value.reordered(
+                    self._actuated, allow_extra=False, require_fields=("position", "velocity")
+                )
         except InvalidInputError as exc:
-            self._reject("joint_states" if key == "joints" else key, exc)
+            self.inputs.reject_error(gate.what, exc)
             return
-        stamp_ns = value.stamp_ns
-        if stamp_ns > self._newest_state_ns:
-            self._newest_state_ns = stamp_ns
-        joined = self._joiner.push(key, stamp_ns, value)
+        stamp_ns = self.inputs.admit(gate, value.stamp_ns, self._now_ns())
+        if stamp_ns is None:
+            return
+        held = self._joiner.buffer(key).get(stamp_ns)
+        if held is None and stamp_ns == self._joiner.last_joined_ns:
+            held = (self._joined_raw.get(key), None)
+        if held is not None:  # a second message for this stamp: the first one stays
+            if held[0] != msg:
+                self.inputs.reject(
+                    f"{gate.what}: conflicting",
+                    f"stamped {stamp_ns * 1e-9:.9f} s like a message already taken, other "
+                    "content (a second publisher?): the first one is kept",
+                )
+            return
+        joined = self._joiner.push(key, stamp_ns, (msg, value))
         if joined is not None:
-            self._pending.append((stamp_ns, joined["joints"], joined["imu"]))
+            (self._joined_raw["joints"], joints), (self._joined_raw["imu"], imu) = (
+                joined["joints"],
+                joined["imu"],
+            )
+            self._newest_joined_ns = max(self._newest_joined_ns, stamp_ns)
+            self._pending.append((stamp_ns, joints, imu))
 
     def _now_ns(self) -> int:
-        """Sim time now [ns]: the node clock, or the newest state stamp received if later (the
-        /clock that follows a burst of queued states may be dispatched after them)."""
-        return max(self.get_clock().now().nanoseconds, self._newest_state_ns)
+        """Now [ns]: the node clock, or the newest joined state's stamp if later (the /clock that
+        follows a burst of queued states may be dispatched after them).  Only admitted, complete
+        states move it: a rejected stamp never does."""
+        return max(self.get_clock().now().nanoseconds, self._newest_joined_ns)
 
     def _on_balance(self, msg: Any) -> None:
         try:
             cmd = self._conv["balance"](msg)
         except InvalidInputError as exc:
-            self._reject("balance_command", exc)
+            self.inputs.reject_error(self._balance_gate.what, exc)
+            return
+        if self.inputs.admit(self._balance_gate, cmd.stamp_ns, self._now_ns()) is None:
             return
         self._balance.push(
             cmd.stamp_ns,
@@ -246,8 +312,11 @@ class WbcNode(Node):
         self._process()
 
     def _on_target(self, ee: str, msg: Any) -> None:
+        gate = self._target_gates[ee]
         try:
             pose = self._conv["pose"](msg)
+            if self.inputs.admit(gate, pose.stamp_ns, self._now_ns()) is None:
+                return
             T = pose.as_matrix()
             if pose.frame_id == names.ODOM_FRAME:
                 est = self._last_estimate
@@ -256,13 +325,13 @@ class WbcNode(Node):
                 T0 = _yaw_transform(est.x0, est.y0, self.model.wheel_radius, est.psi)
                 T = np.linalg.solve(T0, T)
             elif pose.frame_id != self._frame0:
-                raise InvalidInputError(
+                raise WrongFrameError(
                     f"target frame {pose.frame_id!r} is neither {names.ODOM_FRAME!r} nor "
                     f"{self._frame0!r}"
                 )
             self._new_targets[ee] = T
-        except (InvalidInputError, ValueError) as exc:
-            self._reject(f"{ee} target", exc)
+        except InvalidInputError as exc:
+            self.inputs.reject_error(gate.what, exc)
 
     # --- processing --------------------------------------------------------------------------
 
@@ -294,11 +363,10 @@ class WbcNode(Node):
             now_ns = self._now_ns()
             if now_ns - stamp_ns > self._stale_ns:
                 self._pending.pop(0)
-                self._reject(
-                    "stale state",
-                    InvalidInputError(
-                        f"state stamped {stamp_ns} ns is {(now_ns - stamp_ns) * 1e-9:.3f} s old"
-                    ),
+                self.inputs.reject(
+                    "state: stale",
+                    f"stamped {stamp_ns * 1e-9:.9f} s, {(now_ns - stamp_ns) * 1e-9:.3f} s old "
+                    f"(stale_timeout_s {self._stale_ns * 1e-9} s)",
                 )
                 self._publish_diagnostics(
                     stamp_ns, force_level=DiagLevel.ERROR, message="stale state: output stopped"
@@ -336,20 +404,36 @@ class WbcNode(Node):
                 imu.angular_velocity_rad_s,
             ).state
         except ValueError as exc:
-            self._reject("state", exc)
+            self.inputs.reject("state: invalid", str(exc))
             return None
         self._estimate_for = (stamp_ns, est)
         return est
+
+    def _hand_references(self, stamp_ns: int, est: Any) -> dict[str, np.ndarray]:
+        """The targets received since the last tick through the target limits, and the
+        references that move this tick (:class:`wip_wbc.targets.HandTargetFilter`)."""
+        if not self.targets.latched:  # the poses the controller latches on this first tick
+            self.targets.latch(self.model.end_effector_poses(self._fk_data, est))
+        t_s = stamp_ns * 1e-9
+        for ee, T in self._new_targets.items():
+            limitation = self.targets.request(ee, T, t_s)
+            if limitation is not None:
+                self.get_logger().warning(limitation.message)
+        self._new_targets = {}
+        return self.targets.references(t_s)
 
     def _tick(self, stamp_ns: int, est: Any, cmd: BalanceReference | None) -> None:
         self._last_estimate = est
         self._last_state_ns = stamp_ns
         self._stale_reported = False
         out = self.controller.step(
-            Observation(est, cmd if cmd is not None else BalanceReference(), self._new_targets),
+            Observation(
+                est,
+                cmd if cmd is not None else BalanceReference(),
+                self._hand_references(stamp_ns, est),
+            ),
             self.config.control_period_s,
         )
-        self._new_targets = {}
         self._last_out = (out, cmd is None)
         self._effort_pub.publish(self._effort_encoder.encode(stamp_ns, out.tau))
         self.outputs += 1
@@ -375,7 +459,7 @@ class WbcNode(Node):
     def _publish_diagnostics(
         self, stamp_ns: int, force_level: DiagLevel | None = None, message: str = ""
     ) -> None:
-        values: dict[str, object] = {f"rejected_{k}": v for k, v in self.rejected.items()}
+        values: dict[str, object] = {}
         level, text = DiagLevel.OK, "ok"
         if self._last_out is not None:
             out, no_balance = self._last_out
@@ -404,7 +488,39 @@ class WbcNode(Node):
         if force_level is not None:
             level, text = force_level, message
         status = make_status("wbc: controller", level, text, values, self.model.robot)
-        self._diag_pub.publish(make_array(stamp_ns, [status]))
+        self._diag_pub.publish(
+            make_array(stamp_ns, [status, self._input_status(), self._target_status()])
+        )
+        self._last_diag_wall = time.monotonic()
+
+    def _input_status(self) -> Any:
+        """``wip_wbc: input``: WARN while inputs are rejected or a state topic has more than one
+        publisher; every cause's count."""
+        extra = [
+            f"{n} publishers on {self._state_gates[key].what}"
+            for key, sub in self._state_subs.items()
+            if (n := sub.get_publisher_count()) > 1
+        ]
+        report = self.inputs.report(extra)
+        level = DiagLevel.WARN if report.warn else DiagLevel.OK
+        return make_status(
+            names.DIAG_WBC_INPUT, level, report.message, report.values, self.model.robot
+        )
+
+    def _target_status(self) -> Any:
+        """``wip_wbc: hand targets``: WARN while a hand's current target is limited."""
+        values: dict[str, object] = {"limited_targets": self.targets.limited_count}
+        limited = []
+        for ee, limitation in self.targets.current.items():
+            values[f"{ee}_limited"] = limitation is not None
+            if limitation is not None:
+                values[f"{ee}_requested_offset_m"] = limitation.requested_offset_m
+                values[f"{ee}_admitted_offset_m"] = limitation.admitted_offset_m
+                limited.append(limitation.message)
+        level = DiagLevel.WARN if limited else DiagLevel.OK
+        return make_status(
+            names.DIAG_WBC_TARGETS, level, "; ".join(limited) or "ok", values, self.model.robot
+        )
 
     def _publish_markers(self, stamp_ns: int, est: Any, com_in_frame0: np.ndarray | None) -> None:
         """COM (when the controller evaluated it) and hand targets as spheres in ``odom``."""
@@ -428,9 +544,15 @@ class WbcNode(Node):
         self._marker_pub.publish(msg)
 
     def _on_timer(self) -> None:
-        """Balance-wait timeout and the stale-state watchdog."""
+        """Balance-wait timeout, the stale-state watchdog, and rejections the ticks did not
+        report (no tick runs while every state is rejected)."""
         if self._pending:
             self._process()
+        if self.inputs.pending and time.monotonic() - self._last_diag_wall > INPUT_REPORT_WALL_S:
+            self._diag_pub.publish(
+                make_array(self._now_ns(), [self._input_status(), self._target_status()])
+            )
+            self._last_diag_wall = time.monotonic()
         if self._last_state_ns is None or self._stale_reported:
             return
         now_ns = self._now_ns()
