@@ -201,10 +201,14 @@ def test_lockstep_one_control_period_per_command(harness):
     imu_stamps = {cv.time_msg_to_ns(m.header.stamp) for m in h.imu}
     assert imu_stamps == set(distinct)
     assert all(m.header.frame_id == names.BASE_LINK_FRAME for m in h.imu)
-    # a command for a past stamp is stale: ignored, counted
-    h.send(0, h.answer_effort)
+    # a second answer to the last state stepped is stale: ignored, counted
+    h.send((n - 1) * PERIOD_NS, h.answer_effort)
     assert h.spin(lambda: h.sim.stale_count == 1, 5.0)
-    assert h.sim.step_count == n
+    # a command for an older stamp goes backwards: rejected, counted per cause
+    h.send(0, h.answer_effort)
+    counts = h.sim.inputs.rejections.counts
+    assert h.spin(lambda: counts.get("wbc/effort_command: backwards") == 1, 5.0)
+    assert h.sim.step_count == n and h.sim.stale_count == 1
 
 
 def test_clock_and_odom_throttled_to_their_periods(harness):
@@ -252,12 +256,12 @@ def test_lockstep_republishes_initial_state_until_first_command(harness):
 @pytest.mark.parametrize(
     "joint_names, effort, error",
     [
-        (JOINTS, [1.0, math.nan, 0.0], "NonFiniteValueError"),
-        (JOINTS, [1.0, math.inf, 0.0], "NonFiniteValueError"),
-        ((*JOINTS[:2], "JNoSuch"), [1.0, 1.0, 1.0], "UnknownJointError"),
-        (JOINTS[:2], [1.0, 1.0], "MissingJointError"),
-        (JOINTS, [1.0, 1.0], "LengthMismatchError"),
-        ((JOINTS[0], JOINTS[0], JOINTS[1]), [1.0, 1.0, 1.0], "DuplicateJointError"),
+        (JOINTS, [1.0, math.nan, 0.0], "non_finite"),
+        (JOINTS, [1.0, math.inf, 0.0], "non_finite"),
+        ((*JOINTS[:2], "JNoSuch"), [1.0, 1.0, 1.0], "unknown_joint"),
+        (JOINTS[:2], [1.0, 1.0], "missing_joint"),
+        (JOINTS, [1.0, 1.0], "malformed"),
+        ((JOINTS[0], JOINTS[0], JOINTS[1]), [1.0, 1.0, 1.0], "duplicate_joint"),
     ],
 )
 def test_bad_command_rejected_counted_not_applied(harness, joint_names, effort, error):
@@ -273,7 +277,8 @@ def test_bad_command_rejected_counted_not_applied(harness, joint_names, effort, 
 
     assert h.spin(reported, 5.0)  # the re-publish timer carries the count while waiting
     st = h.latest_status(names.DIAG_SIM_EFFORT_INPUT)
-    assert error in status_values(st)["last_error"]
+    assert status_values(st)[f"rejected: wbc/effort_command: {error}"] == "2"
+    assert status_values(st)["last_rejection"].startswith(f"wbc/effort_command: {error}: ")
     # the node keeps going: a good command for the same stamp steps it
     h.send(0, [0.0, 0.0, 0.0])
     assert h.spin(lambda: h.sim.step_count == 1, 5.0)
@@ -295,7 +300,7 @@ def test_command_in_another_order_or_with_more_fields_validated_by_name(harness)
 
     def rejected_position():
         st = h.latest_status(names.DIAG_SIM_EFFORT_INPUT)
-        return st is not None and "position: non-finite" in status_values(st)["last_error"]
+        return st is not None and "position: non-finite" in status_values(st)["last_rejection"]
 
     assert h.spin(rejected_position, 5.0) and h.sim.step_count == 1
     msg.position = [0.0, 0.0, 0.0]
@@ -445,3 +450,51 @@ def test_bad_parameters_rejected():
                 )
     finally:
         rclpy.try_shutdown(context=ctx)
+
+
+def test_realtime_command_from_the_future_is_rejected_and_never_applied(harness):
+    """One command stamped 1000 s ahead: rejected (future), never applied, the watchdog keeps
+    judging the real commands (it never reads a negative command age) and every real command
+    is applied (none dropped as stale)."""
+    h = harness(mode="realtime", command_timeout=0.05, command_hold=0.05)
+    assert h.spin(lambda: len(h.states) >= 2, 5.0)
+    h.answer = True  # answer every state with (1, -1, 0.5)
+    h.send(0, h.answer_effort)
+    assert h.spin(lambda: h.sim.step_count >= 5, 5.0)
+    hostile = np.array([-7.0, 7.0, -3.0])
+    h.send(h.sim.sim_time_ns + 1000 * 1_000_000_000, hostile)
+    assert h.spin(lambda: h.sim.step_count >= 40, 10.0)
+    h.answer = False
+    assert not any(np.array_equal(a, hostile) for a in h.fake.applied)
+    assert h.sim.watchdog_trips == 0 and h.sim.stale_count == 0
+    st = h.latest_status(names.DIAG_SIM_WATCHDOG)
+    assert st is not None and float(status_values(st)["command_age_s"]) >= 0.0
+    counts = h.sim.inputs.rejections.counts
+    print(f"\nrejected: {dict(counts)}, stale {h.sim.stale_count}")
+    assert counts == {"wbc/effort_command: future": 1}
+
+
+def test_lockstep_command_for_a_state_not_yet_published_is_rejected(harness):
+    """A command stamped one period after the newest state (a second publisher ahead of the
+    wbc) is rejected as future: the real command for that state is applied when it comes."""
+    h = harness()
+    h.send(0, [1.0, 1.0, 1.0])
+    assert h.spin(lambda: h.sim.step_count == 1, 5.0)
+    h.send(2 * PERIOD_NS, [-9.0, -9.0, -9.0])  # the state stamped 20 ms is not published yet
+
+    def warned():
+        st = h.latest_status(names.DIAG_SIM_EFFORT_INPUT)
+        return st is not None and status_level(st) == DiagLevel.WARN
+
+    assert h.spin(warned, 5.0)
+    assert (
+        "rejected wbc/effort_command: future (1)"
+        in h.latest_status(names.DIAG_SIM_EFFORT_INPUT).message
+    )
+    h.send(PERIOD_NS, [2.0, 2.0, 2.0])
+    assert h.spin(lambda: h.sim.step_count == 2, 5.0)
+    h.send(2 * PERIOD_NS, [3.0, 3.0, 3.0])
+    assert h.spin(lambda: h.sim.step_count == 3, 5.0)
+    np.testing.assert_array_equal(h.fake.applied, [[1.0] * 3, [2.0] * 3, [3.0] * 3])
+    counts = h.sim.inputs.rejections.counts
+    assert h.sim.stale_count == 0 and counts == {"wbc/effort_command: future": 1}

@@ -144,6 +144,8 @@ class InputGuard:
         self._log = log
         self.last_warned = False
         """The last report was WARN (a node reporting on events sends one OK report after)."""
+        self.last_logged = False
+        """The last rejection started a burst of its cause: its line was logged."""
 
     def gate(self, what: str, **changes: object) -> StampGate:
         """A gate for input ``what`` under the node's rules with ``changes`` (fields of
@@ -169,7 +171,8 @@ class InputGuard:
         line = self.rejections.record(cause, detail)
         if line is not None:
             self._log(line)
-        return line is not None
+        self.last_logged = line is not None
+        return self.last_logged
 
     @property
     def pending(self) -> bool:

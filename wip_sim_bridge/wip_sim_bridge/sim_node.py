@@ -32,7 +32,12 @@ Both modes report the achieved real-time factor (sim seconds per wall second, ov
 the stepping status turns WARN when it falls below ``min_real_time_factor``.
 
 Bad commands (NaN/Inf, unknown or missing joints, mismatched lengths) are rejected with one log
-line per burst, counted on ``/diagnostics`` and never applied.  Efforts beyond the description's
+line per burst of each cause, counted per cause on ``/diagnostics`` and never applied; so are
+stamps the stamp rules reject (:mod:`wip_msgs_py.stamps`): a wall-clock stamp, a stamp going
+backwards, and a stamp after the newest published state (the sim is the clock: a command can
+only answer a state it published, so its future tolerance is 0).  The effort input status is
+WARN while commands are being rejected and while ``/wbc/effort_command`` has more than one
+publisher.  Efforts beyond the description's
 limits are clamped by the simulator and reported.  Every output carries the sim time in integer
 nanoseconds (``step_count * control_period``), so lockstep runs are reproducible bit for bit.
 """
@@ -62,9 +67,10 @@ from wip_msgs_py.cdr import ImuEncoder, JointStateEncoder, decode_joint_state
 from wip_msgs_py.diagnostics import DiagLevel, make_array, make_status
 from wip_msgs_py.node_cli import node_arg_parser, parameters_epilog
 from wip_msgs_py.qos import topic_specs
-from wip_msgs_py.rejections import BurstLimiter
+from wip_msgs_py.rejections import BurstLimiter, InputGuard
 from wip_msgs_py.simtime import NS_PER_S, ns_to_seconds, seconds_to_ns
-from wip_msgs_py.sync import PeriodGate, StampBuffer
+from wip_msgs_py.stamps import StampRules
+from wip_msgs_py.sync import PeriodGate
 from wip_msgs_py.sync_ros import run_node
 from wip_msgs_py.validation import FloatArray, InvalidInputError, validate_command
 from wip_msgs_py.values import OdometryState
@@ -270,7 +276,7 @@ class SimNode(Node):
         self._pub_description = self.create_publisher(
             String, names.ROBOT_DESCRIPTION, qos[names.ROBOT_DESCRIPTION]
         )
-        self.create_subscription(
+        self._effort_sub = self.create_subscription(
             _msg(names.EFFORT_COMMAND),
             names.EFFORT_COMMAND,
             self._on_effort_command,
@@ -282,7 +288,6 @@ class SimNode(Node):
         self._step_count = 0
         self._t_ns = 0
         self._first_command_received = False
-        self._future = StampBuffer[FloatArray](capacity=16)
         self._latest_cmd: tuple[int, FloatArray] | None = None  # realtime: (stamp, effort)
         self._watchdog_state = WATCHDOG_OK  # realtime: OK, HOLD (WARN) or ZERO (ERROR)
         self._rtf_samples: deque[tuple[int, int]] = deque()  # (wall ns, sim ns) in the window
@@ -291,18 +296,23 @@ class SimNode(Node):
         self._last_advance_wall_ns = time.monotonic_ns()
         self._next_diag_ns = 0
         # counters and fault state
-        self.rejected_count = 0
         self.stale_count = 0
         self.clamped_commands = 0
         self.watchdog_trips = 0  # transitions into HOLD
         self.watchdog_zero_trips = 0  # transitions into ZERO
         self.watchdog_zero_steps = 0  # control periods stepped with zero effort by the watchdog
-        self._rejected_since_diag = 0
-        self._last_error = ""
         self._last_clamped_now = 0
         self._fallen = False
         self._failed = ""
-        self._reject_log = BurstLimiter(p["log_quiet_period"], self._wall_s)
+        # the sim is the clock: a command answers a state already published (future tolerance 0)
+        self.inputs = InputGuard(
+            StampRules(sim_time=True, future_tolerance_ns=0),
+            self.get_logger().warn,
+            p["log_quiet_period"],
+            self._wall_s,
+        )
+        """Stamp rules, per-cause rejection counts and the input status of the effort command."""
+        self._effort_gate = self.inputs.gate(names.EFFORT_COMMAND.lstrip("/"))
         self._clamp_log = BurstLimiter(p["log_quiet_period"], self._wall_s)
 
         self._pub_description.publish(String(data=simulator.urdf_text))
@@ -347,6 +357,11 @@ class SimNode(Node):
         return self._step_count
 
     @property
+    def rejected_count(self) -> int:
+        """Effort commands rejected so far (every cause)."""
+        return self.inputs.rejections.total
+
+    @property
     def simulator(self) -> Simulator:
         """The wrapped simulator."""
         return self._sim
@@ -364,6 +379,9 @@ class SimNode(Node):
             self._reject(exc)
             return
         stamp_ns = named.stamp_ns
+        if self.inputs.admit(self._effort_gate, stamp_ns, self._t_ns) is None:
+            self._reported_rejection()
+            return
         if not self._started:
             self.stale_count += 1  # no state was published yet: it cannot answer one
             return
@@ -379,23 +397,16 @@ class SimNode(Node):
             return
         if stamp_ns == self._t_ns:
             self._advance(effort)
-            while (nxt := self._future.pop(self._t_ns)) is not None:
-                self._advance(nxt)
-        elif stamp_ns < self._t_ns:
-            self.stale_count += 1  # a duplicate or late answer to a state already stepped past
-        else:
-            self._future.push(stamp_ns, effort)
+        else:  # admitted, so not after the state: a duplicate or late answer to a state passed
+            self.stale_count += 1
 
     def _reject(self, exc: InvalidInputError) -> None:
-        self.rejected_count += 1
-        self._rejected_since_diag += 1
-        self._last_error = f"{type(exc).__name__}: {exc}"
-        suppressed = self._reject_log.event()
-        if suppressed is not None:
-            more = f" ({suppressed} more rejected since the last log line)" if suppressed else ""
-            self.get_logger().warn(
-                f"rejected effort command ({self.rejected_count} in all){more}: {self._last_error}"
-            )
+        self.inputs.reject_error(self._effort_gate.what, exc)
+        self._reported_rejection()
+
+    def _reported_rejection(self) -> None:
+        """After a rejection: the first of a burst (its line just logged) is reported at once."""
+        if self.inputs.last_logged:
             self._publish_diagnostics()
 
     # --- stepping ------------------------------------------------------------------------------
@@ -593,7 +604,8 @@ class SimNode(Node):
         self._pub_joints.publish(joints)
 
     def diagnostics_statuses(self) -> list[DiagnosticStatus]:
-        """The current DiagnosticStatus list (also published on ``/diagnostics``)."""
+        """The current DiagnosticStatus list (also published on ``/diagnostics``); each call
+        ends a report period of the rejection counts."""
         hw = names.HARDWARE_ID_SIM
         t_s = ns_to_seconds(self._t_ns)
         waiting = self._mode == "lockstep" and self._waiting_too_long() and not self._finished
@@ -653,17 +665,7 @@ class SimNode(Node):
                 },
                 hw,
             ),
-            make_status(
-                names.DIAG_SIM_EFFORT_INPUT,
-                DiagLevel.WARN if self._rejected_since_diag else DiagLevel.OK,
-                "rejected commands" if self._rejected_since_diag else "ok",
-                {
-                    "rejected_count": self.rejected_count,
-                    "rejected_since_last_report": self._rejected_since_diag,
-                    "last_error": self._last_error,
-                },
-                hw,
-            ),
+            self._effort_input_status(),
         ]
         if self._mode == "realtime":
             level, text = {
@@ -695,9 +697,23 @@ class SimNode(Node):
             )
         return statuses
 
+    def _effort_input_status(self) -> DiagnosticStatus:
+        """The effort command input: WARN while commands are rejected (since the last report) or
+        while the topic has more than one publisher; every cause's count."""
+        n = self._effort_sub.get_publisher_count()
+        report = self.inputs.report(
+            [f"{n} publishers on {self._effort_gate.what}"] if n > 1 else []
+        )
+        return make_status(
+            names.DIAG_SIM_EFFORT_INPUT,
+            DiagLevel.WARN if report.warn else DiagLevel.OK,
+            report.message,
+            report.values,
+            names.HARDWARE_ID_SIM,
+        )
+
     def _publish_diagnostics(self) -> None:
         self._pub_diag.publish(make_array(self._t_ns, self.diagnostics_statuses()))
-        self._rejected_since_diag = 0
         self._next_diag_ns = (self._t_ns // self._diag_period_ns + 1) * self._diag_period_ns
 
 
