@@ -19,6 +19,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
 from test_monitor import FALL_RAD, PUSH_NS, PUSH_T_S, _com_impulse
@@ -40,6 +41,10 @@ pytestmark = pytest.mark.dds
 BASE_NS = 1_000_000_000
 PERIOD_NS = 100_000_000
 T_FINAL_S = 30.0
+SIM_TIME = ["--ros-args", "-p", "use_sim_time:=true"]
+"""The nodes run on sim time, as in the stack: the plant (or the probe) publishes /clock."""
+SIM_NOW_NS = 10_000_000_000
+"""The probe's /clock in the node tests: after every stamp they send."""
 
 
 @pytest.fixture(scope="module")
@@ -57,7 +62,7 @@ def _goal(x: float) -> PoseStamped:
 
 def _run(cache_dir: str, replan: bool) -> dict:
     ctx = rclpy.Context()
-    rclpy.init(context=ctx)
+    rclpy.init(context=ctx, args=SIM_TIME)
     planar = Parameter("planar", value=True)
     planner = PlannerNode(context=ctx, parameter_overrides=[planar])
     tvlqr = TvlqrNode(
@@ -97,12 +102,24 @@ def _run(cache_dir: str, replan: bool) -> dict:
     probe.create_subscription(MarkerArray, names.MARKERS, markers.append, qos_for(names.MARKERS))
     pub_com = probe.create_publisher(JointState, names.COM_STATE, qos_for(names.COM_STATE))
     pub_goal = probe.create_publisher(PoseStamped, names.GOAL_POSE, qos_for(names.GOAL_POSE))
+    pub_clock = probe.create_publisher(Clock, names.CLOCK, qos_for(names.CLOCK))
+
+    def clock(stamp_ns: int) -> None:
+        """The plant's sim time, as the simulator publishes it with its state."""
+        pub_clock.publish(Clock(clock=cv.ns_to_time_msg(stamp_ns)))
+        assert spin_until(
+            ex,
+            lambda: all(n.get_clock().now().nanoseconds == stamp_ns for n in (planner, tvlqr)),
+            5.0,
+        )
+
     model = tvlqr.model
     plant = Rk4Dynamics(model, 0.01)
     out: dict = {"fell_s": None}
     try:
         spin_until(ex, lambda: False, 0.3)  # discovery
         X = np.zeros(4)
+        clock(BASE_NS)
         pub_com.publish(cv.com_state_to_msg(ComState(stamp_ns=BASE_NS, state=X, planar=True)))
         assert spin_until(ex, lambda: BASE_NS in cmds and planner._com is not None, 5.0)
         pub_goal.publish(_goal(5.0))
@@ -120,6 +137,7 @@ def _run(cache_dir: str, replan: bool) -> dict:
                 out["fell_s"] = t
                 break
             stamp = BASE_NS + k * PERIOD_NS
+            clock(stamp)
             pub_com.publish(cv.com_state_to_msg(ComState(stamp_ns=stamp, state=X, planar=True)))
             assert spin_until(ex, lambda s=stamp: s in cmds, 10.0), f"no command at t = {t:.1f}"
             u = cmds[stamp]
@@ -186,7 +204,7 @@ class _Nodes:
 
     def __init__(self, *factories) -> None:
         self.ctx = rclpy.Context()
-        rclpy.init(context=self.ctx)
+        rclpy.init(context=self.ctx, args=SIM_TIME)
         self.nodes = [f(context=self.ctx) for f in factories]
         self.probe = rclpy.create_node("probe", context=self.ctx)
         self.ex = SingleThreadedExecutor(context=self.ctx)
@@ -209,7 +227,11 @@ class _Nodes:
             Header, names.REPLAN_REQUEST, qos_for(names.REPLAN_REQUEST)
         )
         self.pub_plan = p.create_publisher(JointTrajectory, names.PLAN, qos_for(names.PLAN))
+        pub_clock = p.create_publisher(Clock, names.CLOCK, qos_for(names.CLOCK))
         spin_until(self.ex, lambda: False, 0.3)
+        pub_clock.publish(Clock(clock=cv.ns_to_time_msg(SIM_NOW_NS)))
+        now = [n.get_clock() for n in self.nodes]
+        assert self.spin(lambda: all(c.now().nanoseconds == SIM_NOW_NS for c in now), 5.0)
 
     def spin(self, done, timeout_s: float = 10.0) -> bool:
         return spin_until(self.ex, done, timeout_s)
@@ -238,8 +260,8 @@ def test_planner_replans_from_the_requested_com_state() -> None:
         assert h.spin(lambda: planner._com is not None, 5.0)
         h.pub_req.publish(cv.make_header(BASE_NS, "odom"))  # no goal yet: rejected
         assert h.spin(lambda: len(h.statuses(names.DIAG_PLANNER_INPUT)) == 1, 5.0)
-        assert status_level(h.statuses(names.DIAG_PLANNER_INPUT)[0]) == DiagLevel.ERROR
-        assert "no goal" in h.statuses(names.DIAG_PLANNER_INPUT)[0].message
+        assert status_level(h.statuses(names.DIAG_PLANNER_INPUT)[0]) == DiagLevel.WARN
+        assert "no_goal" in h.statuses(names.DIAG_PLANNER_INPUT)[0].message
         h.pub_goal.publish(_goal(2.0))
         assert h.spin(lambda: len(h.plans) == 1, 20.0)
         X1, X2 = np.array([0.3, 0.05, 0.4, 0.1]), np.array([0.5, 0.0, 0.2, 0.0])

@@ -12,6 +12,7 @@ from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Path
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 from wip_msgs_py.diagnostics import DiagLevel, status_level, status_values
@@ -36,12 +37,17 @@ NO_MONITOR = Parameter("monitor.enabled", value=False)
 background for minutes; these tests are about the commands."""
 
 
+SIM_NOW_NS = 10_000_000_000
+"""The sim time the probe's /clock gives the nodes (use_sim_time): after every stamp sent."""
+
+
 class Harness:
-    """A probe node publishing inputs and recording outputs, plus the node under test."""
+    """A probe node publishing inputs and recording outputs, plus the node under test (on sim
+    time, the probe's /clock at ``SIM_NOW_NS``)."""
 
     def __init__(self, node_factory) -> None:
         self.ctx = rclpy.Context()
-        rclpy.init(context=self.ctx)
+        rclpy.init(context=self.ctx, args=["--ros-args", "-p", "use_sim_time:=true"])
         self.node = node_factory(context=self.ctx)
         self.probe = rclpy.create_node("probe", context=self.ctx)
         self.ex = SingleThreadedExecutor(context=self.ctx)
@@ -66,7 +72,12 @@ class Harness:
         self.pub_goal = p.create_publisher(PoseStamped, names.GOAL_POSE, qos_for(names.GOAL_POSE))
         self.pub_com = p.create_publisher(JointState, names.COM_STATE, qos_for(names.COM_STATE))
         self.pub_plan = p.create_publisher(JointTrajectory, names.PLAN, qos_for(names.PLAN))
+        pub_clock = p.create_publisher(Clock, names.CLOCK, qos_for(names.CLOCK))
         spin_until(self.ex, lambda: False, 0.3)  # discovery
+        pub_clock.publish(Clock(clock=cv.ns_to_time_msg(SIM_NOW_NS)))
+        assert spin_until(
+            self.ex, lambda: self.node.get_clock().now().nanoseconds == SIM_NOW_NS, 5.0
+        )
 
     def spin(self, done, timeout_s: float = 10.0) -> bool:
         return spin_until(self.ex, done, timeout_s)
@@ -83,8 +94,7 @@ class Harness:
 
 def _goal(x: float, y: float, yaw: float = 0.0, frame: str = "odom") -> PoseStamped:
     msg = PoseStamped()
-    msg.header.frame_id = frame
-    msg.header.stamp.sec = 1_700_000_000  # wall-clock stamp, as RViz sends
+    msg.header.frame_id = frame  # stamp 0: now (as ``ros2 topic pub`` sends)
     msg.pose.position.x = x
     msg.pose.position.y = y
     msg.pose.orientation.w = math.cos(yaw / 2)
@@ -125,7 +135,7 @@ def test_planner_node_plans_on_goal_and_rejects_bad_goals(planner_harness) -> No
         before = len(h.statuses(names.DIAG_PLANNER_INPUT))
         h.pub_goal.publish(bad)
         assert h.spin(lambda b=before: len(h.statuses(names.DIAG_PLANNER_INPUT)) > b, 10.0)
-        assert status_level(h.statuses(names.DIAG_PLANNER_INPUT)[-1]) == DiagLevel.ERROR
+        assert status_level(h.statuses(names.DIAG_PLANNER_INPUT)[-1]) == DiagLevel.WARN
     h.spin(lambda: False, 0.3)
     assert len(h.plans) == 1  # the old plan stays
 

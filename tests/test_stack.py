@@ -181,7 +181,8 @@ def test_full_stack_reach_lockstep_deterministic():
 
 @pytest.mark.slow
 def test_goal_pose_from_another_node_replans_and_drives_there(tmp_path):
-    """A separate node sends an RViz-style goal (wall stamp, odom, yaw only) during the run:
+    """A separate node sends an RViz-style goal (odom, yaw only, stamped with its clock on sim
+    time) during the run:
     the planner replans from the current com state, TVLQR tracks, the robot drives there.
 
     The goal reaches the planner at a wall-clock moment, so the plan lands some 0.2-0.3 wall s
@@ -195,6 +196,8 @@ def test_goal_pose_from_another_node_replans_and_drives_there(tmp_path):
         "wip_sim_bridge.goal_publisher_node",
         (
             "--ros-args",
+            "-p",
+            "use_sim_time:=true",
             "-p",
             "goal_x:=[1.0]",
             "-p",

@@ -92,23 +92,28 @@ class Harness:
             velocity=r.joint_velocities.tolist(),
             effort=[0.0] * len(r.joint_names),
         )
-        imu = cv.imu_to_msg(
-            ImuReading(
-                t_ns,
-                names.BASE_LINK_FRAME,
-                r.imu_orientation_wxyz,
-                r.imu_angular_velocity,
-                r.imu_linear_acceleration,
-            )
-        )
         self.pubs[names.JOINT_STATES].publish(js)
-        self.pubs[names.IMU].publish(imu)
+        self.pubs[names.IMU].publish(_imu(self, t_ns))
 
     def close(self):
         self.ex.shutdown()
         self.wbc.destroy_node()
         self.node.destroy_node()
         rclpy.try_shutdown(context=self.ctx)
+
+
+def _imu(h: Harness, t_ns: int):
+    """The /imu/data of the harness simulator's state, stamped ``t_ns``."""
+    r = h.sim.read_sensors()
+    return cv.imu_to_msg(
+        ImuReading(
+            t_ns,
+            names.BASE_LINK_FRAME,
+            r.imu_orientation_wxyz,
+            r.imu_angular_velocity,
+            r.imu_linear_acceleration,
+        )
+    )
 
 
 @pytest.fixture
@@ -280,3 +285,219 @@ def test_payload_parameters_put_the_payload_in_the_controllers_model():
             WbcNode(context=ctx, parameter_overrides=overrides)
     finally:
         rclpy.try_shutdown(context=ctx)
+
+
+# --- stamps and second publishers (issue 14, item 2) -------------------------------------------
+
+WALL_NS = 1_797_530_497_000_000_000
+"""A wall-clock stamp (late 2026): what a node without use_sim_time stamps with."""
+
+
+def _joint_state(h: Harness, t_ns: int, joint_names=None, shift: float = 0.0) -> JointState:
+    """A JointState of the harness simulator's state, stamped ``t_ns`` (names, positions
+    shifted by ``shift`` rad, for a second publisher)."""
+    r = h.sim.read_sensors()
+    return JointState(
+        header=cv.make_header(t_ns),
+        name=list(joint_names or r.joint_names),
+        position=(r.joint_positions + shift).tolist(),
+        velocity=r.joint_velocities.tolist(),
+        effort=[0.0] * len(r.joint_names),
+    )
+
+
+class Hostile(dict):
+    """A second node's publishers on /joint_states and /wip/balance_command, by topic."""
+
+    def __init__(self, h: Harness) -> None:
+        super().__init__()
+        self.h = h
+        self.node = rclpy.create_node("hostile", context=h.ctx)
+        h.ex.add_node(self.node)
+        specs = topic_specs()
+        for t in (names.JOINT_STATES, names.BALANCE_COMMAND):
+            self[t] = self.node.create_publisher(specs[t].msg_type, t, specs[t].qos)
+        assert h.spin(lambda: all(p.get_subscription_count() > 0 for p in self.values()))
+
+    def leave(self) -> None:
+        """The node goes away (its publishers with it)."""
+        if self.node is not None:
+            self.h.ex.remove_node(self.node)
+            self.node.destroy_node()
+            self.node = None
+
+
+@pytest.fixture
+def hostile(harness):
+    """A second node publishing on /joint_states (and /wip/balance_command)."""
+    node = Hostile(harness)
+    yield node
+    node.leave()
+
+
+def _input_statuses(h: Harness):
+    return [s for d in h.diags for s in d.status if s.name == names.DIAG_WBC_INPUT]
+
+
+def _answer(h: Harness, t_ns: int, n: int) -> None:
+    """Clock and state at ``t_ns``; assert the n-th effort command answers it."""
+    h.clock(t_ns)
+    h.publish_state(t_ns)
+    assert h.spin(lambda: len(h.efforts) >= n, 5.0), f"no effort for the state at {t_ns} ns"
+    assert _stamp(h.efforts[-1]) == t_ns
+
+
+@pytest.mark.dds
+def test_one_wall_clock_joint_state_is_rejected_and_moves_nothing(harness, hostile):
+    """One /joint_states stamped with the wall clock (a node without use_sim_time): rejected
+    as wrong_clock, one log line; the node's now does not move, the next real state is
+    answered (it used to be judged '1797530497 s old': no more commands)."""
+    h = harness
+    t0 = 1_000_000_000
+    _answer(h, t0, 1)
+    hostile[names.JOINT_STATES].publish(_joint_state(h, WALL_NS))
+    h.spin(lambda: False, 0.3)  # delivered
+    for k in range(1, 4):
+        _answer(h, t0 + k * 10_000_000, k + 1)
+    counts = h.wbc.inputs.rejections.counts
+    print(f"\nrejected: {dict(counts)}")
+    assert counts == {"joint_states: wrong_clock": 1}
+    assert h.wbc._now_ns() == t0 + 30_000_000
+
+
+@pytest.mark.dds
+def test_wrong_joint_names_never_join_a_state(harness, hostile):
+    """A second publisher's /joint_states with other joint names, stamped like the real state
+    and there before its IMU: rejected before the stamp join (it used to displace the real one
+    and the state was lost), the real state is answered."""
+    h = harness
+    t0 = 1_000_000_000
+    _answer(h, t0, 1)
+    period = 10_000_000
+    wrong = [f"{n}_other" for n in h.wbc.model.actuated_joint_names]
+    for k in range(1, 6):
+        t_ns = t0 + k * period
+        h.clock(t_ns)
+        h.pubs[names.JOINT_STATES].publish(_joint_state(h, t_ns))
+        h.spin(lambda: False, 0.05)
+        hostile[names.JOINT_STATES].publish(_joint_state(h, t_ns, wrong))
+        h.spin(lambda: False, 0.05)
+        h.pubs[names.IMU].publish(_imu(h, t_ns))
+        assert h.spin(lambda n=k: len(h.efforts) > n, 5.0), f"no effort at {t_ns} ns"
+        assert _stamp(h.efforts[-1]) == t_ns
+    counts = h.wbc.inputs.rejections.counts
+    print(f"\nrejected: {dict(counts)}")
+    assert counts == {"joint_states: unknown_joint": 5}
+
+
+@pytest.mark.dds
+def test_a_second_publisher_ahead_within_the_tolerance_locks_nothing_out(harness, hostile):
+    """Right names, stamped 35 ms ahead of the real state (within the 50 ms tolerance): the
+    real states that follow are not 'backwards' (no lockout: in lockstep that would stall the
+    sim), and the input status reports the second publisher (WARN)."""
+    h = harness
+    t0 = 1_000_000_000
+    period = 10_000_000
+    _answer(h, t0, 1)
+    for k in range(1, 6):
+        t_ns = t0 + k * period
+        hostile[names.JOINT_STATES].publish(_joint_state(h, t_ns + 35_000_000))
+        _answer(h, t_ns, k + 1)
+    _answer(h, t0 + 10 * period, 7)  # a diagnostics report (every 0.1 s of stamps)
+    assert h.spin(lambda: len(_input_statuses(h)) == 2, 5.0)
+    status = _input_statuses(h)[-1]
+    assert status_level(status) == 1 and "2 publishers on joint_states" in status.message
+    counts = h.wbc.inputs.rejections.counts
+    print(f"\nrejected: {dict(counts)}")
+    assert counts == {}
+
+
+@pytest.mark.dds
+def test_a_second_message_for_a_held_stamp_never_displaces_the_first(harness, hostile):
+    """A second /joint_states for a stamp whose first one waits for its IMU: rejected as
+    conflicting, the first one is the state the controller gets."""
+    h = harness
+    t0 = 1_000_000_000
+    _answer(h, t0, 1)
+    t1 = t0 + 10_000_000
+    h.clock(t1)
+    real = _joint_state(h, t1)
+    h.pubs[names.JOINT_STATES].publish(real)
+    assert h.spin(lambda: len(h.wbc._joiner.buffer("joints")) == 1, 5.0)
+    hostile[names.JOINT_STATES].publish(_joint_state(h, t1, shift=0.3))
+    h.spin(lambda: False, 0.3)  # delivered
+    h.pubs[names.IMU].publish(_imu(h, t1))
+    assert h.spin(lambda: len(h.efforts) == 2, 5.0)
+    np.testing.assert_array_equal(h.wbc._last_estimate.q[1:], np.array(real.position)[1:])
+    counts = h.wbc.inputs.rejections.counts
+    print(f"\nrejected: {dict(counts)}")
+    assert counts == {"joint_states: conflicting": 1}
+
+
+@pytest.mark.dds
+def test_balance_commands_from_the_future_or_going_backwards_are_rejected(harness, hostile):
+    """A balance command 1000 s ahead is rejected (future), one older than the last accepted
+    is rejected (backwards); the real ones are used; one line per cause."""
+    h = harness
+    t0 = 1_000_000_000
+    pub = hostile[names.BALANCE_COMMAND]
+    h.clock(t0)
+    pub.publish(cv.balance_command_to_msg(BalanceCommand(t0 + 1000 * 10**9, 0.5, 0.0, 9.0)))
+    pub.publish(cv.balance_command_to_msg(BalanceCommand(t0, 0.0, 0.0, 1.0)))
+    pub.publish(cv.balance_command_to_msg(BalanceCommand(t0 - 10_000_000, 0.0, 0.0, 2.0)))
+    h.spin(lambda: False, 0.3)  # delivered
+    h.publish_state(t0)
+    assert h.spin(lambda: len(h.efforts) == 1, 5.0)
+    assert h.wbc.controller.stack["balance"].theta_ddot_ref == 1.0
+    counts = h.wbc.inputs.rejections.counts
+    print(f"\nrejected: {dict(counts)}")
+    assert counts == {
+        "wip/balance_command: future": 1,
+        "wip/balance_command: backwards": 1,
+    }
+
+
+@pytest.mark.dds
+def test_each_cause_has_its_own_log_line_and_the_input_status_warns(harness, hostile, capfd):
+    """Three causes in one burst: three WARN lines (one shared limiter used to hide all but
+    the first); the input status is WARN with every cause's count, OK again once nothing is
+    rejected."""
+    h = harness
+    t0 = 1_000_000_000
+    _answer(h, t0, 1)
+    wrong = [f"{n}_other" for n in h.wbc.model.actuated_joint_names]
+    for _ in range(2):
+        hostile[names.JOINT_STATES].publish(_joint_state(h, WALL_NS))
+        hostile[names.JOINT_STATES].publish(_joint_state(h, t0 + 10_000_000, wrong))
+    bad = PoseStamped(header=cv.make_header(0, "frame0"))
+    bad.pose.position.x = float("nan")
+    bad.pose.orientation.w = 1.0
+    h.pubs[names.LEFT_HAND_TARGET].publish(bad)
+    h.spin(lambda: False, 0.3)  # delivered
+    for k in range(1, 11):  # 0.1 s of states: one diagnostics report
+        _answer(h, t0 + k * 10_000_000, k + 1)
+    counts = h.wbc.inputs.rejections.counts
+    assert sum(counts.values()) == 5
+    err = capfd.readouterr().err
+    lines = [line for line in err.splitlines() if "rejected " in line]
+    print("\n" + "\n".join(lines))
+    assert len(lines) == 3
+    for cause in (
+        "joint_states: wrong_clock",
+        "joint_states: unknown_joint",
+        "wbc/left_hand/target: non_finite",
+    ):
+        assert sum(f"rejected {cause}: " in line for line in lines) == 1, cause
+    assert h.spin(lambda: len(_input_statuses(h)) == 2, 5.0)  # at t0 and t0 + 0.1 s
+    status = _input_statuses(h)[-1]
+    values = status_values(status)
+    assert status_level(status) == 1 and values["rejected_since_last_report"] == "5"
+    assert values["rejected: joint_states: wrong_clock"] == "2"
+    assert values["rejected: joint_states: unknown_joint"] == "2"
+    assert values["rejected: wbc/left_hand/target: non_finite"] == "1"
+    hostile.leave()  # one publisher again
+    assert h.spin(lambda: h.wbc._state_subs["joints"].get_publisher_count() == 1, 5.0)
+    for k in range(11, 21):
+        _answer(h, t0 + k * 10_000_000, k + 1)
+    assert h.spin(lambda: len(_input_statuses(h)) == 3, 5.0)
+    assert status_level(_input_statuses(h)[-1]) == 0

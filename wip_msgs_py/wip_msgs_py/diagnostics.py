@@ -2,18 +2,20 @@
 
 :class:`DiagLevel` is plain Python; :func:`make_status` and :func:`make_array` build
 diagnostic_msgs messages.  Counting and log-limiting rejected inputs is
-:mod:`wip_msgs_py.rejections` (ROS-free).
+:mod:`wip_msgs_py.rejections` (ROS-free); :func:`input_status` and :class:`InputStatusReporter`
+report it.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from enum import IntEnum
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
 from wip_msgs_py.conversions import make_header
+from wip_msgs_py.rejections import InputGuard, InputReport
 
 
 class DiagLevel(IntEnum):
@@ -64,3 +66,43 @@ def status_level(status: DiagnosticStatus) -> DiagLevel:
 def status_values(status: DiagnosticStatus) -> dict[str, str]:
     """``{key: value}`` of a DiagnosticStatus."""
     return {kv.key: kv.value for kv in status.values}
+
+
+def input_status(name: str, report: InputReport, hardware_id: str = "") -> DiagnosticStatus:
+    """A node's input status from :meth:`wip_msgs_py.rejections.InputGuard.report`: WARN while
+    inputs were rejected since the previous report, every cause's count."""
+    level = DiagLevel.WARN if report.warn else DiagLevel.OK
+    return make_status(name, level, report.message, report.values, hardware_id)
+
+
+INPUT_REPORT_PERIOD_S = 0.5
+"""Wall period of the input status reports that nothing else carries: while rejections go on,
+and once OK after them (:class:`InputStatusReporter`, ``wbc_node``'s timer)."""
+
+
+class InputStatusReporter:
+    """The input status of a node that has no periodic diagnostics of its inputs: reported at
+    once for the first rejection of a burst, from a timer (:meth:`on_timer`) while rejections
+    go on (every :data:`INPUT_REPORT_PERIOD_S`), and once OK after them."""
+
+    def __init__(
+        self, guard: InputGuard, name: str, publish: Callable[[DiagnosticStatus], None]
+    ) -> None:
+        """``publish`` sends one status (in a DiagnosticArray stamped with the node's now)."""
+        self._guard = guard
+        self._name = name
+        self._publish = publish
+
+    def publish(self) -> None:
+        """Report now (this starts a new report period)."""
+        self._publish(input_status(self._name, self._guard.report()))
+
+    def rejected(self) -> None:
+        """Call after a rejection: the first of a burst is reported at once."""
+        if self._guard.last_logged:
+            self.publish()
+
+    def on_timer(self) -> None:
+        """Report rejections not reported yet, and once OK after a WARN report."""
+        if self._guard.pending or self._guard.last_warned:
+            self.publish()

@@ -42,6 +42,11 @@ DEFAULT_FUTURE_TOLERANCE_NS = 50_000_000
 """Default of :attr:`StampRules.future_tolerance_ns`: 0.05 s, five 100 Hz periods (a node's sim
 clock follows ``/clock``, published at 100 Hz, and may trail the states it answers)."""
 
+TOLERANCE_PARAMETER = "stamp_future_tolerance_s"
+"""The ROS parameter every node declares for :attr:`StampRules.future_tolerance_ns` [s]."""
+TOLERANCE_DESCRIPTION = "how far ahead of this node's clock an input's stamp may be [s]"
+"""Its description."""
+
 
 class StampFault(enum.StrEnum):
     """Why a stamp was rejected (also the cause's name in logs and ``/diagnostics``)."""

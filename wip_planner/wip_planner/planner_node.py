@@ -1,13 +1,19 @@
 """ROS 2 node around the DDP planner (section III-A, eq. 6).
 
-Subscribes ``/goal_pose`` (PoseStamped in ``odom``; any stamp accepted, RViz stamps with wall
-time) and ``/wip/com_state`` (the initial state: the newest one received).  On every valid goal
+Subscribes ``/goal_pose`` (PoseStamped in ``odom``) and ``/wip/com_state`` (the initial state:
+the newest one received).  Stamps are inputs too (:mod:`wip_msgs_py.stamps`, judged on the node
+clock): a goal, com state or replan request stamped with the other clock (a wall-clock stamp
+while the node runs on sim time: start the sender, e.g. RViz, with ``use_sim_time:=true``) or
+more than ``stamp_future_tolerance_s`` ahead is rejected, a com state going backwards too; a
+goal stamped 0 means now.  On every valid goal
 it plans from the newest com state and publishes latched ``/wip/plan`` (JointTrajectory over the
 virtual joints ``x, psi, theta, x0, y0``, or ``x, theta`` planar; stamp = the com state's stamp,
 the plan's t = 0) and latched ``/wip/plan_path`` (nav_msgs/Path of the axle midpoint), and reports
 solve time, iterations and cost on ``/diagnostics``.  A non-finite goal, a goal in another frame,
 a goal beyond ``ddp.max_goal_distance_m`` or a plan that fails (``PlanningError`` /
-``NotConverged``) is rejected with one log line and a diagnostics entry; the old plan stays.
+``NotConverged``) is rejected with one log line per burst of each cause and counted per cause on
+the input status of ``/diagnostics`` (WARN while inputs are being rejected); the old plan
+stays.
 
 Replan requests (extension of the interface contract): ``/wip/replan_request``
 (std_msgs/Header, reliable, volatile, depth 5; published by ``tvlqr_node`` when the state has left
@@ -35,14 +41,29 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Pose, PoseStamped
 from nav_msgs.msg import Path
 from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.utilities import remove_ros_args
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
 from trajectory_msgs.msg import JointTrajectory
-from wip_msgs_py.diagnostics import DiagLevel, make_array, make_status
+from wip_msgs_py.diagnostics import (
+    INPUT_REPORT_PERIOD_S,
+    DiagLevel,
+    InputStatusReporter,
+    make_array,
+    make_status,
+)
 from wip_msgs_py.node_cli import node_arg_parser
 from wip_msgs_py.qos import qos_for
+from wip_msgs_py.rejections import InputGuard
+from wip_msgs_py.stamps import (
+    DEFAULT_FUTURE_TOLERANCE_NS,
+    TOLERANCE_DESCRIPTION,
+    TOLERANCE_PARAMETER,
+    StampGate,
+    StampRules,
+)
 from wip_msgs_py.sync_ros import run_node
 from wip_msgs_py.validation import InvalidInputError
 from wip_msgs_py.values import ComState, WipPlan
@@ -154,11 +175,35 @@ class PlannerNode(Node):
         self._goal: tuple[float, float, float] | None = None
         self._plan_count = 0
         self._replan_count = 0
-        self._rejected = 0
+        tolerance_s = float(
+            self.declare_parameter(
+                TOLERANCE_PARAMETER,
+                DEFAULT_FUTURE_TOLERANCE_NS * 1e-9,
+                ParameterDescriptor(description=TOLERANCE_DESCRIPTION),
+            ).value
+        )
+        use_sim_time = bool(self.get_parameter("use_sim_time").value)
+        self.inputs = InputGuard(
+            StampRules.for_node(use_sim_time, tolerance_s), self.get_logger().warning
+        )
+        """Stamp gates, per-cause rejection counts and the input status."""
+        self._goal_gate = self.inputs.gate(
+            names.GOAL_POSE.lstrip("/"), zero_means_now=True, monotonic=False
+        )
+        self._com_gate = self.inputs.gate(names.COM_STATE.lstrip("/"))
+        self._replan_gate = self.inputs.gate(names.REPLAN_REQUEST.lstrip("/"), monotonic=False)
         self._pub_plan = self.create_publisher(JointTrajectory, names.PLAN, qos_for(names.PLAN))
         self._pub_path = self.create_publisher(Path, names.PLAN_PATH, qos_for(names.PLAN_PATH))
         self._pub_diag = self.create_publisher(
             DiagnosticArray, names.DIAGNOSTICS, qos_for(names.DIAGNOSTICS)
+        )
+        self._input_reporter = InputStatusReporter(
+            self.inputs, names.DIAG_PLANNER_INPUT, self._publish_diag
+        )
+        self.create_timer(
+            INPUT_REPORT_PERIOD_S,
+            self._input_reporter.on_timer,
+            clock=Clock(clock_type=ClockType.STEADY_TIME),
         )
         self.create_subscription(
             PoseStamped, names.GOAL_POSE, self._on_goal, qos_for(names.GOAL_POSE)
@@ -176,22 +221,27 @@ class PlannerNode(Node):
 
     def _on_com_state(self, msg: JointState) -> None:
         try:
-            self._com = cv.com_state_from_msg(msg)
-            self._recent.append(self._com)
+            com = cv.com_state_from_msg(msg)
         except InvalidInputError as exc:
-            self._report_input(f"com state rejected: {exc}")
+            self._rejected(f"{self._com_gate.what}: {exc.fault}", exc.detail)
+            return
+        if self._admit(self._com_gate, com.stamp_ns) is None:
+            return
+        self._com = com
+        self._recent.append(com)
 
-    def _report_input(self, text: str) -> None:
-        self._rejected += 1
-        self.get_logger().error(text)
-        self._publish_diag(
-            make_status(
-                names.DIAG_PLANNER_INPUT,
-                DiagLevel.ERROR,
-                text,
-                {"rejected_count": self._rejected},
-            )
-        )
+    def _admit(self, gate: StampGate, stamp_ns: int) -> int | None:
+        """The stamp to use under the stamp rules on the node clock, or None (rejected:
+        counted, logged, reported)."""
+        stamp = self.inputs.admit(gate, stamp_ns, self.get_clock().now().nanoseconds)
+        if stamp is None:
+            self._input_reporter.rejected()
+        return stamp
+
+    def _rejected(self, cause: str, detail: str) -> None:
+        """Count and log one rejection (the first of a burst is reported at once)."""
+        self.inputs.reject(cause, detail)
+        self._input_reporter.rejected()
 
     def _publish_diag(self, status: Any) -> None:
         stamp = self._com.stamp_ns if self._com is not None else self.get_clock().now().nanoseconds
@@ -201,7 +251,9 @@ class PlannerNode(Node):
         try:
             goal = cv.pose_from_msg(msg, expected_frame=self.frame_id)
         except InvalidInputError as exc:
-            self._report_input(f"goal rejected (old plan kept): {exc}")
+            self._rejected(f"{self._goal_gate.what}: {exc.fault}", f"{exc} (old plan kept)")
+            return
+        if self._admit(self._goal_gate, goal.stamp_ns) is None:
             return
         w, _, _, z = goal.orientation_wxyz
         yaw = 2.0 * math.atan2(z, w)
@@ -212,12 +264,15 @@ class PlannerNode(Node):
     def _on_replan(self, msg: Header) -> None:
         """Replan request: plan from the com state stamped ``msg.stamp`` (else the newest)."""
         stamp = cv.time_msg_to_ns(msg.stamp)
+        if self._admit(self._replan_gate, stamp) is None:
+            return
+        what = self._replan_gate.what
         if self._goal is None:
-            self._report_input(f"replan request (stamp {stamp} ns) rejected: no goal yet")
+            self._rejected(f"{what}: no_goal", f"stamped {stamp} ns: no goal yet")
             return
         com = next((c for c in reversed(self._recent) if c.stamp_ns == stamp), self._com)
         if com is None:
-            self._report_input(f"replan request (stamp {stamp} ns) rejected: no com state yet")
+            self._rejected(f"{what}: no_com_state", f"stamped {stamp} ns: no com state yet")
             return
         self._replan_count += 1
         self.get_logger().warn(
@@ -245,9 +300,9 @@ class PlannerNode(Node):
         try:
             plan = self.planner.plan(X_init, X_goal)
         except PlanningError as exc:
-            what = "goal" if reason == "goal" else "replan request for goal"
-            text = f"{what} ({px:.3f}, {py:.3f}, yaw {yaw:.3f}) rejected, old plan kept: {exc}"
-            self._report_input(text)
+            what = self._goal_gate.what if reason == "goal" else self._replan_gate.what
+            text = f"goal ({px:.3f}, {py:.3f}, yaw {yaw:.3f}): old plan kept: {exc}"
+            self._rejected(f"{what}: no_plan", text)
             self._publish_diag(
                 make_status(
                     names.DIAG_PLANNER,

@@ -14,6 +14,9 @@ Events later than t = 0 are published when ``/clock`` reaches them.  The run end
 clock reaches the scenario duration (or on SIGINT, a child exiting, a stall); then the children
 are stopped and a summary of the run's metrics is printed (and written as JSON).
 
+The summary (``summary.json``) is written whatever ends the run, a failure of bringup itself
+included (its error is in ``failed``).
+
 Metrics (from ``/wip/com_state``, ``/odom`` and ``/diagnostics``, stamps up to the duration):
 final x (heading distance), final odom position, max |theta|, end-effector errors (frame 0,
 measured from the sensor messages), falls, effort clamps, QP failures, watchdog trips, sim time
@@ -31,6 +34,7 @@ import re
 import signal
 import sys
 import time
+import traceback
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -234,6 +238,8 @@ class Metrics:
     goal_yaw_error_rad: float = math.nan
     goals_seen: int = 0
     first_tracking_mode: str = ""
+    rejected_inputs: dict[str, int] = field(default_factory=dict)
+    """Messages bringup's monitor could not use, per cause (wrong clock, wrong joints, ...)."""
 
     def as_dict(self) -> dict[str, Any]:
         """Flat JSON-friendly dict (tuples as lists)."""
@@ -250,6 +256,12 @@ def _num(text: str) -> float:
         return float(text)
     except ValueError:
         return math.nan
+
+
+def _count(text: str) -> int:
+    """A counter reported as text; 0 when it is not a finite number."""
+    n = _num(text)
+    return int(n) if math.isfinite(n) else 0
 
 
 class MetricsCollector:
@@ -312,17 +324,17 @@ class MetricsCollector:
             if level >= 2:
                 self.m.falls = 1
         elif name.startswith("wip_sim: effort clamp"):
-            self.m.clamps = max(self.m.clamps, int(_num(values.get("clamp_count", "0")) or 0))
+            self.m.clamps = max(self.m.clamps, _count(values.get("clamp_count", "0")))
         elif name.startswith("wip_sim: stepping"):
             rtf = _num(values.get("real_time_factor_total", "nan"))
             if math.isfinite(rtf):
                 self.m.sim_rtf_reported = rtf
         elif name.startswith("wip_sim: command watchdog"):
             self.m.watchdog_zero_trips = max(
-                self.m.watchdog_zero_trips, int(_num(values.get("zero_trips", "0")) or 0)
+                self.m.watchdog_zero_trips, _count(values.get("zero_trips", "0"))
             )
         elif name.startswith("wip_planner: plan") and level == 0:
-            self.m.plans = max(self.m.plans, int(_num(values.get("plans", "0")) or 0))
+            self.m.plans = max(self.m.plans, _count(values.get("plans", "0")))
         elif name.startswith(("wip_tvlqr: tracking", "wip_mpc: tracking")):
             if not self.m.first_tracking_mode:
                 self.m.first_tracking_mode = message
@@ -543,6 +555,9 @@ def run(opts: Options) -> tuple[int, Metrics]:
             exit_codes.update(controllers.stop())
     except ChildFailedError as exc:
         code, error = 1, str(exc)
+    except Exception as exc:  # a failure of bringup itself: the children stop, the summary says
+        traceback.print_exc()
+        code, error = 1, f"bringup failed: {type(exc).__name__}: {exc}"
     finally:
         if progress is not None:
             progress.close()

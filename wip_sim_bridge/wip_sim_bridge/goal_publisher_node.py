@@ -1,7 +1,9 @@
 """Publish goal poses on ``/goal_pose`` during a run, as RViz's "2D Goal Pose" tool does.
 
 Each goal is a geometry_msgs/PoseStamped in ``frame_id`` (default ``odom``) with z = 0 and a
-yaw-only orientation, stamped with the **wall clock** (RViz does not use sim time).  Goal ``k``
+yaw-only orientation, stamped with the node's clock, as RViz stamps it: in simulation run it with
+``use_sim_time:=true`` (RViz too), or the planner rejects the wall-clock stamp (wrong clock,
+``wip_msgs_py.stamps``).  Goal ``k``
 (``goal_x[k]``, ``goal_y[k]``, ``goal_yaw[k]``) is sent once the sim clock (``/clock``) reaches
 ``at_sim_times[k]`` seconds, and only once the node ``wait_for_node`` (the planner) subscribes
 ``/goal_pose`` and every subscription in the graph is matched, so none is lost (bringup's monitor
@@ -20,7 +22,6 @@ import sys
 
 from geometry_msgs.msg import PoseStamped
 from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.executors import Executor
 from rclpy.node import Node
@@ -93,7 +94,6 @@ class GoalPublisherNode(Node):
         self.exit_when_done = bool(p["exit_when_done"])
         self.wait_for_node = str(p["wait_for_node"])
         self.sim_time_ns = -1
-        self._wall = Clock(clock_type=ClockType.SYSTEM_TIME)
         self.pub = self.create_publisher(PoseStamped, names.GOAL_POSE, qos_for(names.GOAL_POSE))
         self.create_subscription(ClockMsg, names.CLOCK, self._on_clock, qos_for(names.CLOCK))
         self.create_timer(0.05, self._tick)
@@ -122,7 +122,7 @@ class GoalPublisherNode(Node):
             if t_s > 0.0 and self.sim_time_ns < round(t_s * 1e9):
                 return
             self.pending.pop(0)
-            stamp = self._wall.now().nanoseconds
+            stamp = self.get_clock().now().nanoseconds
             self.pub.publish(goal_pose_msg(x, y, yaw, stamp, self.frame_id))
             self.sent += 1
             self.get_logger().info(

@@ -11,6 +11,12 @@ every ``STATE_SAMPLE_PERIOD_S``, raw, deserialising only the samples a metric us
 per-message callback would wake this process a few thousand times per second at 1 kHz control,
 on a machine whose cores the lockstep loop needs (measured: the sim's state publication took
 twice as long with it).
+
+Every message is an input like any other: the monitor never fails on a well-typed message.
+A stamp from the wall clock (the stack runs on sim time), a ``/joint_states`` whose names are
+not the robot's actuated joints, a non-finite or malformed state, a diagnostic status with a
+level or value it cannot read are left out of the metrics, counted per cause
+(``Metrics.rejected_inputs``, in the summary) and logged once per burst of each cause.
 """
 
 from __future__ import annotations
@@ -32,10 +38,13 @@ from rclpy.serialization import deserialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState
 from trajectory_msgs.msg import JointTrajectory
-from wip_msgs_py.diagnostics import status_level, status_values
+from wip_msgs_py.diagnostics import status_values
 from wip_msgs_py.qos import qos_for, state_qos
+from wip_msgs_py.rejections import RejectionLog
+from wip_msgs_py.stamps import is_wall_clock
 from wip_msgs_py.sync import StampJoiner
 from wip_msgs_py.sync_ros import make_executor, spin_until
+from wip_msgs_py.validation import InvalidInputError
 
 from wip_msgs_py import conversions as cv
 from wip_msgs_py import names
@@ -151,6 +160,9 @@ class StackMonitor(Node):
         self.plan_count = 0
         self.last_wait_text = ""
         self._last_com_ns = -1
+        self.rejections = RejectionLog()
+        """Messages left out of the metrics, per cause (shared with the metrics)."""
+        collector.m.rejected_inputs = self.rejections.counts
         self._pending_goals = [g for g in scenario.goals if g.time_s > 0]
         self._pending_targets = [t for t in scenario.hand_targets if t.time_s > 0]
         # the stack's executor: a SingleThreadedExecutor rebuilds its wait set on every
@@ -180,8 +192,12 @@ class StackMonitor(Node):
             (self._state_node.create_subscription(t, topic, _unused, deep, raw=True), on_raw)
             for t, topic, on_raw in (
                 (Odometry, names.ODOM, self._on_odom_raw),
-                (JointState, names.JOINT_STATES, self._raw(JointState, self._on_joints)),
-                (Imu, names.IMU, self._raw(Imu, self._on_imu)),
+                (
+                    JointState,
+                    names.JOINT_STATES,
+                    self._raw(JointState, names.JOINT_STATES, self._on_joints),
+                ),
+                (Imu, names.IMU, self._raw(Imu, names.IMU, self._on_imu)),
             )
         ]
         self.create_timer(
@@ -207,14 +223,37 @@ class StackMonitor(Node):
         self._meter = hand_meter
 
     # --- callbacks ---------------------------------------------------------------------------
+    def _reject(self, cause: str, detail: str) -> None:
+        """Leave a message out of the metrics: counted per cause, one log line per burst."""
+        line = self.rejections.record(cause, detail)
+        if line is not None:
+            self.get_logger().warning(line)
+
+    def _sim_stamp(self, topic: str, stamp_ns: int) -> bool:
+        """True for a sim-time stamp; a wall-clock one is rejected (the stack runs on sim time:
+        such a stamp would end the run or land outside it)."""
+        if not is_wall_clock(stamp_ns):
+            return True
+        self._reject(
+            f"{topic.lstrip('/')}: wrong_clock",
+            f"stamped {stamp_ns * 1e-9:.9f} s: a wall-clock stamp, the stack runs on sim time",
+        )
+        return False
+
     def _on_clock(self, msg: Clock) -> None:
         self.callbacks += 1
-        self.sim_time_ns = max(self.sim_time_ns, cv.time_msg_to_ns(msg.clock))
+        t = cv.time_msg_to_ns(msg.clock)
+        if self._sim_stamp(names.CLOCK, t):
+            self.sim_time_ns = max(self.sim_time_ns, t)
 
-    def _raw(self, msg_type: type, callback: Callable[[Any], None]) -> Callable[[bytes], None]:
+    def _raw(
+        self, msg_type: type, topic: str, callback: Callable[[Any], None]
+    ) -> Callable[[bytes], None]:
         def on_raw(data: bytes) -> None:
             self.callbacks += 1
             t = cdr_header_stamp_ns(data)
+            if t is not None and not self._sim_stamp(topic, t):
+                return
             if t is None or (self._meter is not None and t % METER_PERIOD_NS == 0):
                 callback(deserialize_message(data, msg_type))
 
@@ -223,6 +262,8 @@ class StackMonitor(Node):
     def _on_odom_raw(self, data: bytes) -> None:
         self.callbacks += 1
         t = cdr_header_stamp_ns(data)
+        if t is not None and not self._sim_stamp(names.ODOM, t):
+            return
         if t is None or t % METER_PERIOD_NS == 0:
             self._on_odom(deserialize_message(data, Odometry))
             return
@@ -252,6 +293,8 @@ class StackMonitor(Node):
 
     def _on_odom(self, msg: Odometry) -> None:
         t = cv.time_msg_to_ns(msg.header.stamp)
+        if not self._sim_stamp(names.ODOM, t):
+            return
         self.sim_time_ns = max(self.sim_time_ns, t)
         self.odom_time_ns = max(self.odom_time_ns, t)
         if self._last_odom is not None and self._last_odom[0] < t:
@@ -264,6 +307,8 @@ class StackMonitor(Node):
     def _on_com_state(self, msg: JointState) -> None:
         self.callbacks += 1
         t = cv.time_msg_to_ns(msg.header.stamp)
+        if not self._sim_stamp(names.COM_STATE, t):
+            return
         self._last_com_ns = max(self._last_com_ns, t)
         try:
             x = msg.position[list(msg.name).index(names.X)]
@@ -274,31 +319,57 @@ class StackMonitor(Node):
 
     def _on_joints(self, msg: JointState) -> None:
         t = cv.time_msg_to_ns(msg.header.stamp)
-        if self._meter is not None and t % METER_PERIOD_NS == 0:
-            self._measure(self._joiner.push("joints", t, msg))
+        if self._meter is None or t % METER_PERIOD_NS != 0:
+            return
+        try:  # the robot's actuated joints, by name: a second publisher's never joins
+            joints = cv.joint_state_to_named(msg).reordered(
+                self._meter.model.actuated_joint_names,
+                allow_extra=False,
+                require_fields=("position", "velocity"),
+            )
+        except InvalidInputError as exc:
+            self._reject(f"{names.JOINT_STATES.lstrip('/')}: {exc.fault}", exc.detail)
+            return
+        self._measure(self._joiner.push("joints", t, joints))
 
     def _on_imu(self, msg: Imu) -> None:
         t = cv.time_msg_to_ns(msg.header.stamp)
-        if self._meter is not None and t % METER_PERIOD_NS == 0:
-            self._measure(self._joiner.push("imu", t, msg))
+        if self._meter is None or t % METER_PERIOD_NS != 0:
+            return
+        try:
+            imu = cv.imu_from_msg(msg)
+        except InvalidInputError as exc:
+            self._reject(f"{names.IMU.lstrip('/')}: {exc.fault}", exc.detail)
+            return
+        self._measure(self._joiner.push("imu", t, imu))
 
     def _measure(self, joined: dict | None) -> None:
         if joined is None or self._meter is None:
             return
         js, imu = joined["joints"], joined["imu"]
-        t = cv.time_msg_to_ns(js.header.stamp)
-        q = imu.orientation
-        w = imu.angular_velocity
-        errors = self._meter.measure(
-            t, js.name, js.position, js.velocity, [q.w, q.x, q.y, q.z], [w.x, w.y, w.z]
-        )
-        self.collector.hand_errors(t, errors)
+        try:
+            errors = self._meter.measure(
+                js.stamp_ns,
+                js.names,
+                js.position,
+                js.velocity,
+                imu.orientation_wxyz,
+                imu.angular_velocity_rad_s,
+            )
+        except ValueError as exc:  # the estimator's checks (e.g. a quaternion far from unit)
+            self._reject(f"{names.JOINT_STATES.lstrip('/')}: invalid", str(exc))
+            return
+        self.collector.hand_errors(js.stamp_ns, errors)
 
     def _on_diag(self, msg: DiagnosticArray) -> None:
         self.callbacks += 1
         t = cv.time_msg_to_ns(msg.header.stamp)
+        if not self._sim_stamp(names.DIAGNOSTICS, t):
+            return
         for st in msg.status:
-            self.collector.status(t, st.name, int(status_level(st)), st.message, status_values(st))
+            # the level byte as is: a level outside OK..STALE counts as what it is (>= ERROR)
+            level = st.level[0] if isinstance(st.level, bytes | bytearray) else int(st.level)
+            self.collector.status(t, st.name, level, st.message, status_values(st))
 
     def _on_goal(self, msg: PoseStamped) -> None:
         self.callbacks += 1

@@ -64,7 +64,7 @@ from rclpy.qos import QoSProfile
 from rclpy.utilities import remove_ros_args
 from std_msgs.msg import String
 from wip_msgs_py.cdr import ImuEncoder, JointStateEncoder, decode_joint_state
-from wip_msgs_py.diagnostics import DiagLevel, make_array, make_status
+from wip_msgs_py.diagnostics import DiagLevel, input_status, make_array, make_status
 from wip_msgs_py.node_cli import node_arg_parser, parameters_epilog
 from wip_msgs_py.qos import topic_specs
 from wip_msgs_py.rejections import BurstLimiter, InputGuard
@@ -701,16 +701,9 @@ class SimNode(Node):
         """The effort command input: WARN while commands are rejected (since the last report) or
         while the topic has more than one publisher; every cause's count."""
         n = self._effort_sub.get_publisher_count()
-        report = self.inputs.report(
-            [f"{n} publishers on {self._effort_gate.what}"] if n > 1 else []
-        )
-        return make_status(
-            names.DIAG_SIM_EFFORT_INPUT,
-            DiagLevel.WARN if report.warn else DiagLevel.OK,
-            report.message,
-            report.values,
-            names.HARDWARE_ID_SIM,
-        )
+        warnings = [f"{n} publishers on {self._effort_gate.what}"] if n > 1 else []
+        report = self.inputs.report(warnings)
+        return input_status(names.DIAG_SIM_EFFORT_INPUT, report, names.HARDWARE_ID_SIM)
 
     def _publish_diagnostics(self) -> None:
         self._pub_diag.publish(make_array(self._t_ns, self.diagnostics_statuses()))

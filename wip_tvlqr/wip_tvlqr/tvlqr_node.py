@@ -10,8 +10,11 @@ positions [theta(t)], velocities [theta_dot(t)] (the measured state answered: pr
 the commanded theta_ddot inside the period), accelerations [theta_ddot = u0 - K (X - X0)] and
 effort [tau0] (the psi-row generalised force of eq. 3, > 0 turns left).  Before any plan and
 after its final time it keeps station with the fixed-point LQR (``BalanceTracker``).  Bad input is
-rejected with one log line per burst and a ``/diagnostics`` entry; nothing non-finite is
-published.
+rejected with one log line per burst of each cause and counted per cause on the input status of
+``/diagnostics`` (WARN while inputs are being rejected); nothing non-finite is published.  The
+stamps are inputs too (:mod:`wip_msgs_py.stamps`, judged on the node clock): a com state or plan
+stamped with the wrong clock or more than ``stamp_future_tolerance_s`` ahead, or a com state
+going backwards, is rejected and changes nothing.
 
 Funnel monitor (``monitor.*`` parameters, :mod:`wip_tvlqr.monitor`): every plan's TVLQR closed
 loop is certified (goal ROA of the hold LQR, then the funnel of eq. 37 along the plan, cached on
@@ -41,18 +44,33 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import Point
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.utilities import remove_ros_args
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
 from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import Marker, MarkerArray
-from wip_msgs_py.diagnostics import DiagLevel, make_array, make_status
+from wip_msgs_py.diagnostics import (
+    INPUT_REPORT_PERIOD_S,
+    DiagLevel,
+    InputStatusReporter,
+    make_array,
+    make_status,
+)
 from wip_msgs_py.node_cli import node_arg_parser
 from wip_msgs_py.qos import qos_for
-from wip_msgs_py.rejections import BurstLimiter
+from wip_msgs_py.rejections import InputGuard
+from wip_msgs_py.stamps import (
+    DEFAULT_FUTURE_TOLERANCE_NS,
+    TOLERANCE_DESCRIPTION,
+    TOLERANCE_PARAMETER,
+    StampGate,
+    StampRules,
+)
 from wip_msgs_py.sync_ros import run_node
 from wip_msgs_py.validation import InvalidInputError
 from wip_msgs_py.values import BalanceCommand
@@ -113,13 +131,33 @@ class BalanceCommandNode(Node):
         self._last_period: int | None = None
         self._last_diag_ns: int | None = None
         self._answered = 0
-        self._rejected = 0
-        self._reject_log = BurstLimiter(1.0)
+        tolerance_s = float(
+            self.declare_parameter(
+                TOLERANCE_PARAMETER,
+                DEFAULT_FUTURE_TOLERANCE_NS * 1e-9,
+                ParameterDescriptor(description=TOLERANCE_DESCRIPTION),
+            ).value
+        )
+        use_sim_time = bool(self.get_parameter("use_sim_time").value)
+        self.inputs = InputGuard(
+            StampRules.for_node(use_sim_time, tolerance_s), self.get_logger().warning
+        )
+        """Stamp gates, per-cause rejection counts and the input status."""
+        self._com_gate = self.inputs.gate(names.COM_STATE.lstrip("/"))
+        self._plan_gate = self.inputs.gate(names.PLAN.lstrip("/"), monotonic=False)
         self._pub_cmd = self.create_publisher(
             JointTrajectory, names.BALANCE_COMMAND, qos_for(names.BALANCE_COMMAND)
         )
         self._pub_diag = self.create_publisher(
             DiagnosticArray, names.DIAGNOSTICS, qos_for(names.DIAGNOSTICS)
+        )
+        self._input_reporter = InputStatusReporter(
+            self.inputs, self.diag_input_name, self._publish_status
+        )
+        self.create_timer(
+            INPUT_REPORT_PERIOD_S,
+            self._input_reporter.on_timer,
+            clock=Clock(clock_type=ClockType.STEADY_TIME),
         )
         self.create_subscription(JointTrajectory, names.PLAN, self._on_plan, qos_for(names.PLAN))
         self.create_subscription(
@@ -136,28 +174,28 @@ class BalanceCommandNode(Node):
         return {}
 
     # ------------------------------------------------------------------ inputs
-    def _reject(self, text: str, stamp_ns: int) -> None:
-        self._rejected += 1
-        suppressed = self._reject_log.event()
-        if suppressed is not None:
-            more = f" ({suppressed} more suppressed)" if suppressed else ""
-            self.get_logger().error(text + more)
-        self._pub_diag.publish(
-            make_array(
-                stamp_ns,
-                [
-                    make_status(
-                        self.diag_input_name,
-                        DiagLevel.ERROR,
-                        text,
-                        {"rejected_count": self._rejected},
-                    )
-                ],
-            )
-        )
+    def _now_ns(self) -> int:
+        return self.get_clock().now().nanoseconds
+
+    def _rejected(self, cause: str, detail: str) -> None:
+        """Count and log one rejection (the first of a burst is reported at once)."""
+        self.inputs.reject(cause, detail)
+        self._input_reporter.rejected()
+
+    def _admit(self, gate: StampGate, stamp_ns: int) -> bool:
+        """The stamp rules on the node clock (a rejection is counted, logged and reported)."""
+        if self.inputs.admit(gate, stamp_ns, self._now_ns()) is not None:
+            return True
+        self._input_reporter.rejected()
+        return False
+
+    def _publish_status(self, status: DiagnosticStatus) -> None:
+        self._pub_diag.publish(make_array(self._now_ns(), [status]))
 
     def _on_plan(self, msg: JointTrajectory) -> None:
         stamp = cv.time_msg_to_ns(msg.header.stamp)
+        if not self._admit(self._plan_gate, stamp):
+            return
         try:
             wplan = cv.plan_from_msg(msg)
             if wplan.planar != self.planar:
@@ -171,7 +209,7 @@ class BalanceCommandNode(Node):
             if abs(wplan.times_s[0]) > 1e-9:
                 raise InvalidInputError("plan must start at time_from_start 0")
         except InvalidInputError as exc:
-            self._reject(f"plan rejected (previous plan kept): {exc}", stamp)
+            self._rejected(f"{self._plan_gate.what}: {exc.fault}", f"{exc} (previous plan kept)")
             return
         nu = self.model.nu
         plan = Plan(
@@ -198,11 +236,12 @@ class BalanceCommandNode(Node):
         """Hook: called after each balance command (for the com state stamped ``stamp_ns``)."""
 
     def _on_com_state(self, msg: JointState) -> None:
-        stamp = cv.time_msg_to_ns(msg.header.stamp)
         try:
             com = cv.com_state_from_msg(msg)
         except InvalidInputError as exc:
-            self._reject(f"com state rejected: {exc}", stamp)
+            self._rejected(f"{self._com_gate.what}: {exc.fault}", exc.detail)
+            return
+        if not self._admit(self._com_gate, com.stamp_ns):
             return
         period = com.stamp_ns // self.period_ns
         if self._last_period is not None and period <= self._last_period:
@@ -212,7 +251,11 @@ class BalanceCommandNode(Node):
         t_plan = (com.stamp_ns - self._plan_stamp_ns) * 1e-9
         u, mode = self.tracker.control(t_plan, X)
         if not np.all(np.isfinite(u)):
-            self._reject(f"controller returned a non-finite command {u}; not published", stamp)
+            self._rejected(
+                f"{self._com_gate.what}: no_finite_command",
+                f"the controller returned {u} for the state stamped {com.stamp_ns} ns; not "
+                "published",
+            )
             return
         theta_i = self.model.index("theta")
         theta_dot_i = self.model.index("theta_dot")

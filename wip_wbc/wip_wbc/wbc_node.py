@@ -41,6 +41,7 @@ a non-finite torque (its ERROR output is defined in :mod:`wip_wbc.controllers`).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 import time
 from typing import Any
@@ -49,11 +50,22 @@ import numpy as np
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.utilities import remove_ros_args
-from wip_msgs_py.diagnostics import DiagLevel, make_array, make_status
+from wip_msgs_py.diagnostics import (
+    INPUT_REPORT_PERIOD_S,
+    DiagLevel,
+    input_status,
+    make_array,
+    make_status,
+)
 from wip_msgs_py.node_cli import node_arg_parser, parameters_epilog
 from wip_msgs_py.qos import topic_specs
 from wip_msgs_py.rejections import InputGuard
-from wip_msgs_py.stamps import DEFAULT_FUTURE_TOLERANCE_NS, StampRules
+from wip_msgs_py.stamps import (
+    DEFAULT_FUTURE_TOLERANCE_NS,
+    TOLERANCE_DESCRIPTION,
+    TOLERANCE_PARAMETER,
+    StampRules,
+)
 from wip_msgs_py.sync import PeriodGate, StampBuffer, StampJoiner
 from wip_msgs_py.sync_ros import run_node
 from wip_msgs_py.validation import InvalidInputError, WrongFrameError
@@ -84,14 +96,8 @@ NODE_PARAMETERS: dict[str, tuple[Any, str]] = {
         "payload inertia about its COM in payload_frame axes, 3x3 row-major [kg m^2]",
     ),
     "log_quiet_period_s": (1.0, "one log line per burst of each cause of rejected inputs [wall s]"),
-    "stamp_future_tolerance_s": (
-        DEFAULT_FUTURE_TOLERANCE_NS * 1e-9,
-        "how far ahead of this node's clock an input's stamp may be [s]",
-    ),
+    TOLERANCE_PARAMETER: (DEFAULT_FUTURE_TOLERANCE_NS * 1e-9, TOLERANCE_DESCRIPTION),
 }
-INPUT_REPORT_WALL_S = 0.5
-"""Wall seconds without a diagnostics report after which pending rejections are reported by
-the timer (the node reports with its ticks; it does not tick while every state is rejected)."""
 
 
 def _parameter_table() -> dict[str, tuple[Any, str]]:
@@ -104,6 +110,14 @@ def _parameter_table() -> dict[str, tuple[Any, str]]:
 def _parse_cli(argv: list[str]) -> argparse.Namespace:
     epilog = parameters_epilog(_parameter_table(), "wbc.yaml")
     return node_arg_parser("wbc_node", __doc__, epilog).parse_args(argv[1:])
+
+
+def _same_values(a: Any, b: Any) -> bool:
+    """Two decoded messages (dataclass values) carry the same values; their bytes may differ
+    (rclpy leaves CDR padding bytes uninitialised)."""
+    return all(
+        np.array_equal(getattr(a, f.name), getattr(b, f.name)) for f in dataclasses.fields(a)
+    )
 
 
 def _input_name(topic: str) -> str:
@@ -171,7 +185,7 @@ class WbcNode(Node):
         self._com_gate = PeriodGate(round(com_period_s * 1e9))
         self._frame0 = str(p["frame0_id"])
         use_sim_time = bool(self.get_parameter("use_sim_time").value)
-        rules = StampRules.for_node(use_sim_time, float(p["stamp_future_tolerance_s"]))
+        rules = StampRules.for_node(use_sim_time, float(p[TOLERANCE_PARAMETER]))
         self.inputs = InputGuard(rules, self.get_logger().warning, float(p["log_quiet_period_s"]))
         """Stamp gates, per-cause rejection counts and the input status."""
         self._state_gates = {
@@ -181,7 +195,7 @@ class WbcNode(Node):
         self._balance_gate = self.inputs.gate(_input_name(names.BALANCE_COMMAND))
         self._actuated = tuple(self.model.actuated_joint_names)
         self._joiner = StampJoiner(("joints", "imu"))
-        self._joined_raw: dict[str, bytes] = {}  # the raw messages of the last joined stamp
+        self._joined: dict[str, Any] = {}  # the values of the last joined stamp
         self._newest_joined_ns = 0
         self.targets = HandTargetFilter(TargetLimits.from_config(self.config))
         """The target limits (how far and how fast a target may pull the hand)."""
@@ -271,23 +285,20 @@ class WbcNode(Node):
             return
         held = self._joiner.buffer(key).get(stamp_ns)
         if held is None and stamp_ns == self._joiner.last_joined_ns:
-            held = (self._joined_raw.get(key), None)
+            held = self._joined.get(key)
         if held is not None:  # a second message for this stamp: the first one stays
-            if held[0] != msg:
+            if not _same_values(held, value):
                 self.inputs.reject(
                     f"{gate.what}: conflicting",
                     f"stamped {stamp_ns * 1e-9:.9f} s like a message already taken, other "
-                    "content (a second publisher?): the first one is kept",
+                    "values (a second publisher?): the first one is kept",
                 )
             return
-        joined = self._joiner.push(key, stamp_ns, (msg, value))
+        joined = self._joiner.push(key, stamp_ns, value)
         if joined is not None:
-            (self._joined_raw["joints"], joints), (self._joined_raw["imu"], imu) = (
-                joined["joints"],
-                joined["imu"],
-            )
+            self._joined = joined
             self._newest_joined_ns = max(self._newest_joined_ns, stamp_ns)
-            self._pending.append((stamp_ns, joints, imu))
+            self._pending.append((stamp_ns, joined["joints"], joined["imu"]))
 
     def _now_ns(self) -> int:
         """Now [ns]: the node clock, or the newest joined state's stamp if later (the /clock that
@@ -501,11 +512,7 @@ class WbcNode(Node):
             for key, sub in self._state_subs.items()
             if (n := sub.get_publisher_count()) > 1
         ]
-        report = self.inputs.report(extra)
-        level = DiagLevel.WARN if report.warn else DiagLevel.OK
-        return make_status(
-            names.DIAG_WBC_INPUT, level, report.message, report.values, self.model.robot
-        )
+        return input_status(names.DIAG_WBC_INPUT, self.inputs.report(extra), self.model.robot)
 
     def _target_status(self) -> Any:
         """``wip_wbc: hand targets``: WARN while a hand's current target is limited."""
@@ -548,7 +555,7 @@ class WbcNode(Node):
         report (no tick runs while every state is rejected)."""
         if self._pending:
             self._process()
-        if self.inputs.pending and time.monotonic() - self._last_diag_wall > INPUT_REPORT_WALL_S:
+        if self.inputs.pending and time.monotonic() - self._last_diag_wall > INPUT_REPORT_PERIOD_S:
             self._diag_pub.publish(
                 make_array(self._now_ns(), [self._input_status(), self._target_status()])
             )
