@@ -39,8 +39,8 @@ wbc_node:
     # how far and how fast a hand target may pull the hand (wip_wbc/targets.py): a target
     # farther than this from the hand's nominal position (frame 0) is moved onto that ball, and
     # a target farther than max_step from the current reference is approached at max_speed
-    target_max_offset_m: 0.15
-    target_max_step_m: 0.12
+    target_max_offset_m: 0.12
+    target_max_step_m: 0.11
     target_max_speed_m_s: 0.25
     # weighted QP of [8]: cost weights per task name (or kind), plus speed and regularization
     weights:

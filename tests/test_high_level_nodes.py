@@ -292,3 +292,72 @@ def test_a_bad_parameter_is_one_fatal_line_and_exit_code_1(
     assert out.returncode == 1, out.stderr
     assert "[FATAL]" in out.stderr and "cannot start" in out.stderr and message in out.stderr
     assert "Traceback" not in out.stderr, out.stderr
+
+
+# --- stamps are inputs too (issue 14, item 2) --------------------------------------------------
+
+WALL_NS = 1_797_530_497_000_000_000
+"""A wall-clock stamp (late 2026): what a node without use_sim_time stamps with."""
+
+
+def _counts(h: Harness) -> dict[str, int]:
+    return dict(h.node.inputs.rejections.counts)
+
+
+def test_planner_rejects_future_and_wrong_clock_goals_and_com_states(planner_harness) -> None:
+    """A com state 1000 s ahead or from the wall clock never becomes the state plans start
+    from; a goal 1000 s ahead or wall-clock stamped is not planned; a goal stamped now is."""
+    h = planner_harness
+    t = SIM_NOW_NS - 100_000_000
+    h.pub_com.publish(_com(t, np.zeros(8)))
+    h.pub_com.publish(_com(SIM_NOW_NS + 1000 * 10**9, np.full(8, 0.5)))
+    h.pub_com.publish(_com(WALL_NS, np.full(8, 0.5)))
+    for stamp in (SIM_NOW_NS + 1000 * 10**9, WALL_NS):
+        goal = _goal(1.0, 0.0)
+        goal.header.stamp = cv.ns_to_time_msg(stamp)
+        h.pub_goal.publish(goal)
+    h.spin(lambda: False, 1.0)  # delivered (and planned, if it were accepted)
+    assert h.plans == [] and h.node._com.stamp_ns == t
+    goal = _goal(1.0, 0.0)
+    goal.header.stamp = cv.ns_to_time_msg(SIM_NOW_NS)
+    h.pub_goal.publish(goal)
+    assert h.spin(lambda: len(h.plans) == 1, 20.0)
+    assert cv.plan_from_msg(h.plans[0]).stamp_ns == t  # planned from the real com state
+    counts = _counts(h)
+    print(f"\nrejected: {counts}")
+    assert counts == {
+        "wip/com_state: future": 1,
+        "wip/com_state: wrong_clock": 1,
+        "goal_pose: future": 1,
+        "goal_pose: wrong_clock": 1,
+    }
+    assert h.spin(lambda: bool(h.statuses(names.DIAG_PLANNER_INPUT)), 5.0)
+    warn = h.statuses(names.DIAG_PLANNER_INPUT)[0]
+    assert status_level(warn) == DiagLevel.WARN and "rejected goal_pose" in warn.message
+    # the reports return to OK once nothing more is rejected
+    assert h.spin(lambda: status_level(h.statuses(names.DIAG_PLANNER_INPUT)[-1]) == 0, 5.0)
+
+
+def test_tvlqr_node_rejects_a_future_com_state_and_keeps_answering() -> None:
+    """A com state 1000 s ahead used to take the period counter with it: every later
+    boundary state was 'already answered' and no balance command came any more."""
+    h = Harness(lambda **kw: TvlqrNode(parameter_overrides=[NO_MONITOR], **kw))
+    try:
+        t0 = SIM_NOW_NS - 500_000_000
+        h.pub_com.publish(_com(t0, np.zeros(8)))
+        assert h.spin(lambda: len(h.commands) == 1, 5.0)
+        h.pub_com.publish(_com(SIM_NOW_NS + 1000 * 10**9, np.zeros(8)))
+        h.spin(lambda: False, 0.3)
+        h.pub_com.publish(_com(t0 + 100_000_000, np.zeros(8)))
+        h.pub_com.publish(_com(t0 + 50_000_000, np.zeros(8)))  # backwards
+        assert h.spin(lambda: len(h.commands) == 2, 5.0)
+        h.spin(lambda: False, 0.3)
+        stamps = [cv.balance_command_from_msg(m).stamp_ns for m in h.commands]
+        assert stamps == [t0, t0 + 100_000_000]
+        counts = _counts(h)
+        print(f"\nrejected: {counts}")
+        assert counts == {"wip/com_state: future": 1, "wip/com_state: backwards": 1}
+        assert h.spin(lambda: bool(h.statuses(names.DIAG_TVLQR_INPUT)), 5.0)
+        assert status_level(h.statuses(names.DIAG_TVLQR_INPUT)[0]) == DiagLevel.WARN
+    finally:
+        h.close()

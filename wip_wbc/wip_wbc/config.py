@@ -105,8 +105,8 @@ class WbcConfig:
     qp_eps_abs: float = 1.0e-9
     qp_max_iter: int = 50
     qp_max_iter_in: int = 50
-    target_max_offset_m: float = 0.15
-    target_max_step_m: float = 0.12
+    target_max_offset_m: float = 0.12
+    target_max_step_m: float = 0.11
     target_max_speed_m_s: float = 0.25
 
     def __post_init__(self) -> None:
