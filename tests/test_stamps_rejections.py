@@ -134,3 +134,11 @@ def test_since_report_counts_reset_when_taken_and_values_name_every_cause():
     assert values["rejected: wbc/effort_command: future"] == 2
     assert values["rejected_since_last_report"] == 2
     assert values["last_rejection"] == "wbc/effort_command: future: 1000 s ahead"
+
+
+def test_a_sim_time_node_whose_clock_has_not_started_does_not_judge_the_future():
+    """Clock 0 on sim time: no /clock received yet (e.g. its publisher not discovered yet)."""
+    gate = StampGate("wip/com_state", StampRules(sim_time=True))
+    assert gate.admit(60_000_000, 0) == 60_000_000
+    assert _fault(gate, WALL_NOW, 0) is StampFault.WRONG_CLOCK
+    assert _fault(gate, 1004 * S, 4 * S) is StampFault.FUTURE  # once it runs

@@ -8,7 +8,10 @@ stamp or raises :class:`StampError` naming one :class:`StampFault`:
 1. **wrong clock** - stamps at or after :data:`WALL_CLOCK_FLOOR_NS` (2000-01-01T00:00:00Z) are
    wall-clock time, stamps before it sim time (a simulation starts at 0 and never runs 30
    years).  A node on sim time rejects a wall-clock stamp, a node on wall time a sim-time stamp;
-2. **future** - a stamp more than ``future_tolerance_ns`` after now;
+2. **future** - a stamp more than ``future_tolerance_ns`` after now.  A node on sim time whose
+   clock still reads 0 has not received ``/clock`` yet (the simulator's clock publisher is
+   discovered after the data of nodes that ran before it): it cannot tell the future, and
+   does not judge it until its clock starts;
 3. **backwards** - for a stream (``monotonic``), a stamp before the last stamp this gate admitted
    (an equal stamp is admitted: duplicates are the consumer's business, e.g. lockstep
    re-publication of the initial state).  A stamp admitted from the future (within the
@@ -145,7 +148,8 @@ class StampRules:
                 "use_sim_time:=true",
             )
         ahead_ns = stamp_ns - now_ns
-        if ahead_ns > self.future_tolerance_ns:
+        clock_started = now_ns != 0 or not self.sim_time
+        if clock_started and ahead_ns > self.future_tolerance_ns:
             return (
                 StampFault.FUTURE,
                 f"{ns_to_seconds(ahead_ns):.6f} s ahead of this node's clock "
