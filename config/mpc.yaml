@@ -3,6 +3,7 @@ wip_mpc:
   ros__parameters:
     planar: false
     control_period_s: 0.01
+    stamp_future_tolerance_s: 0.05  # an input stamped further ahead of this node's clock is rejected [s]
     use_lockstep: true
     model_file: wip_model.yaml     # the simplified model's parameters (one file for all nodes)
     mpc:

@@ -5,6 +5,7 @@ wip_planner:
   ros__parameters:
     planar: false          # false: 3-D Krang model (x, psi, theta, x0, y0); true: planar robot
     frame_id: odom         # goals must be in this frame
+    stamp_future_tolerance_s: 0.05  # an input stamped further ahead of this node's clock is rejected [s]
     # Simplified two-body model (section II-B): its parameters live in ONE file, wip_model.yaml
     # (relative names are looked up in the config directory); wip.* set here would override it.
     model_file: wip_model.yaml

@@ -5,6 +5,7 @@ wip_tvlqr:
   ros__parameters:
     planar: false
     control_period_s: 0.1          # the paper's TVLQR step
+    stamp_future_tolerance_s: 0.05  # an input stamped further ahead of this node's clock is rejected [s]
     use_lockstep: true             # answer each com_state on a period boundary, stamped with it
     model_file: wip_model.yaml     # the simplified model's parameters (one file for all nodes)
     tvlqr:

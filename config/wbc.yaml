@@ -7,6 +7,7 @@ wbc_node:
     controller: res_clf_qp      # res_clf_qp | weighted_qp | pseudo_inverse
     control_period_s: 0.002     # in-process lockstep period; the node answers every state it gets
     stale_timeout_s: 0.05       # state older than this (sim time) -> output stops, ERROR [s]
+    stamp_future_tolerance_s: 0.05  # an input stamped further ahead of this node's clock is rejected [s]
     com_state_period_s: 0.01    # /wip/com_state for the first state of each such period (and
                                 # at every high-level boundary); 0 = every state [s]
     # a rigid payload (tool, tray) in the controller's model (eqs. 1-5); '' = none

@@ -339,8 +339,8 @@ def test_planner_rejects_future_and_wrong_clock_goals_and_com_states(planner_har
 
 
 def test_tvlqr_node_rejects_a_future_com_state_and_keeps_answering() -> None:
-    """A com state 1000 s ahead used to take the period counter with it: every later
-    boundary state was 'already answered' and no balance command came any more."""
+    """A com state 1000 s ahead is rejected: admitted, it would take the period counter with
+    it, every later boundary state would be 'already answered' and no balance command come."""
     h = Harness(lambda **kw: TvlqrNode(parameter_overrides=[NO_MONITOR], **kw))
     try:
         t0 = SIM_NOW_NS - 500_000_000

@@ -184,8 +184,9 @@ def _lines(log: str, text: str) -> list[str]:
 
 def test_one_wall_clock_joint_state(tmp_path):
     """One /joint_states stamped with the wall clock: the wbc rejects it (one line), its now
-    does not move, every later state is answered; it used to reject every later real state as
-    '1797530497 s old' and the lockstep run stalled (in realtime: no commands, fall)."""
+    does not move, every later state is answered; without the rule it would judge every later
+    real state '1797530497 s old': no more commands, the lockstep run stalls (realtime: a
+    fall)."""
     sent: list[int] = []
 
     def act(peer: Peer, msg: JointState) -> None:
@@ -205,8 +206,8 @@ def test_one_wall_clock_joint_state(tmp_path):
 def test_effort_commands_from_the_future(tmp_path):
     """An effort command 1000 s ahead and one 50 ms ahead (past the sim's newest state), with
     efforts far beyond the limits: both rejected by the sim (future), none applied (0 clamps),
-    no real command dropped as stale.  The 50 ms one used to wait in the sim and be applied
-    in place of the wbc's answer; the 1000 s one was the realtime 'newest command' for ever."""
+    no real command dropped as stale.  Admitted, the 50 ms one would wait in the sim and be applied
+    in place of the wbc's answer; the 1000 s one would be the realtime 'newest command' for ever."""
     sent: list[int] = []
 
     def act(peer: Peer, msg: JointState) -> None:
@@ -229,7 +230,7 @@ def test_second_joint_state_publisher_with_wrong_names(tmp_path):
     """A second /joint_states publisher with other joint names, stamped like the real state
     and there before it (the next state's stamp) for 1 s: every one rejected before the stamp
     join, no state lost, the input status WARN (rejections, 2 publishers); bringup's monitor
-    leaves them out of its metrics and writes its summary (it used to crash)."""
+    leaves them out of its metrics and writes its summary."""
 
     def act(peer: Peer, msg: JointState) -> None:
         t = _stamp(msg)
@@ -273,7 +274,7 @@ def test_second_publisher_a_little_ahead_locks_nothing_out(tmp_path):
 def test_bringup_monitor_survives_every_hostile_message(tmp_path):
     """Diagnostics with levels and counters the monitor cannot read, wall-clock odometry and
     com states, a non-finite IMU, joint states with other names, a NaN goal: the run ends with
-    its summary (the monitor used to crash on the first of them and write none); the monitor
+    its summary; the monitor
     leaves them out of its metrics, counted per cause; the stack is unharmed."""
     sent: list[int] = []
 

@@ -137,9 +137,8 @@ def test_a_target_5_m_away_keeps_the_robot_upright_within_its_torque_limits(robo
     """A hand target 5 m away (ahead, sideways, up): every tick OK (no torque limit active,
     simulator clamp count 0), the robot balanced (COM angle theta within 0.02 rad; the base
     pitches back as the arm reaches forward, the simulator's fall limit is 1 rad), the hand
-    at the limited target, one limitation.  Without the limits the controller asked for
-    500 m/s^2 of hand acceleration: 9 joints clamped at the simulator and Krang fell 0.13 s
-    later."""
+    at the limited target, one limitation.  Without the limits the controller asks for
+    500 m/s^2 of hand acceleration: joints clamp at the simulator and the robot falls."""
     r = _far_target_run(robot, hand, np.array(offset), seconds=3.0)
     print(
         f"\n{robot} hand {hand} target {offset} m: fell {r['fell']}, clamps {r['clamps']}, "

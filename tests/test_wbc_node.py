@@ -351,7 +351,7 @@ def _answer(h: Harness, t_ns: int, n: int) -> None:
 def test_one_wall_clock_joint_state_is_rejected_and_moves_nothing(harness, hostile):
     """One /joint_states stamped with the wall clock (a node without use_sim_time): rejected
     as wrong_clock, one log line; the node's now does not move, the next real state is
-    answered (it used to be judged '1797530497 s old': no more commands)."""
+    answered (judged against it, each would be '1797530497 s old': no more commands)."""
     h = harness
     t0 = 1_000_000_000
     _answer(h, t0, 1)
@@ -368,8 +368,8 @@ def test_one_wall_clock_joint_state_is_rejected_and_moves_nothing(harness, hosti
 @pytest.mark.dds
 def test_wrong_joint_names_never_join_a_state(harness, hostile):
     """A second publisher's /joint_states with other joint names, stamped like the real state
-    and there before its IMU: rejected before the stamp join (it used to displace the real one
-    and the state was lost), the real state is answered."""
+    and there before its IMU: rejected before the stamp join (it would displace the real one
+    and the state be lost), the real state is answered."""
     h = harness
     t0 = 1_000_000_000
     _answer(h, t0, 1)
@@ -459,9 +459,9 @@ def test_balance_commands_from_the_future_or_going_backwards_are_rejected(harnes
 
 @pytest.mark.dds
 def test_each_cause_has_its_own_log_line_and_the_input_status_warns(harness, hostile, capfd):
-    """Three causes in one burst: three WARN lines (one shared limiter used to hide all but
-    the first); the input status is WARN with every cause's count, OK again once nothing is
-    rejected."""
+    """Three causes in one burst: three WARN lines (one limiter shared by all causes would
+    hide all but the first); the input status is WARN with every cause's count, OK again once
+    nothing is rejected."""
     h = harness
     t0 = 1_000_000_000
     _answer(h, t0, 1)
