@@ -301,3 +301,17 @@ def test_metrics_collector_counts_faults_from_diagnostics():
     assert (m.final_x_m, m.max_abs_theta_rad, m.com_states) == (0.5, 0.25, 1)
     c.status(80, "wbc: controller", 0, "ok", {"qp_error_ticks": "7"})  # a counter wins
     assert c.m.qp_failures == 7
+
+
+def test_metrics_collector_reads_counters_it_cannot_parse_as_zero():
+    """Well-typed diagnostics with counters that are not finite numbers, from any publisher:
+    read as 0, never a crash (bringup's monitor writes its summary whatever it receives)."""
+    c = bringup.MetricsCollector(duration_s=1.0)
+    for text in ("nan", "inf", "-1e400", "x", ""):
+        c.status(10, "wip_sim: effort clamp", 1, "", {"clamp_count": text})
+        c.status(10, "wip_sim: command watchdog", 2, "", {"zero_trips": text})
+        c.status(10, "wip_planner: plan", 0, "", {"plans": text})
+        c.status(10, "wbc: controller", 7, "", {"qp_error_ticks": text})
+    m = c.m
+    assert (m.clamps, m.watchdog_zero_trips, m.plans, m.qp_failures) == (0, 0, 0, 0)
+    assert m.wbc_errors == 5

@@ -455,6 +455,10 @@ def format_summary(m: Metrics, header: str, failed: Sequence[str]) -> str:
         ("QP failures / wbc ERRORs", f"{m.qp_failures} / {m.wbc_errors}"),
         ("watchdog zero-effort trips", str(m.watchdog_zero_trips)),
         ("plans", str(m.plans)),
+        (
+            "inputs left out (monitor)",
+            ", ".join(f"{c} {n}" for c, n in sorted(m.rejected_inputs.items())) or "none",
+        ),
     ]
     width = max(len(k) for k, _ in rows)
     lines = [header, *(f"  {k:<{width}}  {v}" for k, v in rows)]
