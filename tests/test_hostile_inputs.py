@@ -169,10 +169,15 @@ def run_stack(run_dir: Path, act: Callable[[Peer, JointState], None], *args: str
 
 
 def _report(what: str, summary: dict, peer: Peer) -> None:
+    def rejected(name: str) -> dict[str, int] | None:
+        return peer.rejected(name) if any(s.name == name for s in peer.statuses) else None
+
     print(
-        f"\n{what}: peer sent {peer.sent}; wbc rejected {peer.rejected(names.DIAG_WBC_INPUT)}; "
-        f"sim rejected {peer.rejected(names.DIAG_SIM_EFFORT_INPUT)}; monitor rejected "
-        f"{summary['rejected_inputs']}; falls {summary['falls']}, clamps {summary['clamps']}, "
+        f"\n{what}: peer sent {peer.sent}; wbc rejected {rejected(names.DIAG_WBC_INPUT)}; "
+        f"sim rejected {rejected(names.DIAG_SIM_EFFORT_INPUT)}; tvlqr rejected "
+        f"{rejected(names.DIAG_TVLQR_INPUT)}; planner rejected "
+        f"{rejected(names.DIAG_PLANNER_INPUT)}; monitor rejected "
+        f"{summary.get('rejected_inputs')}; falls {summary['falls']}, clamps {summary['clamps']}, "
         f"max |pitch| {summary['max_abs_pitch_rad']:.4f} rad, max |theta| "
         f"{summary['max_abs_theta_rad']:.4f} rad, EE error {summary['ee_error_m']:.4g} m"
     )
