@@ -270,9 +270,10 @@ def test_second_publisher_a_little_ahead_locks_nothing_out(tmp_path):
 
     summary, peer, _ = run_stack(tmp_path, act)
     _report("second publisher 35 ms ahead", summary, peer)
+    inputs = [s.message for s in peer.statuses if s.name == names.DIAG_WBC_INPUT]
     assert peer.sent == 100
-    assert peer.rejected(names.DIAG_WBC_INPUT) == {}
-    assert peer.warned(names.DIAG_WBC_INPUT, "2 publishers on joint_states")
+    assert peer.rejected(names.DIAG_WBC_INPUT) == {}, inputs
+    assert peer.warned(names.DIAG_WBC_INPUT, "2 publishers on joint_states"), inputs
     assert summary["ee_error_m"] < 0.02
 
 

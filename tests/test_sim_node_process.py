@@ -145,7 +145,7 @@ def test_sim_process_lockstep_with_params_file():
             out, _ = proc.communicate()
             pytest.fail(f"sim_node did not exit on SIGINT:\n{out}")
     assert proc.returncode == 0, out
-    assert "rejected effort command" in out and "NonFiniteValueError" in out
+    assert "rejected wbc/effort_command: non_finite: effort: non-finite" in out
 
 
 @pytest.mark.dds

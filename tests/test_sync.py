@@ -158,3 +158,47 @@ def test_joiner_joins_by_exact_stamp_once():
         StampJoiner(("a", "a"))
     with pytest.raises(KeyError):
         j.push("odom", 40, None)
+
+
+@pytest.mark.dds
+def test_fresh_clock_is_the_newest_clock_received_while_the_executor_is_busy():
+    """A node whose executor has not dispatched /clock yet (a long callback): its ROS clock
+    is the old one, FreshClock the newest /clock already received (the middleware receives
+    while the executor is busy), so stamps are not judged against a stale now."""
+    import time
+
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rosgraph_msgs.msg import Clock
+    from wip_msgs_py.conversions import ns_to_time_msg
+    from wip_msgs_py.qos import clock_qos
+    from wip_msgs_py.sync_ros import FreshClock, spin_until
+
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, args=["--ros-args", "-p", "use_sim_time:=true"])
+    try:
+        node = rclpy.create_node("fresh_clock_node", context=ctx)
+        fresh = FreshClock(node)
+        peer = rclpy.create_node("clock_peer", context=ctx)
+        pub = peer.create_publisher(Clock, "/clock", clock_qos())
+        ex = SingleThreadedExecutor(context=ctx)
+        for n in (node, peer):
+            ex.add_node(n)
+        # the two time sources (use_sim_time for the context) and the FreshClock
+        assert spin_until(ex, lambda: pub.get_subscription_count() == 3, 5.0)
+        pub.publish(Clock(clock=ns_to_time_msg(1_000_000_000)))
+        assert spin_until(ex, lambda: node.get_clock().now().nanoseconds == 1_000_000_000, 5.0)
+        pub.publish(Clock(clock=ns_to_time_msg(5_000_000_000)))  # not dispatched: no spin
+        time.sleep(0.3)
+        assert node.get_clock().now().nanoseconds == 1_000_000_000
+        assert fresh.now_ns() == 5_000_000_000
+        ex.shutdown()
+    finally:
+        rclpy.try_shutdown(context=ctx)
+    wall = rclpy.Context()
+    rclpy.init(context=wall)
+    try:
+        node = rclpy.create_node("wall_clock_node", context=wall)
+        assert abs(FreshClock(node).now_ns() - time.time_ns()) < 1_000_000_000  # the wall clock
+    finally:
+        rclpy.try_shutdown(context=wall)

@@ -4,6 +4,7 @@ stamped with it; com_state; rejected targets; stale states stop the output."""
 import math
 import subprocess
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -501,3 +502,28 @@ def test_each_cause_has_its_own_log_line_and_the_input_status_warns(harness, hos
         _answer(h, t0 + k * 10_000_000, k + 1)
     assert h.spin(lambda: len(_input_statuses(h)) == 3, 5.0)
     assert status_level(_input_statuses(h)[-1]) == 0
+
+
+@pytest.mark.dds
+def test_states_queued_while_the_node_was_busy_are_judged_in_stamp_order(harness):
+    """Ten states queued at once, every joint state before every IMU message (a process paused,
+    then resumed): taken in stamp order, each joins before the next is judged, none is 'from
+    the future' (0.1 s ahead of the clock); the ones older than stale_timeout_s against the
+    newest are stale, the newest answered.  (A guard of the future rule against the drain
+    order: taken in arrival order, nine of them were rejected as future.)"""
+    h = harness
+    t0 = 1_000_000_000
+    _answer(h, t0, 1)
+    stamps = [t0 + k * 10_000_000 for k in range(1, 11)]
+    for t_ns in stamps:
+        h.pubs[names.JOINT_STATES].publish(_joint_state(h, t_ns))
+    for t_ns in stamps:
+        h.pubs[names.IMU].publish(_imu(h, t_ns))
+    time.sleep(0.3)  # all in the wbc's subscription queues before it spins
+    assert h.spin(lambda: _stamp(h.efforts[-1]) == stamps[-1], 5.0)
+    counts = h.wbc.inputs.rejections.counts
+    print(f"\nrejected: {dict(counts)}, answered {[_stamp(m) - t0 for m in h.efforts[1:]]}")
+    assert "joint_states: future" not in counts and "imu/data: future" not in counts
+    answered = [_stamp(m) for m in h.efforts[1:]]
+    assert answered == [t for t in stamps if stamps[-1] - t <= 50_000_000]
+    assert counts == {"state: stale": 10 - len(answered)}

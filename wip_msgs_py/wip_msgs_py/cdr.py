@@ -254,6 +254,15 @@ def _get_string(data: bytes, offset: int) -> tuple[str, int]:
     return raw.decode(), end
 
 
+def header_stamp_ns(data: bytes) -> int | None:
+    """``header.stamp`` [ns] of a serialized message that starts with a std_msgs/Header (4
+    bytes of encapsulation, int32 sec, uint32 nanosec), without decoding the rest; None if the
+    bytes are not little-endian CDR or too short."""
+    if len(data) < _HEADER_LEN + _STAMP.size or data[:2] != ENCAPSULATION_CDR_LE[:2]:
+        return None
+    return join_ns(*_STAMP.unpack_from(data, _HEADER_LEN))
+
+
 def _get_header(data: bytes) -> tuple[int, str, int]:
     """``(stamp [ns], frame_id, offset after the header)`` of a serialized stamped message."""
     if data[:2] != ENCAPSULATION_CDR_LE[:2]:

@@ -95,6 +95,9 @@ class StampRules:
         max_age_ns: how far before now a stamp may be [ns]; None: any age.
         zero_means_now: a zero stamp means "now" (unstamped goals and targets).
         monotonic: the input is a stream whose stamps must not go backwards.
+        judge_future: the future rule applies; False for a stream the node's now is made of
+            (``wbc_node``'s states: its clock may trail them by any time, a paused process, a
+            ``/clock`` publisher discovered late), which cannot be ahead of itself.
     """
 
     sim_time: bool
@@ -102,6 +105,7 @@ class StampRules:
     max_age_ns: int | None = None
     zero_means_now: bool = False
     monotonic: bool = True
+    judge_future: bool = True
 
     @classmethod
     def for_node(cls, sim_time: bool, future_tolerance_s: float, **kwargs: object) -> StampRules:
@@ -149,7 +153,7 @@ class StampRules:
             )
         ahead_ns = stamp_ns - now_ns
         clock_started = now_ns != 0 or not self.sim_time
-        if clock_started and ahead_ns > self.future_tolerance_ns:
+        if self.judge_future and clock_started and ahead_ns > self.future_tolerance_ns:
             return (
                 StampFault.FUTURE,
                 f"{ns_to_seconds(ahead_ns):.6f} s ahead of this node's clock "

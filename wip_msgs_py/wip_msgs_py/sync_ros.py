@@ -186,3 +186,47 @@ class StampedInput[T]:
             executor, lambda: self.buffer.latest_at_or_before(stamp_ns) is not None, timeout_s
         )
         return self.buffer.latest_at_or_before(stamp_ns)
+
+
+class FreshClock:
+    """A node's "now" for judging stamps, fresh even when its executor is behind.
+
+    rclpy's clock moves when the executor dispatches a ``/clock`` message; a node whose
+    callback ran long (a plan, TVLQR gains) or whose process was descheduled then handles the
+    inputs queued meanwhile against the clock of before, and would judge them "from the
+    future".  This object has its own ``/clock`` subscription and, when asked, takes the newest
+    message already received (the middleware receives while the executor is busy): now is that
+    stamp or the node clock, whichever is later.  On the wall clock (no ``use_sim_time``) it is
+    the node clock.
+    """
+
+    def __init__(self, node: Node) -> None:
+        """Subscribe ``node`` to ``/clock`` when it runs on sim time."""
+        from rosgraph_msgs.msg import Clock
+
+        from wip_msgs_py import names
+        from wip_msgs_py.cdr import header_stamp_ns
+        from wip_msgs_py.qos import clock_qos
+
+        self._node = node
+        self._stamp_of = header_stamp_ns  # /clock's Time sits where a header's stamp does
+        self._newest_ns = 0
+        self._sub = None
+        if node.get_parameter("use_sim_time").value:
+            self._sub = node.create_subscription(
+                Clock, names.CLOCK, self._on_clock, clock_qos(), raw=True
+            )
+
+    def _on_clock(self, data: bytes) -> None:
+        stamp = self._stamp_of(data)
+        if stamp is not None and stamp > self._newest_ns:
+            self._newest_ns = stamp
+
+    def now_ns(self) -> int:
+        """Now [ns]: the newest ``/clock`` received (sim time) or the node clock if later."""
+        sub = self._sub
+        if sub is not None:
+            with sub.handle:
+                while (taken := sub.handle.take_message(sub.msg_type, True)) is not None:
+                    self._on_clock(taken[0])
+        return max(self._node.get_clock().now().nanoseconds, self._newest_ns)

@@ -64,7 +64,7 @@ from wip_msgs_py.stamps import (
     StampGate,
     StampRules,
 )
-from wip_msgs_py.sync_ros import run_node
+from wip_msgs_py.sync_ros import FreshClock, run_node
 from wip_msgs_py.validation import InvalidInputError
 from wip_msgs_py.values import ComState, WipPlan
 
@@ -192,6 +192,7 @@ class PlannerNode(Node):
         )
         self._com_gate = self.inputs.gate(names.COM_STATE.lstrip("/"))
         self._replan_gate = self.inputs.gate(names.REPLAN_REQUEST.lstrip("/"), monotonic=False)
+        self._fresh_clock = FreshClock(self)
         self._pub_plan = self.create_publisher(JointTrajectory, names.PLAN, qos_for(names.PLAN))
         self._pub_path = self.create_publisher(Path, names.PLAN_PATH, qos_for(names.PLAN_PATH))
         self._pub_diag = self.create_publisher(
@@ -233,7 +234,7 @@ class PlannerNode(Node):
     def _admit(self, gate: StampGate, stamp_ns: int) -> int | None:
         """The stamp to use under the stamp rules on the node clock, or None (rejected:
         counted, logged, reported)."""
-        stamp = self.inputs.admit(gate, stamp_ns, self.get_clock().now().nanoseconds)
+        stamp = self.inputs.admit(gate, stamp_ns, self._fresh_clock.now_ns())
         if stamp is None:
             self._input_reporter.rejected()
         return stamp

@@ -38,6 +38,7 @@ from rclpy.serialization import deserialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState
 from trajectory_msgs.msg import JointTrajectory
+from wip_msgs_py.cdr import header_stamp_ns
 from wip_msgs_py.diagnostics import status_values
 from wip_msgs_py.qos import qos_for, state_qos
 from wip_msgs_py.rejections import RejectionLog
@@ -113,15 +114,6 @@ def _read(path: Path) -> str:
         return path.read_text(errors="replace")
     except FileNotFoundError:
         return ""
-
-
-def cdr_header_stamp_ns(data: bytes) -> int | None:
-    """``header.stamp`` [ns] of a serialised message that starts with a std_msgs/Header (little
-    endian CDR: 4 bytes of encapsulation, int32 sec, uint32 nanosec); None if not little endian."""
-    if len(data) < 12 or data[1] != 1:
-        return None
-    sec = int.from_bytes(data[4:8], "little", signed=True)
-    return sec * 1_000_000_000 + int.from_bytes(data[8:12], "little")
 
 
 def _unused(_msg: object) -> None:
@@ -251,7 +243,7 @@ class StackMonitor(Node):
     ) -> Callable[[bytes], None]:
         def on_raw(data: bytes) -> None:
             self.callbacks += 1
-            t = cdr_header_stamp_ns(data)
+            t = header_stamp_ns(data)
             if t is not None and not self._sim_stamp(topic, t):
                 return
             if t is None or (self._meter is not None and t % METER_PERIOD_NS == 0):
@@ -261,7 +253,7 @@ class StackMonitor(Node):
 
     def _on_odom_raw(self, data: bytes) -> None:
         self.callbacks += 1
-        t = cdr_header_stamp_ns(data)
+        t = header_stamp_ns(data)
         if t is not None and not self._sim_stamp(names.ODOM, t):
             return
         if t is None or t % METER_PERIOD_NS == 0:

@@ -71,7 +71,7 @@ from wip_msgs_py.stamps import (
     StampGate,
     StampRules,
 )
-from wip_msgs_py.sync_ros import run_node
+from wip_msgs_py.sync_ros import FreshClock, run_node
 from wip_msgs_py.validation import InvalidInputError
 from wip_msgs_py.values import BalanceCommand
 from wip_planner.model import WipModel
@@ -145,6 +145,7 @@ class BalanceCommandNode(Node):
         """Stamp gates, per-cause rejection counts and the input status."""
         self._com_gate = self.inputs.gate(names.COM_STATE.lstrip("/"))
         self._plan_gate = self.inputs.gate(names.PLAN.lstrip("/"), monotonic=False)
+        self._fresh_clock = FreshClock(self)
         self._pub_cmd = self.create_publisher(
             JointTrajectory, names.BALANCE_COMMAND, qos_for(names.BALANCE_COMMAND)
         )
@@ -175,7 +176,7 @@ class BalanceCommandNode(Node):
 
     # ------------------------------------------------------------------ inputs
     def _now_ns(self) -> int:
-        return self.get_clock().now().nanoseconds
+        return self._fresh_clock.now_ns()
 
     def _rejected(self, cause: str, detail: str) -> None:
         """Count and log one rejection (the first of a burst is reported at once)."""

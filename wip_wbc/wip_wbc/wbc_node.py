@@ -18,16 +18,19 @@ encoded by :mod:`wip_msgs_py.cdr` with the same validation as the message conver
 Inputs are checked before they are used (:class:`wip_msgs_py.rejections.InputGuard`): a
 malformed or non-finite message, a ``/joint_states`` whose names are not the robot's actuated
 joints (position and velocity of each, any order) or an ``/imu/data`` not in ``base_link`` is
-rejected before it can take part in the stamp join; so is a stamp from the wrong clock, one more
-than ``stamp_future_tolerance_s`` ahead of now, or a stream's stamp going backwards
-(:mod:`wip_msgs_py.stamps`).  "Now" is the node clock (sim time with ``use_sim_time``), or the
-newest joined state's stamp if later (the ``/clock`` after a burst of queued states may come
-after them): only a complete, admitted state moves it.  A second message for a stamp already
-held, with other content, is rejected (the first one stays: a hostile message never displaces a
-good one).  Each cause has its own log line per burst; ``wip_wbc: input`` on ``/diagnostics``
-lists every cause's count and is WARN while inputs are being rejected, or while a state topic
-has more than one publisher (a second publisher with the robot's names and plausible stamps
-cannot be told apart from the simulator: exclude it with namespaces or SROS2).
+rejected before it can take part in the stamp join; so is a stamp from the wrong clock or going
+backwards, and a balance command or hand target more than ``stamp_future_tolerance_s`` ahead
+of now (:mod:`wip_msgs_py.stamps`).  "Now" is the node clock (sim time with ``use_sim_time``),
+or the newest joined state's stamp if later (the ``/clock`` after a burst of queued states may
+come after them): only a complete, admitted state moves it.  The states themselves are not
+judged for the future: they are what now is made of, and the node clock may trail them by any
+time (a paused process, the simulator's ``/clock`` discovered after its first states); a state
+from a second publisher far ahead never joins, so it moves nothing.  A second message for a
+stamp already held, with other content, is rejected (the first one stays: a hostile message
+never displaces a good one).  Each cause has its own log line per burst; ``wip_wbc: input`` on
+``/diagnostics`` lists every cause's count and is WARN while inputs are being rejected, or while
+a state topic has more than one publisher (a second publisher with the robot's names and
+plausible stamps cannot be told apart from the simulator: exclude it with namespaces or SROS2).
 
 Hand targets pass the target limits before the controller gets them (how far and how fast a
 target may pull the hand, :mod:`wip_wbc.targets`): a limited target is logged once (WARN) and
@@ -50,6 +53,7 @@ import numpy as np
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.utilities import remove_ros_args
+from wip_msgs_py.cdr import header_stamp_ns
 from wip_msgs_py.diagnostics import (
     INPUT_REPORT_PERIOD_S,
     DiagLevel,
@@ -188,9 +192,10 @@ class WbcNode(Node):
         rules = StampRules.for_node(use_sim_time, float(p[TOLERANCE_PARAMETER]))
         self.inputs = InputGuard(rules, self.get_logger().warning, float(p["log_quiet_period_s"]))
         """Stamp gates, per-cause rejection counts and the input status."""
+        # the states make the node's now (below): judged for the clock and going backwards
         self._state_gates = {
-            "joints": self.inputs.gate(_input_name(names.JOINT_STATES)),
-            "imu": self.inputs.gate(_input_name(names.IMU)),
+            "joints": self.inputs.gate(_input_name(names.JOINT_STATES), judge_future=False),
+            "imu": self.inputs.gate(_input_name(names.IMU), judge_future=False),
         }
         self._balance_gate = self.inputs.gate(_input_name(names.BALANCE_COMMAND))
         self._actuated = tuple(self.model.actuated_joint_names)
@@ -254,16 +259,23 @@ class WbcNode(Node):
         It takes every state message already queued on both state subscriptions before
         processing: after a stall (the process paused or descheduled) the newest stamp is then
         known, and the queued states older than ``stale_timeout_s`` are judged against it
-        (:meth:`_now_ns`) instead of being answered one by one as they are dispatched.  In
-        lockstep nothing else is queued and the drain is two empty takes.
+        (:meth:`_now_ns`) instead of being answered one by one as they are dispatched.  The
+        messages taken are handled in stamp order, so that each state joins before the next one
+        is judged against now (a queue of joint states taken before their IMU messages would be
+        "from the future").  In lockstep nothing else is queued and the drain is two empty
+        takes.
         """
 
         def callback(msg: Any) -> None:
-            self._take_state(key, msg)
+            queued = [(key, msg)]
             for other, sub in self._state_subs.items():
                 with sub.handle:
                     while (taken := sub.handle.take_message(sub.msg_type, sub.raw)) is not None:
-                        self._take_state(other, taken[0])
+                        queued.append((other, taken[0]))
+            if len(queued) > 1:  # (garbled bytes first: they are rejected when decoded)
+                queued.sort(key=lambda item: header_stamp_ns(item[1]) or -1)
+            for k, m in queued:
+                self._take_state(k, m)
             self._process()
 
         return callback
