@@ -323,3 +323,17 @@ def test_summary_measures_against_the_last_accepted_goal():
     assert c.m.accepted_goal == (1.0, 0.3, 0.3) and c.m.plans == 1
     c.status(60, "wip_planner: plan", 1, "plan published", {**plan, "goal_x": "2.0", "plans": "3"})
     assert c.m.accepted_goal == (2.0, 0.3, 0.3) and c.m.goal_error_m == pytest.approx(0.999)
+
+
+def test_metrics_collector_reads_counters_it_cannot_parse_as_zero():
+    """Well-typed diagnostics with counters that are not finite numbers, from any publisher:
+    read as 0, never a crash (bringup's monitor writes its summary whatever it receives)."""
+    c = bringup.MetricsCollector(duration_s=1.0)
+    for text in ("nan", "inf", "-1e400", "x", ""):
+        c.status(10, "wip_sim: effort clamp", 1, "", {"clamp_count": text})
+        c.status(10, "wip_sim: command watchdog", 2, "", {"fallback_trips": text})
+        c.status(10, "wip_planner: plan", 0, "", {"plans": text})
+        c.status(10, "wbc: controller", 7, "", {"qp_error_ticks": text})
+    m = c.m
+    assert (m.clamps, m.watchdog_fallback_trips, m.plans, m.qp_failures) == (0, 0, 0, 0)
+    assert m.wbc_errors == 5

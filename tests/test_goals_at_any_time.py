@@ -245,7 +245,7 @@ def test_burst_of_200_goals_latest_wins(tmp_path):
     received = int(final["goals_received"]) - 1
     superseded = int(final["goals_superseded"])
     lags = [float(v["latency_s"]) for v in run.status_values(names.DIAG_PLANNER)]
-    superseded_lines = run.planner_log.count("rejected goal: superseded")
+    superseded_lines = run.planner_log.count("rejected goal_pose: superseded")
     superseded_statuses = [
         m for _, n, _, m, _ in run.statuses if n == names.DIAG_PLANNER_INPUT and "superseded" in m
     ]
@@ -258,7 +258,8 @@ def test_burst_of_200_goals_latest_wins(tmp_path):
     )
     assert 0 < received <= 200 and superseded == received - burst_plans
     assert int(final["solves"]) <= 6 and max(lags) <= 5.0
-    assert superseded_lines == 1 and len(superseded_statuses) == 1
+    # one log line for the burst; the input status is WARN while it lasts, with the count
+    assert superseded_lines == 1 and superseded_statuses
 
 
 @pytest.mark.slow
@@ -325,18 +326,18 @@ def test_goal_that_is_not_a_heading_is_rejected_with_one_line(capfd):
             pub_goal.publish(goal_message(1.0, 0.3, 0.3, pitch=math.pi / 2))
         assert not spin_until(ex, lambda: bool(plans), 5.0), "a pitched goal was planned"
         err = capfd.readouterr().err
-        lines = [line for line in err.splitlines() if "not yaw-only" in line]
+        lines = [line for line in err.splitlines() if "not_yaw_only" in line]
         print(lines)
         assert len(lines) == 1 and "tilted 1.5708 rad" in lines[0], err
-        (status,) = inputs()
-        assert status_level(status) == DiagLevel.ERROR and "not yaw-only" in status.message
+        status = inputs()[0]  # reported at once; WARN while such goals come, then OK
+        assert status_level(status) == DiagLevel.WARN and "not_yaw_only" in status.message
         # nearly a heading (RViz sends exact ones; a float32 tool may not): planned
         pub_goal.publish(goal_message(1.0, 0.3, 0.3, pitch=0.005))
         assert spin_until(ex, lambda: len(plans) == 1, 30.0)
         final = cv.plan_from_msg(plans[0]).states[-1]
         assert final[1] == pytest.approx(0.3, abs=5e-3)  # the heading given, not 0
         assert np.hypot(final[6] - 1.0, final[7] - 0.3) < 0.05
-        assert node._rejections.counts == {"goal: not yaw-only": 5}  # all counted
+        assert node.inputs.rejections.counts == {"goal_pose: not_yaw_only": 5}  # all counted
     finally:
         ex.shutdown()
         for n in (node, probe):

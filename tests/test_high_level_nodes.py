@@ -12,6 +12,7 @@ from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Path
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 from wip_msgs_py.diagnostics import DiagLevel, status_level, status_values
@@ -36,12 +37,17 @@ NO_MONITOR = Parameter("monitor.enabled", value=False)
 background for minutes; these tests are about the commands."""
 
 
+SIM_NOW_NS = 10_000_000_000
+"""The sim time the probe's /clock gives the nodes (use_sim_time): after every stamp sent."""
+
+
 class Harness:
-    """A probe node publishing inputs and recording outputs, plus the node under test."""
+    """A probe node publishing inputs and recording outputs, plus the node under test (on sim
+    time, the probe's /clock at ``SIM_NOW_NS``)."""
 
     def __init__(self, node_factory) -> None:
         self.ctx = rclpy.Context()
-        rclpy.init(context=self.ctx)
+        rclpy.init(context=self.ctx, args=["--ros-args", "-p", "use_sim_time:=true"])
         self.node = node_factory(context=self.ctx)
         self.probe = rclpy.create_node("probe", context=self.ctx)
         self.ex = SingleThreadedExecutor(context=self.ctx)
@@ -66,7 +72,12 @@ class Harness:
         self.pub_goal = p.create_publisher(PoseStamped, names.GOAL_POSE, qos_for(names.GOAL_POSE))
         self.pub_com = p.create_publisher(JointState, names.COM_STATE, qos_for(names.COM_STATE))
         self.pub_plan = p.create_publisher(JointTrajectory, names.PLAN, qos_for(names.PLAN))
+        pub_clock = p.create_publisher(Clock, names.CLOCK, qos_for(names.CLOCK))
         spin_until(self.ex, lambda: False, 0.3)  # discovery
+        pub_clock.publish(Clock(clock=cv.ns_to_time_msg(SIM_NOW_NS)))
+        assert spin_until(
+            self.ex, lambda: self.node.get_clock().now().nanoseconds == SIM_NOW_NS, 5.0
+        )
 
     def spin(self, done, timeout_s: float = 10.0) -> bool:
         return spin_until(self.ex, done, timeout_s)
@@ -83,8 +94,7 @@ class Harness:
 
 def _goal(x: float, y: float, yaw: float = 0.0, frame: str = "odom") -> PoseStamped:
     msg = PoseStamped()
-    msg.header.frame_id = frame
-    msg.header.stamp.sec = 1_700_000_000  # wall-clock stamp, as RViz sends
+    msg.header.frame_id = frame  # stamp 0: now (as ``ros2 topic pub`` sends)
     msg.pose.position.x = x
     msg.pose.position.y = y
     msg.pose.orientation.w = math.cos(yaw / 2)
@@ -126,7 +136,7 @@ def test_planner_node_plans_on_goal_and_rejects_bad_goals(planner_harness) -> No
         before = len(h.statuses(names.DIAG_PLANNER_INPUT))
         h.pub_goal.publish(bad)
         assert h.spin(lambda b=before: len(h.statuses(names.DIAG_PLANNER_INPUT)) > b, 10.0)
-        assert status_level(h.statuses(names.DIAG_PLANNER_INPUT)[-1]) == DiagLevel.ERROR
+        assert status_level(h.statuses(names.DIAG_PLANNER_INPUT)[-1]) == DiagLevel.WARN
     h.spin(lambda: False, 0.3)
     assert len(h.plans) == 1  # the old plan stays
 
@@ -283,3 +293,72 @@ def test_a_bad_parameter_is_one_fatal_line_and_exit_code_1(
     assert out.returncode == 1, out.stderr
     assert "[FATAL]" in out.stderr and "cannot start" in out.stderr and message in out.stderr
     assert "Traceback" not in out.stderr, out.stderr
+
+
+# --- stamps are inputs too (issue 14, item 2) --------------------------------------------------
+
+WALL_NS = 1_797_530_497_000_000_000
+"""A wall-clock stamp (late 2026): what a node without use_sim_time stamps with."""
+
+
+def _counts(h: Harness) -> dict[str, int]:
+    return dict(h.node.inputs.rejections.counts)
+
+
+def test_planner_rejects_future_and_wrong_clock_goals_and_com_states(planner_harness) -> None:
+    """A com state 1000 s ahead or from the wall clock never becomes the state plans start
+    from; a goal 1000 s ahead or wall-clock stamped is not planned; a goal stamped now is."""
+    h = planner_harness
+    t = SIM_NOW_NS - 100_000_000
+    h.pub_com.publish(_com(t, np.zeros(8)))
+    h.pub_com.publish(_com(SIM_NOW_NS + 1000 * 10**9, np.full(8, 0.5)))
+    h.pub_com.publish(_com(WALL_NS, np.full(8, 0.5)))
+    for stamp in (SIM_NOW_NS + 1000 * 10**9, WALL_NS):
+        goal = _goal(1.0, 0.0)
+        goal.header.stamp = cv.ns_to_time_msg(stamp)
+        h.pub_goal.publish(goal)
+    h.spin(lambda: False, 1.0)  # delivered (and planned, if it were accepted)
+    assert h.plans == [] and h.node._com.stamp_ns == t
+    goal = _goal(1.0, 0.0)
+    goal.header.stamp = cv.ns_to_time_msg(SIM_NOW_NS)
+    h.pub_goal.publish(goal)
+    assert h.spin(lambda: len(h.plans) == 1, 20.0)
+    assert cv.plan_from_msg(h.plans[0]).stamp_ns == t  # planned from the real com state
+    counts = _counts(h)
+    print(f"\nrejected: {counts}")
+    assert counts == {
+        "wip/com_state: future": 1,
+        "wip/com_state: wrong_clock": 1,
+        "goal_pose: future": 1,
+        "goal_pose: wrong_clock": 1,
+    }
+    assert h.spin(lambda: bool(h.statuses(names.DIAG_PLANNER_INPUT)), 5.0)
+    warn = h.statuses(names.DIAG_PLANNER_INPUT)[0]
+    assert status_level(warn) == DiagLevel.WARN and "rejected goal_pose" in warn.message
+    # the reports return to OK once nothing more is rejected
+    assert h.spin(lambda: status_level(h.statuses(names.DIAG_PLANNER_INPUT)[-1]) == 0, 5.0)
+
+
+def test_tvlqr_node_rejects_a_future_com_state_and_keeps_answering() -> None:
+    """A com state 1000 s ahead is rejected: admitted, it would take the period counter with
+    it, every later boundary state would be 'already answered' and no balance command come."""
+    h = Harness(lambda **kw: TvlqrNode(parameter_overrides=[NO_MONITOR], **kw))
+    try:
+        t0 = SIM_NOW_NS - 500_000_000
+        h.pub_com.publish(_com(t0, np.zeros(8)))
+        assert h.spin(lambda: len(h.commands) == 1, 5.0)
+        h.pub_com.publish(_com(SIM_NOW_NS + 1000 * 10**9, np.zeros(8)))
+        h.spin(lambda: False, 0.3)
+        h.pub_com.publish(_com(t0 + 100_000_000, np.zeros(8)))
+        h.pub_com.publish(_com(t0 + 50_000_000, np.zeros(8)))  # backwards
+        assert h.spin(lambda: len(h.commands) == 2, 5.0)
+        h.spin(lambda: False, 0.3)
+        stamps = [cv.balance_command_from_msg(m).stamp_ns for m in h.commands]
+        assert stamps == [t0, t0 + 100_000_000]
+        counts = _counts(h)
+        print(f"\nrejected: {counts}")
+        assert counts == {"wip/com_state: future": 1, "wip/com_state: backwards": 1}
+        assert h.spin(lambda: bool(h.statuses(names.DIAG_TVLQR_INPUT)), 5.0)
+        assert status_level(h.statuses(names.DIAG_TVLQR_INPUT)[0]) == DiagLevel.WARN
+    finally:
+        h.close()

@@ -68,6 +68,8 @@ class CdrError(InvalidInputError):
     """Bytes that are not a little-endian CDR serialization of the expected message type
     (truncated, garbled, another encapsulation)."""
 
+    fault = "malformed"
+
 
 # --- writing (the templates) ----------------------------------------------------------------
 
@@ -250,6 +252,15 @@ def _get_string(data: bytes, offset: int) -> tuple[str, int]:
     if b"\0" in raw:
         raise CdrError(f"string at byte {offset} holds a NUL")
     return raw.decode(), end
+
+
+def header_stamp_ns(data: bytes) -> int | None:
+    """``header.stamp`` [ns] of a serialized message that starts with a std_msgs/Header (4
+    bytes of encapsulation, int32 sec, uint32 nanosec), without decoding the rest; None if the
+    bytes are not little-endian CDR or too short."""
+    if len(data) < _HEADER_LEN + _STAMP.size or data[:2] != ENCAPSULATION_CDR_LE[:2]:
+        return None
+    return join_ns(*_STAMP.unpack_from(data, _HEADER_LEN))
 
 
 def _get_header(data: bytes) -> tuple[int, str, int]:

@@ -217,6 +217,8 @@ DIAG_WBC_WATCHDOG: Final = "wip_wbc: watchdog"
 DIAG_WBC_HIGH_LEVEL: Final = "wip_wbc: high level"
 """OK while balance commands are fresh; WARN while the newest is older than
 ``balance_timeout_s`` (the wbc holds theta = 0) or while it waits at a boundary that long."""
+DIAG_WBC_TARGETS: Final = "wip_wbc: hand targets"
+"""WARN while a hand's current target is limited (how far / how fast, ``wip_wbc.targets``)."""
 
 HARDWARE_ID_SIM: Final = "mujoco"
 """``hardware_id`` of the simulator's diagnostics."""

@@ -30,7 +30,14 @@ y0``, or ``x, theta`` planar; stamp = T_s, the plan's t = 0) and latched ``/wip/
 start, lead, latency and the goal counts.  A non-finite goal, a goal in another frame, a goal
 whose orientation is not a rotation about z (tilt above ``goal_max_tilt_rad``), a goal beyond
 ``ddp.max_goal_distance_m`` or a plan that fails (``PlanningError`` / ``NotConverged``) is
-rejected with one log line and a diagnostics entry; the old plan stays.
+rejected with one log line per burst of each cause and counted per cause on the input status of
+``/diagnostics`` (WARN while inputs are being rejected); the old plan stays.
+
+Stamps are inputs too (:mod:`wip_msgs_py.stamps`, judged on the node clock): a goal, com state or
+replan request stamped with the other clock (a wall-clock stamp while the node runs on sim time:
+start the sender, e.g. RViz, with ``use_sim_time:=true``) or more than
+``stamp_future_tolerance_s`` ahead is rejected, a com state going backwards too; a goal stamped 0
+means now.
 
 Replan requests (extension of the interface contract): ``/wip/replan_request``
 (std_msgs/Header, reliable, volatile, depth 5; published by ``tvlqr_node`` when the state has left
@@ -60,17 +67,31 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Pose, PoseStamped
 from nav_msgs.msg import Path
 from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
 from trajectory_msgs.msg import JointTrajectory
-from wip_msgs_py.diagnostics import DiagLevel, make_array, make_status
+from wip_msgs_py.diagnostics import (
+    INPUT_REPORT_PERIOD_S,
+    DiagLevel,
+    InputStatusReporter,
+    make_array,
+    make_status,
+)
 from wip_msgs_py.geometry import tilt_of_wxyz, yaw_of_wxyz
 from wip_msgs_py.node_cli import node_arg_parser, user_args
 from wip_msgs_py.qos import qos_for
-from wip_msgs_py.rejections import RejectionLog
-from wip_msgs_py.stamps import is_wall_clock
-from wip_msgs_py.sync_ros import run_node
+from wip_msgs_py.rejections import InputGuard
+from wip_msgs_py.stamps import (
+    DEFAULT_FUTURE_TOLERANCE_NS,
+    TOLERANCE_DESCRIPTION,
+    TOLERANCE_PARAMETER,
+    StampGate,
+    StampRules,
+    is_wall_clock,
+)
+from wip_msgs_py.sync_ros import FreshClock, run_node
 from wip_msgs_py.validation import InvalidInputError
 from wip_msgs_py.values import ComState, WipPlan
 
@@ -234,9 +255,25 @@ class PlannerNode(Node):
         self._learned_lead_s = 0.0
         self._plan_count = 0
         self._replan_count = 0
-        self._rejected = 0
-        self._rejections = RejectionLog()
-        self._log_lock = threading.Lock()
+        tolerance_s = float(
+            self.declare_parameter(
+                TOLERANCE_PARAMETER,
+                DEFAULT_FUTURE_TOLERANCE_NS * 1e-9,
+                ParameterDescriptor(description=TOLERANCE_DESCRIPTION),
+            ).value
+        )
+        use_sim_time = bool(self.get_parameter("use_sim_time").value)
+        self.inputs = InputGuard(
+            StampRules.for_node(use_sim_time, tolerance_s), self.get_logger().warning
+        )
+        """Stamp gates, per-cause rejection counts and the input status."""
+        self._inputs_lock = threading.Lock()  # the executor and the worker both reject
+        self._goal_gate = self.inputs.gate(
+            names.GOAL_POSE.lstrip("/"), zero_means_now=True, monotonic=False
+        )
+        self._com_gate = self.inputs.gate(names.COM_STATE.lstrip("/"))
+        self._replan_gate = self.inputs.gate(names.REPLAN_REQUEST.lstrip("/"), monotonic=False)
+        self._fresh_clock = FreshClock(self)
         self.counts = {
             "goals_received": 0,
             "goals_accepted": 0,
@@ -262,6 +299,14 @@ class PlannerNode(Node):
         )
         self._pub_diag = self.create_publisher(
             DiagnosticArray, names.DIAGNOSTICS, qos_for(names.DIAGNOSTICS)
+        )
+        self._input_reporter = InputStatusReporter(
+            self.inputs, names.DIAG_PLANNER_INPUT, self._publish_diag
+        )
+        self.create_timer(
+            INPUT_REPORT_PERIOD_S,
+            self._report_inputs,
+            clock=Clock(clock_type=ClockType.STEADY_TIME),
         )
         self.create_subscription(
             PoseStamped, names.GOAL_POSE, self._on_goal, qos_for(names.GOAL_POSE)
@@ -295,34 +340,34 @@ class PlannerNode(Node):
         try:
             com = cv.com_state_from_msg(msg)
         except InvalidInputError as exc:
-            self._report_input(f"com state rejected: {exc}")
+            self._rejected(f"{self._com_gate.what}: {exc.fault}", exc.detail)
+            return
+        if self._admit(self._com_gate, com.stamp_ns) is None:
             return
         with self._wake:
             self._com = com
             self._recent.append(com)
             self._wake.notify_all()
 
-    def _report_input(self, text: str) -> None:
-        self._rejected += 1
-        self.get_logger().error(text)
-        self._publish_diag(
-            make_status(
-                names.DIAG_PLANNER_INPUT,
-                DiagLevel.ERROR,
-                text,
-                {"rejected_count": self._rejected},
-            )
-        )
+    def _admit(self, gate: StampGate, stamp_ns: int) -> int | None:
+        """The stamp to use under the stamp rules on the node clock, or None (rejected:
+        counted, logged, reported)."""
+        with self._inputs_lock:
+            stamp = self.inputs.admit(gate, stamp_ns, self._fresh_clock.now_ns())
+            if stamp is None:
+                self._input_reporter.rejected()
+        return stamp
 
-    def _record(self, cause: str, detail: str, level: DiagLevel) -> None:
-        """A rejected (or superseded) goal: one log line and diagnostics entry per burst."""
-        with self._log_lock:  # the executor and the worker both record
-            line = self._rejections.record(cause, detail)
-            values = self._rejections.values()
-        if line is None:
-            return
-        (self.get_logger().warn if level == DiagLevel.WARN else self.get_logger().error)(line)
-        self._publish_diag(make_status(names.DIAG_PLANNER_INPUT, level, line, values))
+    def _rejected(self, cause: str, detail: str) -> None:
+        """Count and log one rejection (the first of a burst is reported at once); the executor
+        (inputs) and the worker (superseded goals, failed plans) both call it."""
+        with self._inputs_lock:
+            self.inputs.reject(cause, detail)
+            self._input_reporter.rejected()
+
+    def _report_inputs(self) -> None:
+        with self._inputs_lock:
+            self._input_reporter.on_timer()
 
     def _publish_diag(self, status: Any) -> None:
         com = self._com
@@ -334,16 +379,18 @@ class PlannerNode(Node):
         try:
             goal = cv.pose_from_msg(msg, expected_frame=self.frame_id)
         except InvalidInputError as exc:
-            self._report_input(f"goal rejected (old plan kept): {exc}")
+            self._rejected(f"{self._goal_gate.what}: {exc.fault}", f"{exc} (old plan kept)")
             return
+        if self._admit(self._goal_gate, goal.stamp_ns) is None:
+            return
+        what = self._goal_gate.what
         px, py = float(goal.position_m[0]), float(goal.position_m[1])
         tilt = tilt_of_wxyz(goal.orientation_wxyz)
         if tilt > self.max_tilt_rad:
-            self._record(
-                "goal: not yaw-only",
+            self._rejected(
+                f"{what}: not_yaw_only",
                 f"goal ({px:.3f}, {py:.3f}) has an orientation tilted {tilt:.4f} rad from a "
                 f"rotation about z (goal_max_tilt_rad {self.max_tilt_rad}); old plan kept",
-                DiagLevel.ERROR,
             )
             return
         yaw = yaw_of_wxyz(goal.orientation_wxyz)
@@ -353,7 +400,8 @@ class PlannerNode(Node):
             try:
                 self.planner.check_goal(X, goal_state(self.planner, X, (px, py, yaw)))
             except PlanningError as exc:
-                self._report_input(f"goal ({px:.3f}, {py:.3f}) rejected (old plan kept): {exc}")
+                text = f"goal ({px:.3f}, {py:.3f}): {exc} (old plan kept)"
+                self._rejected(f"{what}: no_plan", text)
                 return
         stamp = goal.stamp_ns
         sim_stamp = stamp if stamp > 0 and not is_wall_clock(stamp) else None
@@ -363,11 +411,14 @@ class PlannerNode(Node):
     def _on_replan(self, msg: Header) -> None:
         """Replan request: plan from the com state stamped ``msg.stamp`` (else the newest)."""
         stamp = cv.time_msg_to_ns(msg.stamp)
+        if self._admit(self._replan_gate, stamp) is None:
+            return
+        what = self._replan_gate.what
         if self._goal is None:
-            self._report_input(f"replan request (stamp {stamp} ns) rejected: no goal yet")
+            self._rejected(f"{what}: no_goal", f"stamped {stamp} ns: no goal yet")
             return
         if self._com is None:
-            self._report_input(f"replan request (stamp {stamp} ns) rejected: no com state yet")
+            self._rejected(f"{what}: no_com_state", f"stamped {stamp} ns: no com state yet")
             return
         with self._lock:
             waiting = (self._request, self._busy)
@@ -416,11 +467,10 @@ class PlannerNode(Node):
         self.counts["goals_superseded"] += 1
         self._superseded_since_plan += 1
         px, py, yaw = req.goal
-        self._record(
-            "goal: superseded",
+        self._rejected(
+            f"{self._goal_gate.what}: superseded",
             f"goal ({px:.3f}, {py:.3f}, yaw {yaw:.3f}) replaced by a newer goal before its plan "
             "was published (the latest goal wins)",
-            DiagLevel.WARN,
         )
 
     # ------------------------------------------------------------------ worker thread
@@ -438,7 +488,9 @@ class PlannerNode(Node):
             try:
                 self._serve(req)
             except Exception as exc:  # never let the worker die: report and go on
-                self._report_input(f"planning failed unexpectedly: {type(exc).__name__}: {exc}")
+                self.get_logger().error(
+                    f"planning failed unexpectedly: {type(exc).__name__}: {exc}"
+                )
             finally:
                 with self._lock:
                     self._busy = None
@@ -578,9 +630,9 @@ class PlannerNode(Node):
         with self._wake:
             if self._request is None and req.reference_ns is not None:
                 self._pub_pending.publish(cv.make_header(0, self.frame_id))  # none coming
-        what = "goal" if req.reason == "goal" else "replan request for goal"
-        self._report_input(
-            f"{what} ({px:.3f}, {py:.3f}, yaw {yaw:.3f}) rejected, old plan kept: {exc}"
+        what = self._goal_gate.what if req.reason == "goal" else self._replan_gate.what
+        self._rejected(
+            f"{what}: no_plan", f"goal ({px:.3f}, {py:.3f}, yaw {yaw:.3f}): old plan kept: {exc}"
         )
         self._publish_diag(
             make_status(
