@@ -293,9 +293,9 @@ def test_scheduled_goal_lockstep_deterministic(tmp_path):
 def test_goal_that_is_not_a_heading_is_rejected_with_one_line(capfd):
     """A goal pitched 90 deg is rejected with one clear line (a burst of them too), never
     planned as yaw 0; a goal tilted 0.005 rad (within goal_max_tilt_rad) is planned with its
-    heading."""
+    heading.  The node runs on sim time, as in the stack (its com states are sim-time stamped)."""
     ctx = rclpy.Context()
-    rclpy.init(context=ctx)
+    rclpy.init(context=ctx, args=["--ros-args", "-p", "use_sim_time:=true"])
     node = PlannerNode(context=ctx)
     probe = rclpy.create_node("probe", context=ctx)
     ex = SingleThreadedExecutor(context=ctx)

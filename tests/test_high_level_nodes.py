@@ -323,7 +323,10 @@ def test_planner_rejects_future_and_wrong_clock_goals_and_com_states(planner_har
     goal.header.stamp = cv.ns_to_time_msg(SIM_NOW_NS)
     h.pub_goal.publish(goal)
     assert h.spin(lambda: len(h.plans) == 1, 20.0)
-    assert cv.plan_from_msg(h.plans[0]).stamp_ns == t  # planned from the real com state
+    plan = cv.plan_from_msg(h.plans[0])
+    # planned from the real com state: its start plan_lead_s (1.5 s) after it, from its state
+    assert plan.stamp_ns == t + 1_500_000_000
+    np.testing.assert_array_equal(plan.states[0], np.zeros(8))
     counts = _counts(h)
     print(f"\nrejected: {counts}")
     assert counts == {

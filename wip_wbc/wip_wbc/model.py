@@ -397,12 +397,13 @@ class FullBodyModel:
         )
 
     def end_effector_poses(self, data: FullBodyData, state: FullState) -> dict[str, FloatArray]:
-        """4x4 pose in frame 0 of every end effector at ``state`` (the ``pose_in_frame0`` of
-        :meth:`compute`, from forward kinematics alone)."""
+        """4x4 pose in frame 0 at ``state`` of every frame ``data`` evaluates (the end effectors
+        by default: :meth:`create_data`), as :meth:`compute`'s ``pose_in_frame0``, from forward
+        kinematics alone."""
         self._fill(data, state)
         pin.framesForwardKinematics(self.pin_model, data.pin_data, data.q_full)
         return {
-            name: data.pin_data.oMf[fid].homogeneous.copy() for name, fid in self._frame_ids.items()
+            name: data.pin_data.oMf[fid].homogeneous.copy() for name, fid in data.frame_ids.items()
         }
 
     def com_angle(self, data: FullBodyData, state: FullState) -> tuple[float, float]:
