@@ -580,7 +580,7 @@ def test_realtime_command_from_the_future_is_rejected_and_never_applied(harness)
     assert h.spin(lambda: h.sim.step_count >= 40, 10.0)
     h.answer = False
     assert not any(np.array_equal(a, hostile) for a in h.fake.applied)
-    assert h.sim.watchdog_trips == 0 and h.sim.stale_count == 0
+    assert h.sim.watchdog.hold_trips == 0 and h.sim.stale_count == 0
     st = h.latest_status(names.DIAG_SIM_WATCHDOG)
     assert st is not None and float(status_values(st)["command_age_s"]) >= 0.0
     counts = h.sim.inputs.rejections.counts
