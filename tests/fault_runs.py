@@ -208,8 +208,13 @@ class FaultRun:
             self.supervisor.__enter__()
             if not self.spin(lambda: self.t_ns >= 2 * NS, 180.0):
                 raise RuntimeError(f"the stack did not run (sim time {self.t_ns * 1e-9:.2f} s)")
-            wd = self.status(names.DIAG_SIM_WATCHDOG)
-            if not self.spin(lambda: wd and wd[-1].level == DiagLevel.OK, 10.0):
+            if not self.spin(
+                lambda: (
+                    bool(wd := self.status(names.DIAG_SIM_WATCHDOG))
+                    and wd[-1].level == DiagLevel.OK
+                ),
+                10.0,
+            ):
                 raise RuntimeError("the sim's watchdog is not OK: the wbc does not keep up")
             if self.goal_x_m is not None:
                 self._drive()

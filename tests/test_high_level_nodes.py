@@ -365,3 +365,23 @@ def test_tvlqr_node_rejects_a_future_com_state_and_keeps_answering() -> None:
         assert status_level(h.statuses(names.DIAG_TVLQR_INPUT)[0]) == DiagLevel.WARN
     finally:
         h.close()
+
+
+def test_tvlqr_node_takes_a_plan_starting_ahead_and_rejects_one_beyond_plan_max_lead() -> None:
+    """A plan's stamp is its start, ahead of the clock by design (the planner's plans start
+    ``plan_lead_s`` = 1.5 s after their state): it is taken; one starting beyond
+    ``plan_max_lead_s`` (10 s) is rejected as future."""
+    _, plan = _core_plan()
+    h = Harness(lambda **kw: TvlqrNode(parameter_overrides=[NO_MONITOR], **kw))
+    try:
+        far = SIM_NOW_NS + 100 * 10**9
+        h.pub_plan.publish(cv.plan_to_msg(plan_to_wip_plan(plan, far, "odom")))
+        assert h.spin(lambda: _counts(h) == {"wip/plan: future": 1}, 5.0), _counts(h)
+        assert not h.node.has_plan
+        ahead = SIM_NOW_NS + 1_500_000_000
+        h.pub_plan.publish(cv.plan_to_msg(plan_to_wip_plan(plan, ahead, "odom")))
+        assert h.spin(lambda: h.node.has_plan, 5.0), _counts(h)
+        assert h.node.schedule.next_stamp_ns == ahead
+        assert _counts(h) == {"wip/plan: future": 1}
+    finally:
+        h.close()

@@ -92,6 +92,7 @@ class Options:
     progress: str = "auto"  # auto | bar | lines | off
     timeout_s: float | None = None
     stall_timeout_s: float = 30.0
+    startup_timeout_s: float = 180.0
     summary_json: Path | None = None
     sim_params: dict[str, Any] = field(default_factory=dict)
     wbc_params: dict[str, Any] = field(default_factory=dict)
@@ -760,6 +761,12 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--stall-timeout", type=float, default=30.0, help="abort if sim time stalls this long [s]"
     )
+    parser.add_argument(
+        "--startup-timeout",
+        type=float,
+        default=180.0,
+        help="abort if the sim has not stepped this long after the start [s]",
+    )
     parser.add_argument("--summary-json", type=Path, help="write the summary here")
     parser.add_argument(
         "--namespace",
@@ -797,6 +804,7 @@ def parse_options(argv: Sequence[str]) -> Options:
         progress=ns.progress,
         timeout_s=ns.timeout,
         stall_timeout_s=ns.stall_timeout,
+        startup_timeout_s=ns.startup_timeout,
         summary_json=ns.summary_json,
         sim_params=dict(ns.sim_param),
         wbc_params=dict(ns.wbc_param),

@@ -572,9 +572,16 @@ class StackMonitor(Node):
                 except ChildFailedError as exc:
                     code, error = 1, str(exc)
                     break
-            if now - last_change > opts.stall_timeout_s:
+            # before the first step the children are still starting (seconds each on a loaded
+            # machine): the startup limit applies, then the stall limit
+            limit_s = opts.stall_timeout_s if first is not None else opts.startup_timeout_s
+            if now - last_change > limit_s:
                 code = 1
-                error = f"sim time stalled at {t * 1e-9:.3f} s for {opts.stall_timeout_s} s"
+                error = (
+                    f"sim time stalled at {t * 1e-9:.3f} s for {limit_s} s"
+                    if first is not None
+                    else f"sim time stalled: the sim did not step within {limit_s} s of the start"
+                )
                 break
             if opts.timeout_s is not None and now - wall0 > opts.timeout_s:
                 code, error = 1, f"wall-clock timeout {opts.timeout_s} s at t = {t * 1e-9:.3f} s"

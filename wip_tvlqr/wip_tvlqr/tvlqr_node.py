@@ -22,7 +22,8 @@ after its final time it keeps station with the fixed-point LQR (``BalanceTracker
 rejected with one log line per burst of each cause and counted per cause on the input status of
 ``/diagnostics`` (WARN while inputs are being rejected); nothing non-finite is published.  The
 stamps are inputs too (:mod:`wip_msgs_py.stamps`, judged on the node clock): a com state or plan
-stamped with the wrong clock or more than ``stamp_future_tolerance_s`` ahead, or a com state
+stamped with the wrong clock or more than ``stamp_future_tolerance_s`` ahead (a plan: more than
+``plan_max_lead_s``, its stamp being its start), or a com state
 going backwards, is rejected and changes nothing.
 
 Funnel monitor (``monitor.*`` parameters, :mod:`wip_tvlqr.monitor`): every plan's TVLQR closed
@@ -71,6 +72,7 @@ from wip_msgs_py.diagnostics import (
 from wip_msgs_py.node_cli import node_arg_parser, user_args
 from wip_msgs_py.qos import qos_for
 from wip_msgs_py.rejections import InputGuard
+from wip_msgs_py.simtime import seconds_to_ns
 from wip_msgs_py.stamps import (
     DEFAULT_FUTURE_TOLERANCE_NS,
     TOLERANCE_DESCRIPTION,
@@ -115,6 +117,8 @@ class _AbandonedError(Exception):
 
 
 DIAG_FUNNEL = f"{names.TVLQR_NODE}: funnel"
+DEFAULT_PLAN_MAX_LEAD_S = 10.0
+"""How far ahead a plan may start [s]: beyond the planner's ``plan_lead_s`` (1.5 s) with room."""
 """Diagnostic status of the funnel monitor (published with every answered com state)."""
 
 
@@ -182,7 +186,27 @@ class BalanceCommandNode(Node):
         )
         """Stamp gates, per-cause rejection counts and the input status."""
         self._com_gate = self.inputs.gate(names.COM_STATE.lstrip("/"))
-        self._plan_gate = self.inputs.gate(names.PLAN.lstrip("/"), monotonic=False)
+        plan_max_lead_s = float(
+            self.declare_parameter(
+                "plan_max_lead_s",
+                DEFAULT_PLAN_MAX_LEAD_S,
+                ParameterDescriptor(
+                    description=(
+                        "how far ahead of this node's clock a plan may start [s] (a plan's "
+                        "stamp is its start, in the future by design)"
+                    )
+                ),
+            ).value
+        )
+        if not plan_max_lead_s >= 0.0:
+            raise ValueError(f"plan_max_lead_s must be >= 0, got {plan_max_lead_s}")
+        self._plan_gate = self.inputs.gate(
+            names.PLAN.lstrip("/"),
+            monotonic=False,
+            future_tolerance_ns=max(
+                seconds_to_ns(plan_max_lead_s), self.inputs.rules.future_tolerance_ns
+            ),
+        )
         self._fresh_clock = FreshClock(self)
         self._pub_cmd = self.create_publisher(
             JointTrajectory, names.BALANCE_COMMAND, qos_for(names.BALANCE_COMMAND)
