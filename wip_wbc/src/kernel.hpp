@@ -106,7 +106,7 @@ struct TaskSpec {
 
 enum ControllerKind { PSEUDO_INVERSE = 0, RES_CLF_QP = 1, WEIGHTED_QP = 2 };
 
-/// Everything the controllers build once (controllers.py, clf.py, qp.py), handed over by
+/// Everything the controllers build once (controllers/, clf.py, qp.py), handed over by
 /// wip_wbc.compiled so that the numbers come from the Python reference.
 struct ControllerSpec {
   int kind = RES_CLF_QP;

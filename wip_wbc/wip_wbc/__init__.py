@@ -2,8 +2,9 @@
 
 Modules: ``model``/``projection`` (full model, eqs. 1-5), ``tasks`` (operational-space tasks, one
 per module, eqs. 7-17), ``clf`` (RES-CLFs, eqs. 21-27), ``qp`` (QP data, torque limits, proxsuite
-workspace, verification), ``controllers`` (eq. 17, RES-CLF-QP eqs. 20/28 with the section-V
-relaxation, weighted QP of [8]), ``compiled`` (the same tick in C++, ``src/``: the default
-backend), ``estimator`` (encoders + IMU -> state), ``closed_loop`` (in-process simulator loop and
+workspace, verification), ``controllers`` (the tick's I/O types, the shared base and one module
+per controller: eq. 17, RES-CLF-QP eqs. 20/28 with the section-V relaxation, weighted QP of [8];
+``make_controller``), ``compiled`` (the same tick in C++, ``src/``: the default backend),
+``estimator`` (encoders + IMU -> state), ``closed_loop`` (in-process simulator loop and
 scenarios), ``config`` (parameters), ``wbc_node`` (ROS 2 adapter).
 """

@@ -42,8 +42,8 @@ from wip_wbc.controllers import (
     WbcStatus,
     WeightedQpController,
     WholeBodyController,
-    _qp_settings,
     observation_is_finite,
+    qp_settings,
 )
 from wip_wbc.model import FullBodyModel
 from wip_wbc.qp import Residuals, TorqueLimits
@@ -259,7 +259,7 @@ class CompiledController(WholeBodyController):
         if isinstance(ref, WeightedQpController):
             spec.task_weights = ref.task_weights
             spec.w_posture, spec.w_speed, spec.w_reg = ref.w_posture, ref.w_speed, ref.w_reg
-        qs = _qp_settings(c)
+        qs = qp_settings(c)
         spec.eps_abs, spec.eps_rel = qs.eps_abs, qs.eps_rel
         spec.max_iter, spec.max_iter_in = qs.max_iter, qs.max_iter_in
         spec.check_duality_gap = qs.check_duality_gap
