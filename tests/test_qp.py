@@ -2,13 +2,13 @@
 
 import numpy as np
 import pytest
+from wip_wbc.limits import TorqueLimits
 from wip_wbc.qp import (
     INF,
     NoSolutionFound,
     QpProblem,
     QpSettings,
     QpWorkspace,
-    TorqueLimits,
     residuals,
 )
 

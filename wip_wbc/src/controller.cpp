@@ -1,4 +1,4 @@
-// The controllers' tick: wip_wbc.tasks, wip_wbc.clf, wip_wbc.qp and wip_wbc.controllers in C++.
+// The controllers' tick: wip_wbc.tasks, .clf, .limits, .qp and .controllers in C++.
 // Each function names the Python it mirrors; the Python is the readable reference and the
 // oracle (tests/test_compiled.py compares the two on random states and the golden ticks).
 #include "kernel.hpp"

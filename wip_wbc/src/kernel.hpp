@@ -106,7 +106,7 @@ struct TaskSpec {
 
 enum ControllerKind { PSEUDO_INVERSE = 0, RES_CLF_QP = 1, WEIGHTED_QP = 2 };
 
-/// Everything the controllers build once (controllers/, clf.py, qp.py), handed over by
+/// Everything the controllers build once (controllers/, clf.py, limits.py, qp.py), handed over by
 /// wip_wbc.compiled so that the numbers come from the Python reference.
 struct ControllerSpec {
   int kind = RES_CLF_QP;
@@ -122,7 +122,7 @@ struct ControllerSpec {
   std::vector<int> eta_index;  // eta = [e; e_dot][eta_index]
   std::vector<int> task_of_eta, task_of_mu;
   Vec rates, lgv_noise, ub_noise, gamma_k;
-  // torque limits (qp.TorqueLimits): tau = T Gamma + t0 tau0, |tau| <= limits
+  // torque limits (limits.TorqueLimits): tau = T Gamma + t0 tau0, |tau| <= limits
   Mat T;
   Vec t0, limits;
   // RES-CLF-QP

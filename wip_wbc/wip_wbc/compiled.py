@@ -45,8 +45,9 @@ from wip_wbc.controllers import (
     observation_is_finite,
     qp_settings,
 )
+from wip_wbc.limits import TorqueLimits
 from wip_wbc.model import FullBodyModel
-from wip_wbc.qp import Residuals, TorqueLimits
+from wip_wbc.qp import Residuals
 from wip_wbc.qp_backend import proxsuite
 from wip_wbc.tasks import ComAngleTask, FrameOrientationTask, FramePositionTask, FrameTask
 

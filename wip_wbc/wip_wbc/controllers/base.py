@@ -41,7 +41,8 @@ from wip_wbc.controllers.interface import (
     WbcStatus,
     observation_is_finite,
 )
-from wip_wbc.qp import NoSolutionFound, QpSettings, TorqueLimits
+from wip_wbc.limits import TorqueLimits
+from wip_wbc.qp import NoSolutionFound, QpSettings
 from wip_wbc.tasks import (
     ComAngleTask,
     FrameOrientationTask,

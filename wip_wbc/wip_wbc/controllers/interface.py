@@ -17,7 +17,7 @@ from wip_msgs_py.state import FullState
 
 if TYPE_CHECKING:  # pragma: no cover
     from wip_wbc.controllers.base import TickData
-    from wip_wbc.qp import TorqueLimits
+    from wip_wbc.limits import TorqueLimits
 
 FloatArray = NDArray[np.float64]
 

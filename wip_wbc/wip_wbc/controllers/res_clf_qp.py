@@ -36,7 +36,8 @@ from wip_wbc.controllers.base import (
     qp_settings,
 )
 from wip_wbc.controllers.interface import QP_PROXSUITE, WbcOutput, WbcStatus
-from wip_wbc.qp import INF, NoSolutionFound, QpProblem, QpWorkspace, TorqueLimits
+from wip_wbc.limits import TorqueLimits
+from wip_wbc.qp import INF, NoSolutionFound, QpProblem, QpWorkspace
 from wip_wbc.tasks import TaskStack
 
 if TYPE_CHECKING:  # pragma: no cover
