@@ -24,7 +24,7 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
 export AMENT_PREFIX_PATH := $(VENV)$(if $(AMENT_PREFIX_PATH),:$(AMENT_PREFIX_PATH))
 export PYTHONDONTWRITEBYTECODE := 1
 
-.PHONY: venv test demo bench experiments lint lock clean
+.PHONY: venv test test-fast demo bench experiments lint lock clean
 
 venv: $(STAMP)
 
@@ -42,6 +42,11 @@ $(STAMP): requirements.lock $(foreach p,$(PKGS),$(p)/setup.py $(p)/package.xml) 
 test: venv
 	$(PY) -m pytest -q tests
 
+# the tests that start no DDS process (tests/conftest.py fails one that does without the marker)
+# and are not marked slow (the colcon build, the longest closed-loop scenarios)
+test-fast: venv
+	$(PY) -m pytest -q -m "not dds and not slow" tests
+
 demo: venv
 	$(PY) -m wip_sim_bridge.demo
 
@@ -52,8 +57,9 @@ bench: venv
 experiments: venv
 	$(PY) -m wip_sim_bridge.experiments
 
+# ruff, then mypy on the cores (scope and settings: pyproject.toml's [tool.mypy])
 lint: venv
-	$(PY) -m ruff check . && $(PY) -m ruff format --check .
+	$(PY) -m ruff check . && $(PY) -m ruff format --check . && $(PY) -m mypy
 
 lock: venv
 	{ head -n3 requirements.lock; $(PY) -m pip freeze --exclude-editable | sort -f; } > requirements.lock.new

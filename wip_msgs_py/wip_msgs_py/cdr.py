@@ -357,6 +357,8 @@ def decode_imu(data: bytes, expected_frame: str | None = BASE_LINK_FRAME) -> Imu
         stamp_ns=stamp_ns,
         frame_id=frame_id,
         orientation_wxyz=xyzw_to_wxyz(*_QUATERNION.unpack_from(data, body)),
-        angular_velocity_rad_s=_VECTOR3.unpack_from(data, body + _IMU_ANGULAR_VELOCITY),
-        linear_acceleration_m_s2=_VECTOR3.unpack_from(data, body + _IMU_LINEAR_ACCELERATION),
+        angular_velocity_rad_s=np.array(_VECTOR3.unpack_from(data, body + _IMU_ANGULAR_VELOCITY)),
+        linear_acceleration_m_s2=np.array(
+            _VECTOR3.unpack_from(data, body + _IMU_LINEAR_ACCELERATION)
+        ),
     )

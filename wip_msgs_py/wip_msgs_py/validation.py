@@ -214,7 +214,8 @@ class NamedArrays:
             check_known(fname, m.keys(), names)
             check_present(fname, m.keys(), names)
             arrays.append(np.array([m[n] for n in names], dtype=float))
-        return cls(names, *arrays, stamp_ns=stamp_ns)
+        pos, vel, eff = arrays
+        return cls(names, pos, vel, eff, stamp_ns=stamp_ns)
 
     def __len__(self) -> int:
         return len(self.names)
@@ -296,10 +297,12 @@ class NamedArrays:
         for fname in require_fields:
             self._field(fname)
         idx = [self._index[n] for n in required]
-        arrays = [
+        position, velocity, effort = (
             getattr(self, f)[idx] if self.has(f) and len(self) else _empty() for f in JOINT_FIELDS
-        ]
-        return NamedArrays(required, *arrays, stamp_ns=self.stamp_ns, frame_id=self.frame_id)
+        )
+        return NamedArrays(
+            required, position, velocity, effort, stamp_ns=self.stamp_ns, frame_id=self.frame_id
+        )
 
 
 def validate_command(

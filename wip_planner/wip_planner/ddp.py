@@ -266,7 +266,7 @@ class BoxDdp:
         Kl = K.tolist()
         z = Zl[0]
         zs = [z]
-        us = []
+        us: list[list[float]] = []
         step = self.dynamics.step
         if m == 1:
             lo0, hi0 = lo[0], hi[0]

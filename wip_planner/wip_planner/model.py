@@ -95,7 +95,12 @@ class WipModel:
         return self.state_names.index(name)
 
     # ------------------------------------------------------------------ values
-    def f_components(self, X: Sequence[Any], u: Sequence[Any], ns: ModuleType = math) -> list[Any]:
+    def f_components(
+        self,
+        X: Sequence[Any] | NDArray[Any],
+        u: Sequence[Any] | NDArray[Any],
+        ns: ModuleType = math,
+    ) -> list[Any]:
         """f(X, u) component by component, on any number type (float, numpy array, sympy).
 
         Args:
@@ -262,6 +267,7 @@ class WipModel:
         """
         X = np.asarray(X, dtype=float)
         d, R = self.params.com_distance_m, self._R
+        psi: float | FloatArray
         if self.planar:
             th, x0, y0, psi = X[..., 1], X[..., 0], np.zeros_like(X[..., 0]), 0.0
         else:

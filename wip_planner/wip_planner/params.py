@@ -16,14 +16,40 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 
 from wip_msgs_py import names
 
 GRAVITY_MPS2 = 9.81
+
+
+class LumpedTwoBody(Protocol):
+    """The two-body model of section II-B that :meth:`WipParameters.from_lumped` reads:
+    ``wip_wbc.model.LumpedBody`` is one (wip_planner does not import wip_wbc, which depends on
+    it).  Masses [kg], COM position [m] and inertia about the COM [kg m^2] in frame 0, one
+    wheel's inertias [kg m^2], ``n_wheels`` 2 (3-D) or 1 (planar, lumped), R and L [m]."""
+
+    @property
+    def body_mass(self) -> float: ...
+    @property
+    def com_in_frame0(self) -> NDArray[np.float64]: ...
+    @property
+    def inertia_about_com_in_frame0(self) -> NDArray[np.float64]: ...
+    @property
+    def wheel_mass(self) -> float: ...
+    @property
+    def n_wheels(self) -> int: ...
+    @property
+    def wheel_spin_inertia(self) -> float: ...
+    @property
+    def wheel_diametral_inertia(self) -> float: ...
+    @property
+    def wheel_radius(self) -> float: ...
+    @property
+    def axle_track(self) -> float: ...
 
 
 @dataclass(frozen=True)
@@ -155,12 +181,10 @@ class WipParameters:
         return params, theta
 
     @classmethod
-    def from_lumped(cls, lumped: Any) -> tuple[WipParameters, float]:
-        """``from_lumped_body`` on a ``wip_wbc.model.LumpedBody``-like object (duck-typed).
+    def from_lumped(cls, lumped: LumpedTwoBody) -> tuple[WipParameters, float]:
+        """``from_lumped_body`` on a :class:`LumpedTwoBody` (``wip_wbc.model.LumpedBody``).
 
-        Reads ``body_mass``, ``com_in_frame0``, ``inertia_about_com_in_frame0``, ``wheel_mass``,
-        ``n_wheels``, ``wheel_spin_inertia``, ``wheel_diametral_inertia``, ``wheel_radius``,
-        ``axle_track``.  A planar model's single lumped wheel (``n_wheels == 1``) is split into
+        A planar model's single lumped wheel (``n_wheels == 1``) is split into
         two equal wheels, and its zero axle track is replaced by the default ``axle_track_m``
         (the planar model does not use it).
 

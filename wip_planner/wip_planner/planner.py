@@ -240,7 +240,7 @@ class DdpPlanner:
                 res.log,
             )
         return Plan(
-            times_s=np.arange(N + 1) * s.dt_s,
+            times_s=np.arange(N + 1, dtype=np.float64) * s.dt_s,
             X=X,
             U=res.U,
             K_ddp=res.K,

@@ -166,6 +166,8 @@ def high_level_period_s(high_level: str) -> float:
     from wip_msgs_py.paths import config_path
 
     base = NODE_MODULES[high_level][1]
+    if base is None:
+        raise ValueError(f"{high_level!r} is not a high level")
     data = yaml.safe_load(config_path(base).read_text())
     (section,) = data.values()
     return float(section["ros__parameters"]["control_period_s"])
@@ -406,8 +408,8 @@ class MetricsCollector:
             # "qp_failures") is used instead when the node publishes one
             if level >= 2:
                 self.m.wbc_errors += 1
-            counters = [_num(v) for k, v in values.items() if _FAIL_KEY.search(k)]
-            counters = [int(n) for n in counters if math.isfinite(n)]
+            numbers = [_num(v) for k, v in values.items() if _FAIL_KEY.search(k)]
+            counters = [int(n) for n in numbers if math.isfinite(n)]
             if counters:
                 self._qp_counter = max(self._qp_counter, *counters)
             elif values.get("qp_status") == "error":

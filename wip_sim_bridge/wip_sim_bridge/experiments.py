@@ -127,7 +127,7 @@ def tune_weighted_qp(cfg: ExperimentsConfig, output: Path, workers: int) -> dict
             results = pool.map(_run_one, jobs)
     else:
         results = [_run_one(j) for j in jobs]
-    rows = []
+    rows: list[dict[str, Any]] = []
     for c, (_e, _l, m, err) in zip(combos, results, strict=True):
         if m is None:
             rows.append({"weights": c, "success": False, "score": None, "error": err[-300:]})

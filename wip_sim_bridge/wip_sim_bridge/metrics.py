@@ -38,7 +38,7 @@ import math
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 FloatArray = NDArray[np.float64]
 
@@ -49,7 +49,7 @@ CUP_SETTLE_S = 0.2
 """``cup_slip_after_settle_m``: the cup's slip after this time, from where it was then."""
 
 
-def settle_time(times: FloatArray, ok: FloatArray) -> float:
+def settle_time(times: FloatArray, ok: ArrayLike) -> float:
     """First time after which ``ok`` holds to the end (``nan`` if it does not hold at the end)."""
     ok = np.asarray(ok, dtype=bool)
     if ok.size == 0 or not ok[-1]:

@@ -33,7 +33,7 @@ import time
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import yaml
@@ -43,6 +43,14 @@ from wip_msgs_py.state import FullState
 
 from wip_sim_bridge.scenario import Scenario, load_scenario
 from wip_sim_bridge.simulator import SimOptions, Simulator
+
+if TYPE_CHECKING:  # pragma: no cover
+    # imported where they are used: the runner's module stays cheap to import
+    from wip_planner.params import WipParameters
+    from wip_planner.planner import PlannerSettings
+    from wip_tvlqr.mpc import MpcSettings
+    from wip_tvlqr.tvlqr import TvlqrSettings
+    from wip_wbc.config import WbcConfig
 
 FloatArray = NDArray[np.float64]
 
@@ -104,10 +112,10 @@ class ExperimentsConfig:
 
     def shortened(self) -> ExperimentsConfig:
         """The short versions of the experiments (the ``short`` section)."""
-        exps = {
-            n: replace(e, **{k: float(v) for k, v in self.short.get(n, {}).items()})
-            for n, e in self.experiments.items()
-        }
+        exps = {}
+        for n, e in self.experiments.items():
+            changes: dict[str, Any] = {k: float(v) for k, v in self.short.get(n, {}).items()}
+            exps[n] = replace(e, **changes)
         return replace(self, experiments=exps)
 
 
@@ -165,12 +173,12 @@ def _ros_section(file: str, node: str) -> dict[str, Any]:
 class ControllerParameters:
     """The parameter sets of one run, as loaded from the node files (never per run)."""
 
-    wbc: Any  # WbcConfig (controller field set per run)
-    wip_file_params: Any  # WipParameters of planner.yaml
-    planner: Any  # PlannerSettings
-    tvlqr: Any  # TvlqrSettings
+    wbc: WbcConfig  # controller field set per run
+    wip_file_params: WipParameters  # of planner.yaml
+    planner: PlannerSettings
+    tvlqr: TvlqrSettings
     tvlqr_period_s: float
-    mpc: Any  # MpcSettings
+    mpc: MpcSettings
     mpc_period_s: float
 
     @classmethod
@@ -238,7 +246,7 @@ class RunLog:
     def save(self, directory: Path) -> None:
         """Write ``log.npz`` and ``log_meta.json`` into ``directory``."""
         directory.mkdir(parents=True, exist_ok=True)
-        np.savez_compressed(directory / "log.npz", **self.arrays)
+        np.savez_compressed(directory / "log.npz", allow_pickle=False, **self.arrays)
         (directory / "log_meta.json").write_text(json.dumps(self.meta, indent=2, default=float))
 
     @classmethod
@@ -544,7 +552,7 @@ class Runner:
             terms, th, thd = self._theta(self._data, truth, tau0)
             Xr, ur = self.plan.sample(t)
             if planar:
-                row = [truth.x, 0.0, th, truth.x_dot, 0.0, thd, truth.x0, 0.0]
+                row: list[Any] = [truth.x, 0.0, th, truth.x_dot, 0.0, thd, truth.x0, 0.0]
             else:
                 row = [truth.x, truth.psi, th, truth.x_dot, truth.psi_dot, thd, truth.x0, truth.y0]
             row += [Xr[i] for i in i_ref]

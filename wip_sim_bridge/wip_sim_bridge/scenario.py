@@ -124,7 +124,12 @@ class Scenario:
                 raise ScenarioError(f"hand must be one of {HANDS}, got {t.hand!r}")
             if self.planar and t.hand != "left":
                 raise ScenarioError("the planar robot has one hand: use hand: left")
-        for ev in (*self.hand_targets, *self.goals, *self.pushes):
+        events: tuple[HandTarget | Goal | Push, ...] = (
+            *self.hand_targets,
+            *self.goals,
+            *self.pushes,
+        )
+        for ev in events:
             if not (ev.time_s >= 0 and math.isfinite(ev.time_s)):
                 raise ScenarioError(f"event time must be >= 0: {ev}")
         if self.planar and any(g.y != 0.0 or g.yaw != 0.0 for g in self.goals):
@@ -178,7 +183,7 @@ def _vec3(value: Any, what: str) -> tuple[float, float, float]:
         raise ScenarioError(f"{what} must be 3 numbers, got {value!r}") from exc
     if len(v) != 3 or not all(math.isfinite(x) for x in v):
         raise ScenarioError(f"{what} must be 3 finite numbers, got {value!r}")
-    return v  # type: ignore[return-value]
+    return v
 
 
 def _events(items: Any, cls: type, what: str) -> tuple[Any, ...]:

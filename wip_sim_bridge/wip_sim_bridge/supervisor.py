@@ -18,6 +18,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
+from typing import IO
 
 _PR_SET_PDEATHSIG = 1
 
@@ -59,7 +60,7 @@ class Supervisor:
         self._log_dir = log_dir
         self._grace_s = grace_s
         self.processes: dict[str, subprocess.Popen[bytes]] = {}
-        self._logs: list[object] = []
+        self._logs: list[IO[bytes]] = []
 
     def __enter__(self) -> Supervisor:
         try:
@@ -80,7 +81,7 @@ class Supervisor:
 
     def _start(self, spec: ChildSpec) -> None:
         env = {**os.environ, **spec.env}
-        out: int | object = subprocess.DEVNULL
+        out: int | IO[bytes] = subprocess.DEVNULL
         if self._log_dir is not None:
             self._log_dir.mkdir(parents=True, exist_ok=True)
             out = open(self._log_dir / f"{spec.name}.log", "wb")  # noqa: SIM115 (closed in stop)
@@ -116,6 +117,6 @@ class Supervisor:
         for proc in self.processes.values():
             proc.wait()
         for log in self._logs:
-            log.close()  # type: ignore[attr-defined]
+            log.close()
         self._logs.clear()
         return {n: p.returncode for n, p in self.processes.items()}

@@ -29,13 +29,18 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from wip_tvlqr.roa import Funnel, GoalRoa, RoaOptions, certify_goal, certify_plan
 from wip_tvlqr.tvlqr import lqr_fixed_point
+
+if TYPE_CHECKING:  # pragma: no cover
+    from wip_planner.model import WipModel
+
+    from wip_tvlqr.tvlqr import TvlqrGains
 
 FloatArray = NDArray[np.float64]
 
@@ -142,8 +147,8 @@ class CertifiedTracking:
 
 
 def certify_tracking(
-    model: Any,
-    gains: Any,
+    model: WipModel,
+    gains: TvlqrGains,
     Q: ArrayLike,
     R: ArrayLike,
     knot_stride: int = 1,
@@ -363,7 +368,7 @@ def slice_states(
     return X
 
 
-def slice_points(model: Any, states: ArrayLike, pair: tuple[str, str]) -> FloatArray:
+def slice_points(model: WipModel, states: ArrayLike, pair: tuple[str, str]) -> FloatArray:
     """World (odom) points ``(n, 3)`` drawing boundary states from :func:`slice_states`.
 
     ``("x0", "y0")``: the axle-midpoint positions on the ground (z = 0); any other pair: the

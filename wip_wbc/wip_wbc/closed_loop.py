@@ -17,10 +17,12 @@ import itertools
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 import scipy.linalg
 from numpy.typing import NDArray
+from wip_msgs_py.state import FullState
 
 from wip_wbc.config import WbcConfig
 from wip_wbc.controllers import (
@@ -33,6 +35,10 @@ from wip_wbc.controllers import (
 )
 from wip_wbc.estimator import SimplifiedState, StateEstimator, simplified_state
 from wip_wbc.model import FullBodyModel
+
+if TYPE_CHECKING:  # pragma: no cover
+    # wip_sim_bridge depends on wip_wbc; its simulator is imported where the loop builds it
+    from wip_sim_bridge.simulator import SensorReadings
 
 FloatArray = NDArray[np.float64]
 BalancePolicy = Callable[[SimplifiedState, float], BalanceReference]
@@ -74,7 +80,7 @@ class LqrStationKeeping:
     def __init__(
         self,
         model: FullBodyModel,
-        state0: object,
+        state0: FullState,
         x_ref: float = 0.0,
         psi_ref: float = 0.0,
         Q: tuple[float, ...] = (10.0, 10.0, 10.0, 1.0, 1.0, 1.0),
@@ -85,7 +91,7 @@ class LqrStationKeeping:
         from wip_planner.model import WipModel
         from wip_planner.params import WipParameters
 
-        params, _theta0 = WipParameters.from_lumped(model.lumped_body(state0))  # type: ignore[arg-type]
+        params, _theta0 = WipParameters.from_lumped(model.lumped_body(state0))
         self.theta_eq = 0.0  # the fixed point: whole-body COM above the axle (eq. 5)
         self.planar = model.planar
         wm = WipModel(params, planar=self.planar)
@@ -177,7 +183,6 @@ class ClosedLoop:
     initial_pitch_offset: float = 0.0
 
     def __post_init__(self) -> None:
-        from wip_msgs_py.state import FullState
         from wip_sim_bridge.simulator import SimOptions, Simulator
 
         self.sim = Simulator(SimOptions(robot=self.robot, physics_dt=self.physics_dt))
@@ -207,7 +212,7 @@ class ClosedLoop:
         + tasks + QP + output) [s]; the simulator's sensor pass is not in it."""
         self.estimator.reset(truth.x, truth.x0, truth.y0)
 
-    def observe(self, readings: object | None = None) -> object:
+    def observe(self, readings: SensorReadings | None = None) -> FullState:
         """State fed to the controller: estimate from the sensors (``readings``, default the
         simulator's now), or the ground truth."""
         if not self.use_estimator:
@@ -216,10 +221,10 @@ class ClosedLoop:
             readings = self.sim.read_sensors()
         return self.estimator.update_from_readings(readings).state
 
-    def com_angle(self, state: object, tau0: float = 0.0) -> tuple[float, float]:
+    def com_angle(self, state: FullState, tau0: float = 0.0) -> tuple[float, float]:
         """(theta, theta_dot) of eq. (5) at ``state``."""
-        terms = self.model.compute(self._data, state, tau0)  # type: ignore[arg-type]
-        return terms.theta, float(terms.theta_jacobian @ state.q_dot)  # type: ignore[attr-defined]
+        terms = self.model.compute(self._data, state, tau0)
+        return terms.theta, float(terms.theta_jacobian @ state.q_dot)
 
     def tick(self, hand_targets: Mapping[str, FloatArray] | None = None) -> TickRecord:
         """One control period; ``hand_targets`` (new 4x4 targets in frame 0) are sent once, as a
@@ -371,7 +376,7 @@ def make_loop(
     return ClosedLoop(
         robot,
         WbcConfig(**params),
-        initial_pitch_offset=initial_pitch_offset,  # type: ignore[arg-type]
+        initial_pitch_offset=initial_pitch_offset,
     )
 
 
@@ -413,7 +418,7 @@ def scenario_step(
     robot: str, controller: str, step_m: float = 0.10, seconds: float = 1.5, **config: object
 ) -> StepResult:
     """Step the first end effector's target by ``step_m`` along frame-0 x, the rest held."""
-    loop = make_loop(robot, controller, **config)
+    loop = make_loop(robot, controller, initial_pitch_offset=0.0, **config)
     ee = loop.model.end_effectors[0]
     loop.run(loop.config.control_period_s)  # latch the targets
     target = loop.controller.hand_target(ee)
@@ -450,7 +455,7 @@ def scenario_push(
 ) -> Summary:
     """Push the torso forward with ``force_n`` for ``duration_s`` after 0.2 s of standing;
     ``seconds`` of simulation after the push starts."""
-    loop = make_loop(robot, controller, **config)
+    loop = make_loop(robot, controller, initial_pitch_offset=0.0, **config)
     records = loop.run(0.2)
     loop.sim.apply_external_force(TORSO_BODY[robot], np.array([force_n, 0.0, 0.0]), duration_s)
     records += loop.run(seconds)

@@ -29,7 +29,7 @@ import pinocchio as pin
 from numpy.typing import NDArray
 from wip_msgs_py.state import FullState
 
-from wip_wbc import _kernel
+import wip_wbc._kernel as _kernel
 from wip_wbc.config import WbcConfig
 from wip_wbc.controllers import (
     BALANCE_TASK,

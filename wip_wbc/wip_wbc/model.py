@@ -49,12 +49,25 @@ THETA_ROWS = slice(-1, None)
 """The COM angle's row in ``ModelTerms.jacobian_stack`` and ``jdot_qdot_stack``: the last."""
 
 
+def urdf_attribute(element: ET.Element, name: str, path: str = ".") -> str:
+    """Attribute ``name`` of ``element``'s descendant at ``path`` (``.``: the element itself).
+
+    Raises:
+        ValueError: the description has no such element or attribute.
+    """
+    found = element.find(path)
+    value = None if found is None else found.get(name)
+    if value is None:
+        raise ValueError(f"URDF: {element.tag} {dict(element.attrib)}: no {path}/@{name}")
+    return value
+
+
 def operational_frames(urdf_root: ET.Element) -> tuple[str, ...]:
     """The description's operational frames (end effectors): links without an inertial that a
     fixed joint attaches, in the order the description lists the links."""
-    fixed = {j.find("child").get("link") for j in urdf_root.findall("joint[@type='fixed']")}
+    fixed = {urdf_attribute(j, "link", "child") for j in urdf_root.findall("joint[@type='fixed']")}
     return tuple(
-        link.get("name")
+        urdf_attribute(link, "name")
         for link in urdf_root.findall("link")
         if link.get("name") in fixed and link.find("inertial") is None
     )
@@ -221,16 +234,16 @@ class FullBodyModel:
         movable = [j for j in root.findall("joint") if j.get("type") in ("revolute", "continuous")]
         wheels = [j for j in movable if j.get("type") == "continuous"]
         self.body_joint_names: tuple[str, ...] = tuple(
-            j.get("name") for j in movable if j.get("type") == "revolute"
+            urdf_attribute(j, "name") for j in movable if j.get("type") == "revolute"
         )
         self.actuated_joint_names: tuple[str, ...] = (
-            *(j.get("name") for j in wheels),
+            *(urdf_attribute(j, "name") for j in wheels),
             *self.body_joint_names,
         )
-        wheel_y = [float(j.find("origin").get("xyz").split()[1]) for j in wheels]
-        wheel_link = wheels[0].find("child").get("link")
-        cylinder = root.find(f"link[@name='{wheel_link}']/collision/geometry/cylinder")
-        self.wheel_radius = float(cylinder.get("radius"))
+        wheel_y = [float(urdf_attribute(j, "xyz", "origin").split()[1]) for j in wheels]
+        wheel_link = urdf_attribute(wheels[0], "link", "child")
+        cylinder = f"link[@name='{wheel_link}']/collision/geometry/cylinder"
+        self.wheel_radius = float(urdf_attribute(root, "radius", cylinder))
         self.axle_track = float(max(wheel_y) - min(wheel_y)) if len(wheels) > 1 else 0.0
         self.end_effectors: tuple[str, ...] = operational_frames(root)
 
@@ -249,7 +262,7 @@ class FullBodyModel:
         def v_index(name: str) -> int:
             return int(pm.idx_vs[pm.getJointId(name)])
 
-        self._wheel_v = tuple(v_index(j.get("name")) for j in wheels)
+        self._wheel_v = tuple(v_index(urdf_attribute(j, "name")) for j in wheels)
         self._body_v = tuple(v_index(n) for n in self.body_joint_names)
         self._body_q = np.array([pm.idx_qs[pm.getJointId(n)] for n in self.body_joint_names])
         self.layout = WipLayout(

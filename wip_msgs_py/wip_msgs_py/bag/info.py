@@ -20,7 +20,7 @@ def _stamp(t_ns: int) -> str:
     return f"{dt.strftime('%b %d %Y %H:%M:%S')}.{t_ns % 1_000_000_000:09d} UTC ({_seconds(t_ns)})"
 
 
-def _size(n: int) -> str:
+def _size(n: float) -> str:
     for unit in ("B", "KiB", "MiB", "GiB"):
         if n < 1024 or unit == "GiB":
             return f"{n:.1f} {unit}" if unit != "B" else f"{n} B"

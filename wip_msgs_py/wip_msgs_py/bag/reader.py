@@ -292,6 +292,8 @@ class BagReader:
             decoder = decoders.get(m.type)
             if decoder is None:
                 decoder = factory.decoder_for("cdr", schemas[m.type])
+                if decoder is None:
+                    raise ValueError(f"{m.type}: no CDR decoder for its schema")
                 decoders[m.type] = decoder
             yield m, decoder(m.data)
 
@@ -394,7 +396,7 @@ class BagReader:
     def _file_info(self, path: Path, topics: dict[str, TopicMetadata]) -> FileInfo:
         size = path.stat().st_size
         summary = _read_summary(path)
-        if summary is not None:
+        if summary is not None and summary.statistics is not None:
             stats = summary.statistics
             for cid, channel in summary.channels.items():
                 t = self._topic(topics, channel, _type_of(channel, summary.schemas))
@@ -470,7 +472,7 @@ def repair_file(path: str | os.PathLike[str], keep_original: bool = True) -> boo
     with tmp.open("wb") as f:
         writer: Writer | None = None
 
-        def ensure_channel(channel: Channel) -> int:
+        def ensure_channel(writer: Writer, channel: Channel) -> int:
             if channel.id not in channel_ids:
                 sid = 0
                 schema = scan.schemas.get(channel.schema_id)
@@ -499,13 +501,17 @@ def repair_file(path: str | os.PathLike[str], keep_original: bool = True) -> boo
                 for md in scan.metadata:
                     writer.add_metadata(md.name, dict(md.metadata))
             writer.add_message(
-                ensure_channel(channel), msg.log_time, msg.data, msg.publish_time, msg.sequence
+                ensure_channel(writer, channel),
+                msg.log_time,
+                msg.data,
+                msg.publish_time,
+                msg.sequence,
             )
         if writer is None:  # no complete chunk: an empty but valid file
             writer = Writer(f)
             writer.start(profile="ros2", library=LIBRARY)
         for channel in scan.channels.values():
-            ensure_channel(channel)
+            ensure_channel(writer, channel)
         writer.finish()
     if keep_original:
         os.replace(path, path.with_name(path.name + TRUNCATED_SUFFIX))

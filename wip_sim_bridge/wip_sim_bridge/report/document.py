@@ -50,12 +50,12 @@ def write_report(output: Path, cfg: Any = None, render: bool = True) -> Path:
         if figure_cup(exp, runs[exp], output / name, limit):
             figs.append((name, f"{exp}: cup on the tray, every run"))
         for lab in ("tvlqr-res_clf_qp", "tvlqr-weighted_qp", "mpc-res_clf_qp", "mpc-weighted_qp"):
-            r = runs[exp].get(lab)
-            if r and r["log"] is not None:
-                if r["metrics"] is not None:
-                    r["log"].meta["_arrival_s"] = r["metrics"]["arrival_time_s"]
+            run = runs[exp].get(lab)
+            if run and run["log"] is not None:
+                if run["metrics"] is not None:
+                    run["log"].meta["_arrival_s"] = run["metrics"]["arrival_time_s"]
                 name = f"snapshots_{exp}_{lab}.png"
-                if figure_snapshots(r["log"], output / name, snapshots_n):
+                if figure_snapshots(run["log"], output / name, snapshots_n):
                     figs.append((name, f"{exp}: snapshots, {run_label(lab)} (kinematics)"))
                 name = f"render_{exp}_{lab}.png"
                 if not render:

@@ -72,7 +72,7 @@ def _cell(m: dict[str, Any], col: tuple) -> str:
 
 def summary_table(runs: dict[str, dict[str, dict[str, Any]]]) -> str:
     """Markdown table of every run."""
-    head = ["experiment", "high", "low"] + [c[1] for c in COLUMNS] + ["failed checks"]
+    head = ["experiment", "high", "low"] + [str(c[1]) for c in COLUMNS] + ["failed checks"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for exp in sorted(runs):
         for lab in sorted(runs[exp]):

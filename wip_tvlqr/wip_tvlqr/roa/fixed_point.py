@@ -10,7 +10,13 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from wip_tvlqr.roa.lyapunov import basis_degree, closed_loop_vdot, saturation_rho, whiten
+from wip_tvlqr.roa.lyapunov import (
+    basis_degree,
+    closed_loop_vdot,
+    saturation_rho,
+    symmetric_part,
+    whiten,
+)
 from wip_tvlqr.roa.options import RoaOptions
 from wip_tvlqr.sos import MonomialBasis, SdpProblem, monomials
 
@@ -242,8 +248,7 @@ def certify_fixed_point(
     """
     opts = options or RoaOptions()
     t0 = time.perf_counter()
-    S = np.asarray(S, float)
-    S = 0.5 * (S + S.T)
+    S = symmetric_part(S)
     c = float(scale) if scale is not None else float(np.linalg.eigvalsh(S)[-1])
     S_bar = S / c
     prob = _FixedPointSos(S_bar, np.asarray(fhat, float), opts)

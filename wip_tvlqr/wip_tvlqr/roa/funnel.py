@@ -14,7 +14,13 @@ import scipy.linalg as sla
 from numpy.typing import ArrayLike, NDArray
 
 from wip_tvlqr.roa.fixed_point import GoalRoa
-from wip_tvlqr.roa.lyapunov import basis_degree, closed_loop_vdot, saturation_rho, whiten
+from wip_tvlqr.roa.lyapunov import (
+    basis_degree,
+    closed_loop_vdot,
+    saturation_rho,
+    symmetric_part,
+    whiten,
+)
 from wip_tvlqr.roa.options import RoaOptions
 from wip_tvlqr.roa.taylor import TaylorModel, restrict_polynomial
 from wip_tvlqr.sos import MonomialBasis, SdpProblem, monomials
@@ -322,8 +328,7 @@ def certify_funnel(
     X0 = np.asarray(X0, float)
     u0 = np.asarray(u0, float).reshape(len(t), -1)
     K = np.asarray(K, float).reshape(len(t), u0.shape[1], X0.shape[1])
-    S = np.asarray(S, float)
-    S = 0.5 * (S + np.swapaxes(S, 1, 2))
+    S = symmetric_part(S)
     S_dot = np.asarray(S_dot, float)
     n_full = X0.shape[1]
     keep = list(range(n_full)) if states is None else [int(i) for i in states]
@@ -361,8 +366,12 @@ def certify_funnel(
         prob = _KnotSos(Sb[j], Sbd[j], fhat, opts)
         rn = rho[j + 1]
         cap = min(rho_sat[j], opts.rho_max)
+
+        def slack(r: float, prob: _KnotSos = prob, rn: float = rn, h: float = h) -> float:
+            return prob.max_slack(r, (rn - r) / h) - opts.eps
+
         lo = _largest_level(
-            lambda r, prob=prob, rn=rn, h=h: prob.max_slack(r, (rn - r) / h) - opts.eps,
+            slack,
             guess=rn * ratio,
             cap=cap,
             rel_tol=opts.rel_tol,

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import overload
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -36,7 +37,7 @@ def closed_loop_vdot(
     basis = MonomialBasis(n, deg)
     fb = MonomialBasis(n, d_f)
     V = basis.quadratic(S)
-    Vdot = basis.quadratic(S_dot) if S_dot is not None else basis.zeros()
+    Vdot = basis.quadratic(np.asarray(S_dot, float)) if S_dot is not None else basis.zeros()
     for i in range(n):
         fi = np.zeros(basis.size)
         for j, m in enumerate(fb.monos):
@@ -46,6 +47,20 @@ def closed_loop_vdot(
     return basis, V, Vdot
 
 
+def symmetric_part(S: ArrayLike) -> NDArray[np.float64]:
+    """``(S + S^T) / 2`` as float64, of a matrix or of a stack of matrices (last two axes)."""
+    A = np.asarray(S, float)
+    return 0.5 * (A + np.swapaxes(A, -1, -2))
+
+
+@overload
+def whiten(
+    S: np.ndarray, fhat: np.ndarray, S_dot: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]: ...
+@overload
+def whiten(
+    S: np.ndarray, fhat: np.ndarray, S_dot: None = None
+) -> tuple[np.ndarray, np.ndarray, None, np.ndarray]: ...
 def whiten(
     S: np.ndarray, fhat: np.ndarray, S_dot: np.ndarray | None = None
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray]:

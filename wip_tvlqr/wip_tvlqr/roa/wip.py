@@ -7,7 +7,7 @@ import math
 from collections.abc import Callable, Sequence
 from dataclasses import asdict
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -19,10 +19,15 @@ from wip_tvlqr.roa.lyapunov import riccati_sdot
 from wip_tvlqr.roa.options import RoaOptions
 from wip_tvlqr.roa.taylor import TaylorModel, restrict_polynomial
 
+if TYPE_CHECKING:  # pragma: no cover
+    from wip_planner.model import WipModel
+
+    from wip_tvlqr.tvlqr import FixedPointLqr, TvlqrGains
+
 _TAYLOR_CACHE: dict[tuple[Any, ...], TaylorModel] = {}
 
 
-def wip_taylor_model(model: Any, degree: int = 3) -> TaylorModel:
+def wip_taylor_model(model: WipModel, degree: int = 3) -> TaylorModel:
     """TaylorModel of ``wip_planner.model.WipModel`` (``f_components`` on sympy), memoised."""
     import sympy
 
@@ -46,8 +51,8 @@ def _with_u_max(options: RoaOptions, u_max: ArrayLike | None, saturation: bool) 
 
 
 def certify_goal(
-    model: Any,
-    lqr: Any,
+    model: WipModel,
+    lqr: FixedPointLqr,
     options: RoaOptions | None = None,
     saturation: bool = True,
     states: Sequence[int] | None = None,
@@ -92,8 +97,8 @@ def certify_goal(
 
 
 def certify_plan(
-    model: Any,
-    gains: Any,
+    model: WipModel,
+    gains: TvlqrGains,
     Q: ArrayLike,
     R: ArrayLike,
     goal: GoalRoa,
