@@ -111,6 +111,7 @@ def test_package_xml_format3_with_exec_depends(pkg):
     assert root.findtext("export/build_type") == "ament_python"
 
 
+@pytest.mark.slow  # the colcon build compiles wip_wbc's kernel: minutes
 def test_install_layout_and_executables(install):
     env = _install_env(install)
     failures: list[str] = []
@@ -139,6 +140,7 @@ def test_install_layout_and_executables(install):
     assert n_exe >= 1  # at least wip_sim_bridge's sim_node
 
 
+@pytest.mark.slow
 def test_installed_packages_import_from_install_and_find_config(install):
     code = (
         "import wip_msgs_py, wip_sim_bridge, wip_msgs_py.paths as p, wip_wbc._kernel as k\n"

@@ -70,6 +70,7 @@ def test_period_gate_one_sample_per_period_and_repeats():
         PeriodGate(-1)
 
 
+@pytest.mark.dds
 def test_make_executor_choice(monkeypatch):
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
@@ -92,6 +93,7 @@ def test_make_executor_choice(monkeypatch):
         rclpy.try_shutdown(context=ctx)
 
 
+@pytest.mark.dds
 def test_stamped_input_over_dds_waits_for_exact_stamp():
     import rclpy
     from rclpy.executors import SingleThreadedExecutor

@@ -254,6 +254,7 @@ def test_balance_command_propagated_inside_the_period_and_com_state_from_the_tic
         assert math.isfinite(out.theta) and out.com_in_frame0.shape == (3,)
 
 
+@pytest.mark.dds
 def test_payload_parameters_put_the_payload_in_the_controllers_model():
     """``payload_*``: a 2 kg tool 0.1 m along the hand's z is part of eqs. 1-5 (the lumped body
     gains its mass); a bad value is refused when the node starts."""
