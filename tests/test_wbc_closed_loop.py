@@ -23,6 +23,7 @@ def combo(request):
     return request.param
 
 
+@pytest.mark.slow  # 10 s of simulation per combination
 def test_standing_10s_holds_both_hands(combo):
     robot, controller = combo
     s = scenario_standing(robot, controller, seconds=10.0, pitch_offset=0.02)
