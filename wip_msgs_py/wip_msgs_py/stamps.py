@@ -73,7 +73,7 @@ class StampError(InvalidInputError):
         super().__init__(
             f"{what} stamped {ns_to_seconds(stamp_ns):.9f} s rejected ({fault}): {detail}"
         )
-        self.fault: StampFault = fault  # type: ignore[assignment]
+        self.fault: StampFault = fault
         self._detail = f"stamped {ns_to_seconds(stamp_ns):.9f} s: {detail}"
         self.what = what
         self.stamp_ns = stamp_ns

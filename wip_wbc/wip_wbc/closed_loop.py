@@ -246,7 +246,7 @@ class ClosedLoop:
         theta, theta_dot = self.com_angle(state)  # the high level's input (not timed)
         command = self.balance(simplified_state(state, theta, theta_dot), t)  # type: ignore[misc]
         if not self.targets.latched:  # the poses the controller latches on this first tick
-            self.targets.latch(self.model.end_effector_poses(self._data, state))  # type: ignore[arg-type]
+            self.targets.latch(self.model.end_effector_poses(self._data, state))
         for ee, T in new_targets.items():
             limitation = self.targets.request(ee, T, t)
             if limitation is not None:
