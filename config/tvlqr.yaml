@@ -7,7 +7,6 @@
     control_period_s: 0.1          # the paper's TVLQR step
     stamp_future_tolerance_s: 0.05  # an input stamped further ahead of this node's clock is rejected [s]
     plan_max_lead_s: 10.0          # a plan (stamped with its start) may start this far ahead [s]
-    use_lockstep: true             # answer each com_state on a period boundary, stamped with it
     model_file: wip_model.yaml     # the simplified model's parameters (one file for all nodes)
     plan_wait_s: 0.0               # lockstep (bringup sets 20): wall s to hold the state at an
                                    # announced plan's start until the plan is in; 0: realtime
