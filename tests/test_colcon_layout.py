@@ -1,7 +1,8 @@
 """The workspace builds with colcon into a ROS 2 install layout, and every executable runs.
 
 One ``colcon build`` of all ament_python packages into a temporary directory (never the source
-tree; wip_wbc's compiled tick is built there too, by its setup.py's CMake ``build_ext``), then
+tree; wip_wbc's compiled tick is built there too, by its setup.py's CMake ``build_ext``, its
+compiler calls through ccache where the venv's build left the objects of the same sources), then
 per package: the ament index marker, ``share/<pkg>/package.xml`` (format 3 with
 exec_depends), every console_script of its setup.py installed as ``lib/<pkg>/<exe>`` and
 answering ``--help`` with exit code 0 when run from the install; and wip_msgs_py's config/ is
@@ -60,7 +61,8 @@ def install(tmp_path_factory) -> Path:
         "--executor",
         "sequential",
     ]
-    # wip_wbc's build compiles its kernel (wip_wbc/src: 2-4 min on this VM, more under load)
+    # wip_wbc's build compiles its kernel (wip_wbc/src: 2-4 min on this machine, more under load;
+    # seconds when ccache holds the venv build's objects of the same sources)
     proc = subprocess.run(cmd, cwd=base, env=env, capture_output=True, text=True, timeout=1500)
     assert proc.returncode == 0, proc.stdout[-4000:] + proc.stderr[-4000:]
     return base / "install"

@@ -46,7 +46,8 @@ PROBLEM = re.compile(r"Traceback|\[FATAL\]|Exception in |context is invalid")
 
 def test_goal_publisher_short_form_sends_the_goal_and_exits():
     """``goal_publisher_node --x 1.0 --y 0.5 --yaw 0.5`` sends that goal to the planner (a node
-    named ``wip_planner`` here) and exits with code 0."""
+    named ``wip_planner`` here) and exits with code 0; the goal is stamped 0 ("now" on the
+    planner's clock), so a planner on sim time takes it as well as one on the wall clock."""
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
     planner = rclpy.create_node(names.PLANNER_NODE, context=ctx)
@@ -82,6 +83,7 @@ def test_goal_publisher_short_form_sends_the_goal_and_exits():
     q = goal.pose.orientation
     assert 2.0 * math.atan2(q.z, q.w) == pytest.approx(0.5, abs=1e-12)
     assert goal.header.frame_id == names.ODOM_FRAME and len(got) == 1
+    assert cv.time_msg_to_ns(goal.header.stamp) == 0
 
 
 @pytest.mark.parametrize("executable", sorted(EXECUTABLES))
@@ -108,6 +110,9 @@ def test_a_missing_params_file_is_one_fatal_line_and_exit_code_1(executable, tmp
 
 
 SIGINT_ROUNDS = 20
+BRINGUP_EVERY = 4
+"""A bringup (its own sim and responder children) runs beside the stack in every 4th round:
+5 stops of it, 20 of each node, in a test that costs ~16 CPU-s a round."""
 
 
 def _stack(ns: str, bag: Path) -> dict[str, list[str]]:
@@ -135,7 +140,9 @@ def _stack(ns: str, bag: Path) -> dict[str, list[str]]:
             "-r",
             f"{names.BALANCE_COMMAND}:=mpc/balance_command",
         ),
-        "goal": node("goal_publisher_node", "-p", "goal_x:=[0.3]", "-p", "at_sim_times:=[0.3]"),
+        "goal": node(
+            "goal_publisher_node", "-p", "goal_x:=[0.3]", "-p", "at_sim_times:=[0.3]", *sim_time
+        ),
         "responder": node(
             "responder_node", "-r", f"{names.EFFORT_COMMAND}:=responder/effort_command"
         ),
@@ -168,18 +175,20 @@ def _sigint_round(ex, observer, k: int, tmp_path: Path, delay_s: float) -> dict[
     )
     cmds = _stack(ns, tmp_path / f"bag{k}")
     bringup_dir = tmp_path / f"bringup{k}"
-    cmds["bringup"] = [
-        *(sys.executable, "-m", "wip_sim_bridge.bringup", "--scenario", "balance"),
-        *("--high-level", "none", "--low-level", "responder", "--duration", "100"),
-        *("--progress", "lines", "--namespace", ns + "_b", "--log-dir", str(bringup_dir)),
-    ]
+    with_bringup = k % BRINGUP_EVERY == 0
+    if with_bringup:
+        cmds["bringup"] = [
+            *(sys.executable, "-m", "wip_sim_bridge.bringup", "--scenario", "balance"),
+            *("--high-level", "none", "--low-level", "responder", "--duration", "100"),
+            *("--progress", "lines", "--namespace", ns + "_b", "--log-dir", str(bringup_dir)),
+        ]
     logs = {role: tmp_path / f"{role}{k}.log" for role in cmds}
     procs: dict[str, subprocess.Popen] = {}
 
     def running() -> bool:
         dead = {r: p.returncode for r, p in procs.items() if p.poll() is not None}
         assert not dead, f"round {k}: exited early {dead}"
-        progress = re.findall(r"t = (\d+\.\d+) / 100", logs["bringup"].read_text())
+        progress = not with_bringup or re.search(r"t = \d+\.\d+ / 100", logs["bringup"].read_text())
         return clock["ns"] >= 500_000_000 and bool(plans) and bool(progress)
 
     try:
@@ -203,17 +212,18 @@ def _sigint_round(ex, observer, k: int, tmp_path: Path, delay_s: float) -> dict[
         observer.destroy_subscription(sub_clock)
         observer.destroy_subscription(sub_plan)
     out = {role: (p.returncode, logs[role].read_text()) for role, p in procs.items()}
-    children = "".join(c.read_text() for c in sorted(bringup_dir.glob("*.log")))
-    out["bringup"] = (out["bringup"][0], out["bringup"][1] + children)
+    if with_bringup:
+        children = "".join(c.read_text() for c in sorted(bringup_dir.glob("*.log")))
+        out["bringup"] = (out["bringup"][0], out["bringup"][1] + children)
     return out
 
 
 @pytest.mark.slow
 def test_sigint_stops_every_node_mid_run_without_a_traceback(tmp_path):
-    """20 rounds: the whole stack (and a bringup beside it) runs in lockstep past 0.5 s of sim
-    time and past the goal's plan, then every process gets SIGINT at once, mid-traffic.  Each
-    exits with code 0 (bringup: 130, interrupted) within 20 s, and nothing it (or a bringup
-    child) printed holds a traceback or a FATAL line."""
+    """20 rounds: the whole stack (and, every ``BRINGUP_EVERY``-th round, a bringup beside it)
+    runs in lockstep past 0.5 s of sim time and past the goal's plan, then every process gets
+    SIGINT at once, mid-traffic.  Each exits with code 0 (bringup: 130, interrupted) within
+    20 s, and nothing it (or a bringup child) printed holds a traceback or a FATAL line."""
     rng = random.Random(14)
     counts: dict[str, int] = {}
     problems: list[str] = []

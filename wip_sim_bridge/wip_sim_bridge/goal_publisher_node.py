@@ -11,7 +11,8 @@ subscribes the topic too: any subscriber would not do).  With ``exit_when_done``
 after the last goal was acknowledged.
 
 Short form: ``goal_publisher_node --x 1.0 --y 0.5 --yaw 0.3`` sends one goal as soon as the
-planner is there, and exits (like ``ros2 topic pub --once``).
+planner is there, and exits (like ``ros2 topic pub --once``); it stamps the goal 0 (``stamp_zero``:
+"now" on the planner's clock), so it serves a stack on sim time and one on the wall clock alike.
 """
 
 from __future__ import annotations
@@ -43,6 +44,11 @@ PARAMETERS: dict[str, tuple[object, str]] = {
     ),
     "frame_id": (names.ODOM_FRAME, "frame of the goals"),
     "exit_when_done": (False, "exit after the last goal was sent and acknowledged"),
+    "stamp_zero": (
+        False,
+        "stamp goals 0 ('now' on the planner's clock, as ros2 topic pub sends them) instead of "
+        "with this node's clock",
+    ),
     "wait_for_node": (
         names.PLANNER_NODE,
         "send only once this node subscribes /goal_pose (empty: any subscriber)",
@@ -86,6 +92,7 @@ class GoalPublisherNode(Node):
         self.sent = 0
         self.frame_id = str(p["frame_id"])
         self.exit_when_done = bool(p["exit_when_done"])
+        self.stamp_zero = bool(p["stamp_zero"])
         self.wait_for_node = str(p["wait_for_node"])
         self.sim_time_ns = -1
         self.pub = self.create_publisher(PoseStamped, names.GOAL_POSE, qos_for(names.GOAL_POSE))
@@ -116,7 +123,7 @@ class GoalPublisherNode(Node):
             if t_s > 0.0 and self.sim_time_ns < round(t_s * 1e9):
                 return
             self.pending.pop(0)
-            stamp = self.get_clock().now().nanoseconds
+            stamp = 0 if self.stamp_zero else self.get_clock().now().nanoseconds
             self.pub.publish(goal_pose_msg(x, y, yaw, stamp, self.frame_id))
             self.sent += 1
             self.get_logger().info(
@@ -143,6 +150,7 @@ def main(args: list[str] | None = None) -> None:
             Parameter("goal_y", value=[ns.y]),
             Parameter("goal_yaw", value=[ns.yaw]),
             Parameter("exit_when_done", value=True),
+            Parameter("stamp_zero", value=True),
         ]
 
     def spin(executor: Executor, node: GoalPublisherNode) -> None:
