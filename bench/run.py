@@ -11,9 +11,9 @@ Riccati step measured 3.5 ms single-threaded vs 12-35 ms threaded under load).
 
 ``_meta.calibration`` holds a machine-speed reading taken before and after the modules: the
 median of 5 timings of a pure-Python loop of 10^6 additions [ms] and of one numpy addition of two
-13-vectors [ns].  This VM's speed changes from day to day (the same WBC tick measured 350-400 us
-on one day and 1000-1800 us on another), so figures from different runs compare only together
-with it.
+13-vectors [ns].  The machine's speed changes from day to day (the same WBC tick measured
+350-400 us on one day and 1000-1800 us on another), so figures from different runs compare only
+together with it.
 """
 
 from __future__ import annotations

@@ -60,7 +60,7 @@ def install(tmp_path_factory) -> Path:
         "--executor",
         "sequential",
     ]
-    # wip_wbc's build compiles its kernel (wip_wbc/src: 2-4 min on this VM, more under load)
+    # wip_wbc's build compiles its kernel (wip_wbc/src: 2-4 min on 2 cores, more under load)
     proc = subprocess.run(cmd, cwd=base, env=env, capture_output=True, text=True, timeout=1500)
     assert proc.returncode == 0, proc.stdout[-4000:] + proc.stderr[-4000:]
     return base / "install"
