@@ -21,7 +21,10 @@ README_MAX_BYTES = 12_000
 _FENCED = re.compile(r"^(```|~~~).*?^\1[^\n]*$", re.M | re.S)
 _CODE_SPAN = re.compile(r"`[^`\n]*`")
 # [text](target "title") and ![alt](target); the text may hold one level of brackets ("[8]")
-_INLINE_LINK = re.compile(r"!?\[(?:[^\[\]]|\[[^\]]*\])*\]\(\s*<?([^)\s>]+)>?(?:\s+\"[^\"]*\")?\s*\)")
+_INLINE_LINK = re.compile(
+    r"!?\[(?:[^\[\]]|\[[^\]]*\])*\]"  # [text] or ![alt]
+    r"\(\s*<?([^)\s>]+)>?(?:\s+\"[^\"]*\")?\s*\)"  # (target "title")
+)
 _REFERENCE_LINK = re.compile(r"^\s{0,3}\[[^\]]+\]:\s*<?(\S+?)>?(?:\s.*)?$", re.M)
 _SCHEME = re.compile(r"^[a-zA-Z][a-zA-Z0-9+.-]*:")
 # what the before-stop hook counts as dated or diary-like (grep -E, case-sensitive)
@@ -85,4 +88,5 @@ def test_page_has_no_dates_or_diary_lines(page: Path) -> None:
 
 def test_diary_lines_are_found() -> None:
     text = "ok line\nmeasured 2026-12-16\non this VM, 2 cores\nthe night of the run\nVMware\n"
-    assert diary_lines(text) == ["measured 2026-12-16", "on this VM, 2 cores", "the night of the run"]
+    expected = ["measured 2026-12-16", "on this VM, 2 cores", "the night of the run"]
+    assert diary_lines(text) == expected
