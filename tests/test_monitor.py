@@ -9,8 +9,6 @@ import math
 import numpy as np
 import pytest
 from wip_planner.discrete import Rk4Dynamics
-from wip_planner.params import WipParameters
-from wip_planner.planner import DdpPlanner
 from wip_planner.simulate import tracking_metrics
 from wip_tvlqr.monitor import (
     FunnelMonitor,
@@ -80,12 +78,11 @@ def test_projection_is_the_shadow_of_the_ellipsoid() -> None:
 
 
 @pytest.fixture(scope="module")
-def planar(tmp_path_factory):
+def planar(tmp_path_factory, planar_paper_plan):
     """Planar robot, 5 m in 20 s; TVLQR gains; funnel certified on every 5th knot."""
-    planner = DdpPlanner(WipParameters(), planar=True)
+    planner, plan = planar_paper_plan
     model = planner.model
     X_goal = planner.goal_state(5.0)
-    plan = planner.plan(np.zeros(4), X_goal)
     settings = TvlqrSettings()
     Q, _, R = settings.weights_for(model)
     gains = tvlqr_along_plan(model, plan, settings)

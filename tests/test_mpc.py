@@ -19,9 +19,9 @@ CONFIG = Path(__file__).resolve().parents[1] / "config"
 
 
 @pytest.fixture(scope="module")
-def planar_plan():
-    planner = DdpPlanner(WipParameters(), PlannerSettings(), planar=True)
-    return planner.model, planner.plan(np.zeros(4), planner.goal_state(5.0))
+def planar_plan(planar_paper_plan):
+    planner, plan = planar_paper_plan
+    return planner.model, plan
 
 
 def test_on_plan_mpc_follows_the_nominal(planar_plan) -> None:

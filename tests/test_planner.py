@@ -20,14 +20,8 @@ from wip_planner.planner import DdpPlanner, PlannerSettings, load_parameters_yam
 CONFIG = Path(__file__).resolve().parents[1] / "config"
 
 
-@pytest.fixture(scope="module")
-def planar_plan():
-    planner = DdpPlanner(WipParameters(), PlannerSettings(), planar=True)
-    return planner, planner.plan(np.zeros(4), planner.goal_state(5.0))
-
-
-def test_paper_planar_task_plan(planar_plan) -> None:
-    planner, plan = planar_plan
+def test_paper_planar_task_plan(planar_paper_plan) -> None:
+    planner, plan = planar_paper_plan
     s = planner.settings
     assert plan.X.shape == (201, 4) and plan.U.shape == (200, 1)
     assert plan.dt_s == pytest.approx(0.1)

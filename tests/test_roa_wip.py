@@ -19,10 +19,9 @@ from wip_tvlqr.tvlqr import TvlqrSettings, lqr_fixed_point, tvlqr_along_plan
 
 
 @pytest.fixture(scope="module")
-def setup():
-    planner = DdpPlanner(WipParameters(), planar=True)
+def setup(planar_paper_plan):
+    planner, plan = planar_paper_plan
     model = planner.model
-    plan = planner.plan(np.zeros(4), planner.goal_state(5.0))
     settings = TvlqrSettings()
     Q, _, R = settings.weights_for(model)
     gains = tvlqr_along_plan(model, plan, settings)

@@ -7,7 +7,7 @@ import pytest
 from scipy.linalg import solve_continuous_are
 from wip_planner.model import WipModel
 from wip_planner.params import WipParameters
-from wip_planner.planner import DdpPlanner, Plan, PlannerSettings
+from wip_planner.planner import Plan
 from wip_planner.simulate import simulate_simplified
 from wip_tvlqr.tvlqr import (
     TvlqrSettings,
@@ -20,9 +20,9 @@ PARAMS = WipParameters()
 
 
 @pytest.fixture(scope="module")
-def paper_plan():
-    planner = DdpPlanner(PARAMS, PlannerSettings(), planar=True)
-    return planner.model, planner.plan(np.zeros(4), planner.goal_state(5.0))
+def paper_plan(planar_paper_plan):
+    planner, plan = planar_paper_plan
+    return planner.model, plan
 
 
 def _constant_plan(model: WipModel, t_f: float = 20.0, dt: float = 0.1) -> Plan:
