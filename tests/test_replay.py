@@ -9,8 +9,6 @@ parameter files, and every ``/wbc/effort_command`` it answers must match the rec
 
 from __future__ import annotations
 
-import os
-import sys
 from collections import defaultdict
 
 import numpy as np
@@ -19,6 +17,7 @@ import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
+from test_stack import REACH_S, WBC_MODULE, recorded_reach_run
 from wip_msgs_py.bag.rosglue import iter_deserialized
 from wip_msgs_py.paths import config_path
 from wip_msgs_py.qos import qos_for
@@ -27,9 +26,6 @@ from wip_sim_bridge.supervisor import ChildSpec, Supervisor
 
 from wip_msgs_py import conversions as cv
 from wip_msgs_py import names
-
-sys.path.insert(0, os.path.dirname(__file__))
-from test_stack import REACH_S, WBC_MODULE, recorded_reach_run
 
 pytestmark = pytest.mark.dds
 

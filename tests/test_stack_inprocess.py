@@ -11,13 +11,8 @@ effort clamps and QP failures.
 
 from __future__ import annotations
 
-import os
-import sys
-
 import numpy as np
 import pytest
-
-sys.path.insert(0, os.path.dirname(__file__))
 from test_stack import REACH_S, recorded_reach_run
 
 pytestmark = pytest.mark.dds
