@@ -34,7 +34,7 @@ def _with(state: FullState, q: np.ndarray) -> FullState:
     )
 
 
-def test_sizes_and_names(model):
+def test_sizes_joint_names_and_wheel_geometry_match_the_description(model):
     n = 17 if model.robot == "krang" else 6
     assert model.n == n and model.nv == n + model.layout.n_base
     assert len(model.body_joint_names) == n - 1

@@ -78,7 +78,7 @@ def test_mpc_3d_tracks_a_turning_plan() -> None:
     assert abs(final[1] - 0.5) < 0.02 and mpc.done(10.0, final), final
 
 
-def test_yaml_defaults() -> None:
+def test_mpc_and_tvlqr_yaml_equal_the_code_defaults_unknown_keys_raise() -> None:
     mpc = load_yaml_section(CONFIG / "mpc.yaml", "wip_mpc")
     assert MpcSettings.from_dict(mpc["mpc"]) == MpcSettings()
     tv = load_yaml_section(CONFIG / "tvlqr.yaml", "wip_tvlqr")

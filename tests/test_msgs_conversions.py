@@ -303,7 +303,7 @@ def test_plan_lookup_by_name_and_bad_input():
 InvalidInputErrorTypes = (MissingJointError, LengthMismatchError)
 
 
-def test_qos_table():
+def test_every_topic_has_the_contracts_qos_and_message_type():
     specs = qos.topic_specs()
     assert set(specs) == set(names.ALL_TOPICS)
     for t in (names.ROBOT_DESCRIPTION, names.PLAN, names.PLAN_PATH):
@@ -321,7 +321,7 @@ def test_qos_table():
         assert spec.msg_type.__name__ == names.TOPIC_TYPE_NAMES[t].split("/")[-1]
 
 
-def test_diagnostics_builders():
+def test_diagnostic_status_and_array_carry_level_values_and_stamp():
     st = make_status("wip_sim: x", DiagLevel.WARN, "clamped", {"count": 3, "pitch": 0.5})
     assert st.level == DiagnosticStatus.WARN
     assert status_level(st) == DiagLevel.WARN

@@ -32,7 +32,7 @@ from wip_msgs_py.values import BalanceCommand, ComState, ImuReading, PoseValue, 
 from wip_msgs_py import names
 
 
-def test_error_hierarchy():
+def test_every_input_error_is_an_invalid_input_error_and_a_value_error():
     for cls in (
         NonFiniteValueError,
         LengthMismatchError,
@@ -125,7 +125,7 @@ def test_named_arrays_rejects_bad_input(kwargs, err):
         NamedArrays(**kwargs)
 
 
-def test_validate_command():
+def test_validate_command_orders_by_name_rejects_missing_unknown_or_wrong_field():
     joints = ("w_l", "w_r", "waist")
     cmd = NamedArrays(("waist", "w_r", "w_l"), effort=[3.0, 2.0, 1.0])
     np.testing.assert_array_equal(validate_command(cmd, joints), [1.0, 2.0, 3.0])
@@ -137,7 +137,7 @@ def test_validate_command():
         validate_command(NamedArrays(joints, position=[1.0, 2.0, 3.0]), joints)
 
 
-def test_require_frame():
+def test_require_frame_accepts_a_leading_slash_and_rejects_another_frame():
     require_frame("pose", "odom", "odom")
     require_frame("pose", "/odom", "odom")
     with pytest.raises(WrongFrameError):

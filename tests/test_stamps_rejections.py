@@ -93,7 +93,7 @@ def test_negative_tolerances_are_refused():
         StampRules(sim_time=True, max_age_ns=-1)
 
 
-def test_burst_limiter():
+def test_burst_limiter_logs_a_burst_once_then_reports_what_it_suppressed():
     now = [0.0]
     lim = BurstLimiter(quiet_s=1.0, clock=lambda: now[0])
     assert lim.event() == 0  # first event of a burst: log

@@ -50,7 +50,7 @@ def test_drop_older_pop_clear():
     assert len(buf) == 0 and buf.latest() is None
 
 
-def test_capacity_validated():
+def test_stamp_buffer_rejects_zero_capacity():
     with pytest.raises(ValueError):
         StampBuffer(0)
 
@@ -71,7 +71,7 @@ def test_period_gate_one_sample_per_period_and_repeats():
 
 
 @pytest.mark.dds
-def test_make_executor_choice(monkeypatch):
+def test_make_executor_is_events_unless_single_is_asked_or_stderr_has_no_fd(monkeypatch):
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from wip_msgs_py.sync_ros import EXECUTOR_ENV, make_executor
