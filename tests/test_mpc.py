@@ -103,11 +103,11 @@ class _StrongerXCoupling(WipModel):
 
 
 def test_a_5_percent_x_dynamics_mismatch_makes_the_mpc_chatter_but_not_the_tvlqr(planar_plan):
-    """Why [8]'s MPC falls on the full planar robot (README): its 0.1 s horizon with terminal
-    weights of 1e5 turns a 5 % model mismatch in x_ddot into a theta_ddot command that swings by
-    about +-13 rad/s^2 every few ticks; TVLQR along the same plan stays smooth.  Measured: std of
-    theta_ddot over 1-3 s 0.09 (MPC) / 0.007 (TVLQR) on the model itself, 13.1 / 0.024 with
-    the mismatch."""
+    """Why [8]'s MPC falls on the full planar robot (docs/results.md): its 0.1 s horizon with
+    terminal weights of 1e5 turns a 5 % model mismatch in x_ddot into a theta_ddot command that
+    swings by about +-13 rad/s^2 every few ticks; TVLQR along the same plan stays smooth.
+    Measured: std of theta_ddot over 1-3 s 0.09 (MPC) / 0.007 (TVLQR) on the model itself,
+    13.1 / 0.024 with the mismatch."""
     model, plan = planar_plan
     gains = tvlqr_along_plan(model, plan, TvlqrSettings())
 

@@ -7,7 +7,8 @@ Topic names are relative, as ROS convention has them: a node resolves ``joint_st
 namespace, so ``--ros-args -r __ns:=/robot1`` moves every topic of the node to
 ``/robot1/joint_states`` (and without a namespace it is ``/joint_states``).  Only
 :data:`CLOCK` is absolute: ``/clock`` is where ROS's sim-time clock lives (two independent sims
-in one domain each remap it into their namespace, ``-r /clock:=/robot1/clock``; see the README).
+in one domain each remap it into their namespace, ``-r /clock:=/robot1/clock``; see
+docs/namespaces_and_hosts.md).
 :func:`resolve_topic` gives the absolute name a node in a namespace uses (bags, graph queries).
 
 Node names follow one scheme, ``wip_<role>`` (:data:`SIM_NODE` ... :data:`BAG_PLAYER_NODE`);

@@ -1,7 +1,7 @@
 """QoS profiles of the contract topics and the topic -> (message type, QoS) table.
 
-Message side: imports rclpy and message packages.  Depths are tuning (see the README); the
-reliability and durability policies are the contract.
+Message side: imports rclpy and message packages.  Depths are tuning
+(docs/transport_and_cdr.md); the reliability and durability policies are the contract.
 """
 
 from __future__ import annotations
