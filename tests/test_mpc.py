@@ -19,9 +19,9 @@ CONFIG = Path(__file__).resolve().parents[1] / "config"
 
 
 @pytest.fixture(scope="module")
-def planar_plan():
-    planner = DdpPlanner(WipParameters(), PlannerSettings(), planar=True)
-    return planner.model, planner.plan(np.zeros(4), planner.goal_state(5.0))
+def planar_plan(planar_paper_plan):
+    planner, plan = planar_paper_plan
+    return planner.model, plan
 
 
 def test_on_plan_mpc_follows_the_nominal(planar_plan) -> None:
@@ -78,7 +78,7 @@ def test_mpc_3d_tracks_a_turning_plan() -> None:
     assert abs(final[1] - 0.5) < 0.02 and mpc.done(10.0, final), final
 
 
-def test_yaml_defaults() -> None:
+def test_mpc_and_tvlqr_yaml_equal_the_code_defaults_unknown_keys_raise() -> None:
     mpc = load_yaml_section(CONFIG / "mpc.yaml", "wip_mpc")
     assert MpcSettings.from_dict(mpc["mpc"]) == MpcSettings()
     tv = load_yaml_section(CONFIG / "tvlqr.yaml", "wip_tvlqr")
@@ -103,11 +103,11 @@ class _StrongerXCoupling(WipModel):
 
 
 def test_a_5_percent_x_dynamics_mismatch_makes_the_mpc_chatter_but_not_the_tvlqr(planar_plan):
-    """Why [8]'s MPC falls on the full planar robot (README): its 0.1 s horizon with terminal
-    weights of 1e5 turns a 5 % model mismatch in x_ddot into a theta_ddot command that swings by
-    about +-13 rad/s^2 every few ticks; TVLQR along the same plan stays smooth.  Measured: std of
-    theta_ddot over 1-3 s 0.09 (MPC) / 0.007 (TVLQR) on the model itself, 13.1 / 0.024 with
-    the mismatch."""
+    """Why [8]'s MPC falls on the full planar robot (docs/results.md): its 0.1 s horizon with
+    terminal weights of 1e5 turns a 5 % model mismatch in x_ddot into a theta_ddot command that
+    swings by about +-13 rad/s^2 every few ticks; TVLQR along the same plan stays smooth.
+    Measured: std of theta_ddot over 1-3 s 0.09 (MPC) / 0.007 (TVLQR) on the model itself,
+    13.1 / 0.024 with the mismatch."""
     model, plan = planar_plan
     gains = tvlqr_along_plan(model, plan, TvlqrSettings())
 
