@@ -14,7 +14,7 @@ import time
 
 import numpy as np
 from wip_msgs_py.state import FullState
-from wip_sim_bridge.simulator import SimOptions, Simulator
+from wip_sim_bridge.sim.simulator import SimOptions, Simulator
 from wip_wbc.model import FullBodyModel
 
 

@@ -10,7 +10,7 @@
     command_timeout: 0.05     # realtime: command age that starts holding it [sim s]; lockstep: wall s before WARN
     command_hold: 0.1         # realtime: hold a stale command this long, then the fallback + ERROR [sim s]
     command_fallback: balance # realtime fallback: balance (body joints held, balancing on the
-                              # wheels: wip_sim_bridge/faults.py) | zero (zero effort: it falls)
+                              # wheels: wip_sim_bridge/sim/faults.py) | zero (zero effort: it falls)
     rtf_window: 1.0           # real-time factor measured over this many wall seconds
     min_real_time_factor: 0.9 # realtime: stepping status WARN below this real-time factor
     republish_period: 0.5     # re-publish the initial state until the first command, the final one after end_time [wall s]

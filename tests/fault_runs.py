@@ -36,7 +36,7 @@ from wip_msgs_py.geometry import quat_wxyz_to_matrix
 from wip_msgs_py.qos import qos_for, state_qos
 from wip_msgs_py.sync_ros import spin_until
 from wip_sim_bridge.bringup import Options, child_specs, resolve
-from wip_sim_bridge.scene import heading_and_pitch
+from wip_sim_bridge.sim.scene import heading_and_pitch
 from wip_sim_bridge.supervisor import Supervisor
 
 from wip_msgs_py import conversions as cv

@@ -25,7 +25,7 @@ from wip_sim_bridge.scenario import (
     parse_scenario,
     scenario_names,
 )
-from wip_sim_bridge.sim_node import PARAMETERS as SIM_PARAMETERS
+from wip_sim_bridge.sim.sim_node import PARAMETERS as SIM_PARAMETERS
 
 from wip_sim_bridge import bringup
 
@@ -132,7 +132,7 @@ def test_child_parameters_follow_options(tmp_path):
     first, sim = bringup.child_specs(opts, sc, tmp_path)
     roles = [c.name for c in first]
     assert roles == ["planner", "mpc", "wbc", "recorder"]
-    assert sim.module == "wip_sim_bridge.sim_node"
+    assert sim.module == "wip_sim_bridge.sim.sim_node"
     modules = {c.name: c.module for c in first}
     assert modules["mpc"] == "wip_tvlqr.mpc_node" and modules["wbc"] == "wip_wbc.wbc_node"
 

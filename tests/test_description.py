@@ -11,7 +11,7 @@ import pinocchio as pin
 import pytest
 from wip_msgs_py.paths import config_path
 from wip_msgs_py.state import FullState
-from wip_sim_bridge.scene import set_body_joints
+from wip_sim_bridge.sim.scene import set_body_joints
 from wip_wbc.model import FullBodyModel
 
 # The shared/ folder sits beside the checkout (as in CI).

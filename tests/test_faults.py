@@ -4,7 +4,7 @@ fallback controller keeping a robot up whose whole-body controller went silent, 
 
 The silence is played as ``sim_node`` plays it in realtime mode: the WBC's last command is held
 while younger than command_timeout + command_hold (0.05 + 0.1 s), then the fallback runs at
-every physics step (``wip_sim_bridge.faults``), or zero effort is applied.
+every physics step (``wip_sim_bridge.sim.faults``), or zero effort is applied.
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 import pytest
-from wip_sim_bridge.faults import CommandWatchdog, FallbackController, WatchdogState
+from wip_sim_bridge.sim.faults import CommandWatchdog, FallbackController, WatchdogState
 from wip_wbc.closed_loop import ClosedLoop, LqrStationKeeping
 from wip_wbc.config import WbcConfig
 from wip_wbc.controllers import WbcStatus

@@ -21,7 +21,7 @@ import mujoco
 import numpy as np
 import pytest
 from wip_msgs_py.state import FullState
-from wip_sim_bridge.simulator import SimOptions, Simulator
+from wip_sim_bridge.sim.simulator import SimOptions, Simulator
 from wip_wbc.model import FullBodyModel
 
 ROBOTS = ("krang", "krang_planar")

@@ -153,7 +153,7 @@ def test_sim_and_wbc_on_two_hosts_close_the_loop_upright(tmp_path, discovery):
             effort = names.resolve_topic(names.EFFORT_COMMAND)
             _wait_for(f"recording {effort} ", logs["recorder"], procs)
             sim = [
-                *(*py, "wip_sim_bridge.sim_node", "--ros-args", *_params("sim.yaml")),
+                *(*py, "wip_sim_bridge.sim.sim_node", "--ros-args", *_params("sim.yaml")),
                 *("-p", f"end_time:={END_TIME_S}"),
                 *("-p", f"wait_for_nodes:=[{names.RECORDER_NODE}]"),
             ]

@@ -87,7 +87,7 @@ def test_every_node_moves_with_its_namespace(tmp_path):
     tag = f"ns{os.getpid()}"
     cases = {  # role -> (module, ROS arguments, node name, relative topics it must have)
         "sim": (
-            "wip_sim_bridge.sim_node",
+            "wip_sim_bridge.sim.sim_node",
             ("--params-file", str(config_path("sim.yaml"))),
             names.SIM_NODE,
             {names.JOINT_STATES, names.IMU, names.ODOM, names.EFFORT_COMMAND},
@@ -123,7 +123,7 @@ def test_every_node_moves_with_its_namespace(tmp_path):
             {names.GOAL_POSE},
         ),
         "responder": (
-            "wip_sim_bridge.responder_node",
+            "wip_sim_bridge.sim.responder_node",
             (),
             names.RESPONDER_NODE,
             {names.JOINT_STATES, names.EFFORT_COMMAND},

@@ -30,13 +30,13 @@ from wip_msgs_py import names
 pytestmark = pytest.mark.dds
 
 EXECUTABLES = {  # console script -> module
-    "sim_node": "wip_sim_bridge.sim_node",
+    "sim_node": "wip_sim_bridge.sim.sim_node",
     "wbc_node": "wip_wbc.wbc_node",
     "planner_node": "wip_planner.planner_node",
     "tvlqr_node": "wip_tvlqr.tvlqr_node",
     "mpc_node": "wip_tvlqr.mpc_node",
     "goal_publisher_node": "wip_sim_bridge.goal_publisher_node",
-    "responder_node": "wip_sim_bridge.responder_node",
+    "responder_node": "wip_sim_bridge.sim.responder_node",
 }
 CHILD_ENV = {**os.environ, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
 PROBLEM = re.compile(r"Traceback|\[FATAL\]|Exception in |context is invalid")

@@ -1,6 +1,6 @@
 """sim_node over loopback DDS with a stand-in simulator: lockstep, bad input, latching, faults.
 
-The stand-in implements the ``wip_sim_bridge.simulator.Simulator`` API with a trivial double
+The stand-in implements the ``wip_sim_bridge.sim.simulator.Simulator`` API with a trivial double
 integrator, so these tests pin the node's stepping and fault logic, independent of MuJoCo.
 """
 
@@ -23,8 +23,8 @@ from std_msgs.msg import String
 from wip_msgs_py.diagnostics import DiagLevel, status_level, status_values
 from wip_msgs_py.qos import clock_qos, latched_qos, state_qos
 from wip_msgs_py.sync_ros import spin_until
-from wip_sim_bridge.faults import BalanceModel, Divergence, SimulationDivergedError
-from wip_sim_bridge.sim_node import SimNode
+from wip_sim_bridge.sim.faults import BalanceModel, Divergence, SimulationDivergedError
+from wip_sim_bridge.sim.sim_node import SimNode
 
 from wip_msgs_py import conversions as cv
 from wip_msgs_py import names

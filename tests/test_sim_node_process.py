@@ -24,12 +24,12 @@ from wip_msgs_py.diagnostics import DiagLevel, status_level, status_values
 from wip_msgs_py.paths import config_path
 from wip_msgs_py.qos import clock_qos, latched_qos, state_qos
 from wip_msgs_py.sync_ros import spin_until
-from wip_sim_bridge.sim_node import PARAMETERS, SimNode
+from wip_sim_bridge.sim.sim_node import PARAMETERS, SimNode
 
 from wip_msgs_py import conversions as cv
 from wip_msgs_py import names
 
-SIM_CMD = [sys.executable, "-m", "wip_sim_bridge.sim_node"]
+SIM_CMD = [sys.executable, "-m", "wip_sim_bridge.sim.sim_node"]
 
 
 def test_help_exits_zero_without_ros():

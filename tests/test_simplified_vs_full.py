@@ -27,7 +27,7 @@ import pytest
 from wip_msgs_py.state import FullState
 from wip_planner.model import WipModel
 from wip_planner.params import WipParameters
-from wip_sim_bridge.simulator import SimOptions, Simulator
+from wip_sim_bridge.sim.simulator import SimOptions, Simulator
 from wip_wbc.model import FullBodyModel
 
 N_STATES = 20

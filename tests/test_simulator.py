@@ -6,9 +6,9 @@ import mujoco
 import numpy as np
 import pytest
 from wip_msgs_py.state import FullState
-from wip_sim_bridge.faults import SimulationDivergedError
-from wip_sim_bridge.scene import WHEEL_JOINTS, build_model, heading_and_pitch
-from wip_sim_bridge.simulator import SimOptions, Simulator
+from wip_sim_bridge.sim.faults import SimulationDivergedError
+from wip_sim_bridge.sim.scene import WHEEL_JOINTS, build_model, heading_and_pitch
+from wip_sim_bridge.sim.simulator import SimOptions, Simulator
 from wip_wbc.model import FullBodyModel
 
 ROBOTS = ("krang", "krang_planar")

@@ -116,10 +116,10 @@ def test_nodes_start_in_any_order(tmp_path):
 
     sim = ChildSpec(
         "sim",
-        "wip_sim_bridge.sim_node",
+        "wip_sim_bridge.sim.sim_node",
         ("--ros-args", "--params-file", str(config_path("sim.yaml")), "-p", "end_time:=0.3"),
     )
-    responder = ChildSpec("responder", "wip_sim_bridge.responder_node")
+    responder = ChildSpec("responder", "wip_sim_bridge.sim.responder_node")
     for order in ([sim, responder], [responder, sim]):
         log_dir = tmp_path / order[0].name
         with Supervisor([order[0]], log_dir=log_dir / "a") as first:

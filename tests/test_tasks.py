@@ -119,7 +119,7 @@ def test_task_jacobians_on_full_body_model(robot):
     """Same finite-difference checks on the project's Krang models (tasks built by the
     controllers' stack builder: balance, each hand's position and orientation)."""
     from wip_msgs_py.state import FullState
-    from wip_sim_bridge.simulator import SimOptions, Simulator
+    from wip_sim_bridge.sim.simulator import SimOptions, Simulator
     from wip_wbc.config import WbcConfig
     from wip_wbc.controllers import build_task_stack
     from wip_wbc.model import FullBodyModel
@@ -166,7 +166,7 @@ def test_controller_evaluates_the_frames_its_stack_declares():
     (here a frame that is no end effector, the left forearm link L5), latches their targets at
     the first tick and sets and reads a frame's target through the tasks on it."""
     from wip_msgs_py.state import FullState
-    from wip_sim_bridge.simulator import SimOptions, Simulator
+    from wip_sim_bridge.sim.simulator import SimOptions, Simulator
     from wip_wbc.config import WbcConfig
     from wip_wbc.controllers import Observation, PseudoInverseController, WbcStatus
     from wip_wbc.model import FullBodyModel

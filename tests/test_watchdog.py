@@ -39,7 +39,7 @@ def _sim_spec(*params: str) -> ChildSpec:
     args = ["--ros-args", "--params-file", str(config_path("sim.yaml"))]
     for p in params:
         args += ["-p", p]
-    return ChildSpec("sim", "wip_sim_bridge.sim_node", tuple(args), ENV)
+    return ChildSpec("sim", "wip_sim_bridge.sim.sim_node", tuple(args), ENV)
 
 
 class Peer:
@@ -90,7 +90,7 @@ def test_sim_holds_then_falls_back_on_a_stale_command_and_recovers(tmp_path):
         "robot:=krang",
     )
     responder = ChildSpec(
-        "responder", "wip_sim_bridge.responder_node", ("--ros-args", "-p", "kp:=50.0"), ENV
+        "responder", "wip_sim_bridge.sim.responder_node", ("--ros-args", "-p", "kp:=50.0"), ENV
     )
     try:
         with Supervisor([responder, sim], log_dir=tmp_path) as sup:

@@ -19,7 +19,7 @@ from wip_msgs_py.diagnostics import DiagLevel, status_level, status_values
 from wip_msgs_py.qos import topic_specs
 from wip_msgs_py.sync_ros import spin_until
 from wip_msgs_py.values import BalanceCommand, ImuReading
-from wip_sim_bridge.simulator import SimOptions, Simulator
+from wip_sim_bridge.sim.simulator import SimOptions, Simulator
 from wip_wbc.model import FullBodyModel
 from wip_wbc.wbc_node import WbcNode
 

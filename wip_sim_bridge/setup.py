@@ -28,10 +28,10 @@ setup(
     license="BSD-3-Clause",
     entry_points={
         "console_scripts": [
-            "sim_node = wip_sim_bridge.sim_node:main",
+            "sim_node = wip_sim_bridge.sim.sim_node:main",
             "bringup = wip_sim_bridge.bringup:main",
             "goal_publisher_node = wip_sim_bridge.goal_publisher_node:main",
-            "responder_node = wip_sim_bridge.responder_node:main",
+            "responder_node = wip_sim_bridge.sim.responder_node:main",
         ]
     },
 )

@@ -60,12 +60,12 @@ LOW_LEVELS = ("res_clf_qp", "weighted_qp", "responder")
 
 # (module, params file in config/) per role
 NODE_MODULES = {
-    "sim": ("wip_sim_bridge.sim_node", "sim.yaml"),
+    "sim": ("wip_sim_bridge.sim.sim_node", "sim.yaml"),
     "planner": ("wip_planner.planner_node", "planner.yaml"),
     "tvlqr": ("wip_tvlqr.tvlqr_node", "tvlqr.yaml"),
     "mpc": ("wip_tvlqr.mpc_node", "mpc.yaml"),
     "wbc": ("wip_wbc.wbc_node", "wbc.yaml"),
-    "responder": ("wip_sim_bridge.responder_node", None),
+    "responder": ("wip_sim_bridge.sim.responder_node", None),
 }
 # Single-threaded BLAS in every child: reproducible sums and no oversubscription.
 CHILD_ENV = {

@@ -42,7 +42,7 @@ from wip_msgs_py.paths import config_path
 from wip_msgs_py.state import FullState
 
 from wip_sim_bridge.scenario import Scenario, load_scenario
-from wip_sim_bridge.simulator import SimOptions, Simulator
+from wip_sim_bridge.sim.simulator import SimOptions, Simulator
 
 FloatArray = NDArray[np.float64]
 

@@ -269,7 +269,7 @@ def initial_hand_poses(sc: Scenario) -> dict[str, Any]:
     and the full-body model."""
     from wip_wbc.model import FullBodyModel
 
-    from wip_sim_bridge.simulator import SimOptions, Simulator
+    from wip_sim_bridge.sim.simulator import SimOptions, Simulator
 
     sim = Simulator(
         SimOptions(

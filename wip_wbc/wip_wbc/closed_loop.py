@@ -180,7 +180,7 @@ class ClosedLoop:
 
     def __post_init__(self) -> None:
         from wip_msgs_py.state import FullState
-        from wip_sim_bridge.simulator import SimOptions, Simulator
+        from wip_sim_bridge.sim.simulator import SimOptions, Simulator
 
         self.sim = Simulator(SimOptions(robot=self.robot, physics_dt=self.physics_dt))
         if self.initial_pitch_offset:

@@ -67,7 +67,7 @@ def render_mujoco_snapshots(log: RunLog, path: Path, n: int = 6) -> str:
     try:
         import mujoco
 
-        from wip_sim_bridge.scene import build_model
+        from wip_sim_bridge.sim.scene import build_model
 
         a, meta = log.arrays, log.meta
         if "mj_qpos" not in a or a["t"].size == 0:

@@ -17,8 +17,8 @@ No ROS here; ``sim_node`` wraps this core.  Conventions (REP-103/105, the paper'
   QACC ...") and by default resets the state to the model's reference pose and steps on: the
   robot would teleport to the start.  Here that auto-reset is disabled (``mjDSBL_AUTORESET``):
   :meth:`Simulator.step` puts the state back to where the call began (the last state anyone
-  read), records a :class:`wip_sim_bridge.faults.Divergence` and raises
-  :class:`wip_sim_bridge.faults.SimulationDivergedError`; every later ``step`` raises it again
+  read), records a :class:`wip_sim_bridge.sim.faults.Divergence` and raises
+  :class:`wip_sim_bridge.sim.faults.SimulationDivergedError`; every later ``step`` raises it again
   until :meth:`Simulator.reset`.
 """
 
@@ -31,8 +31,8 @@ import mujoco
 import numpy as np
 from wip_msgs_py.state import FloatArray, FullState
 
-from wip_sim_bridge.faults import BalanceModel, Divergence, SimulationDivergedError
-from wip_sim_bridge.scene import (
+from wip_sim_bridge.sim.faults import BalanceModel, Divergence, SimulationDivergedError
+from wip_sim_bridge.sim.scene import (
     CONTACT_SINK,
     DEFAULT_BODY_JOINTS,
     IMU_SENSORS,
@@ -500,7 +500,7 @@ class Simulator:
 
     def balance_model(self) -> BalanceModel:
         """The two-body WIP of the robot with its body joints locked at the current pose
-        (:class:`wip_sim_bridge.faults.BalanceModel`), from the description the simulation
+        (:class:`wip_sim_bridge.sim.faults.BalanceModel`), from the description the simulation
         runs: what the robot-side fallback controller balances."""
         self._forward()
         m, d = self.model, self.data

@@ -15,13 +15,13 @@ Stepping modes (parameter ``mode``):
   ``command_timeout`` wall seconds of waiting the stepping status turns WARN.
 - ``realtime``: like lockstep, the initial state is re-published until the first command
   arrives; from then on a wall-clock timer steps one control period every ``control_period``
-  seconds and applies the newest valid command.  Watchdog (:mod:`wip_sim_bridge.faults`): when
+  seconds and applies the newest valid command.  Watchdog (:mod:`wip_sim_bridge.sim.faults`): when
   the newest command is older than ``command_timeout`` (sim seconds between its stamp and the
   current state), the last command is held (WARN) for at most ``command_hold`` more sim
   seconds; after that the robot-side fallback takes over and the watchdog reports ERROR, until
   a fresh command arrives (OK again).  ``command_fallback: balance`` (default): the body joints
   are held where they are and the robot balances on its wheels at the physics rate
-  (:class:`wip_sim_bridge.faults.FallbackController`), standing indefinitely;
+  (:class:`wip_sim_bridge.sim.faults.FallbackController`), standing indefinitely;
   ``command_fallback: zero``: zero effort (it falls within about half a second).
 
 A diverged physics step (MuJoCo's "Nan, Inf or huge value in QACC", or in qpos / qvel) stops
@@ -90,7 +90,7 @@ from wip_msgs_py.values import OdometryState
 
 from wip_msgs_py import conversions as cv
 from wip_msgs_py import names
-from wip_sim_bridge.faults import (
+from wip_sim_bridge.sim.faults import (
     CommandWatchdog,
     Divergence,
     FallbackController,
@@ -101,7 +101,7 @@ from wip_sim_bridge.faults import (
 if TYPE_CHECKING:
     from collections.abc import Callable
 
-    from wip_sim_bridge.simulator import Simulator
+    from wip_sim_bridge.sim.simulator import Simulator
 
 MODES = ("lockstep", "realtime")
 FALLBACKS = ("balance", "zero")
@@ -276,7 +276,7 @@ class SimNode(Node):
         self._finished = False
 
         if simulator is None:
-            from wip_sim_bridge.simulator import SimOptions, Simulator  # MuJoCo: import late
+            from wip_sim_bridge.sim.simulator import SimOptions, Simulator  # MuJoCo: import late
 
             joint_names = list(p["initial_joint_names"] or [])
             joint_pos = list(p["initial_joint_positions"] or [])
