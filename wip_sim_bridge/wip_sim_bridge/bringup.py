@@ -92,6 +92,7 @@ class Options:
     progress: str = "auto"  # auto | bar | lines | off
     timeout_s: float | None = None
     stall_timeout_s: float = 30.0
+    startup_timeout_s: float = 180.0
     summary_json: Path | None = None
     sim_params: dict[str, Any] = field(default_factory=dict)
     wbc_params: dict[str, Any] = field(default_factory=dict)
@@ -170,6 +171,8 @@ def high_level_period_s(high_level: str) -> float:
     from wip_msgs_py.paths import config_path
 
     base = NODE_MODULES[high_level][1]
+    if base is None:
+        raise ValueError(f"{high_level!r} is not a high level")
     data = yaml.safe_load(config_path(base).read_text())
     (section,) = data.values()
     return float(section["ros__parameters"]["control_period_s"])
@@ -418,8 +421,8 @@ class MetricsCollector:
             # "qp_failures") is used instead when the node publishes one
             if level >= 2:
                 self.m.wbc_errors += 1
-            counters = [_num(v) for k, v in values.items() if _FAIL_KEY.search(k)]
-            counters = [int(n) for n in counters if math.isfinite(n)]
+            numbers = [_num(v) for k, v in values.items() if _FAIL_KEY.search(k)]
+            counters = [int(n) for n in numbers if math.isfinite(n)]
             if counters:
                 self._qp_counter = max(self._qp_counter, *counters)
             elif values.get("qp_status") == "error":
@@ -760,6 +763,12 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--stall-timeout", type=float, default=30.0, help="abort if sim time stalls this long [s]"
     )
+    parser.add_argument(
+        "--startup-timeout",
+        type=float,
+        default=180.0,
+        help="abort if the sim has not stepped this long after the start [s]",
+    )
     parser.add_argument("--summary-json", type=Path, help="write the summary here")
     parser.add_argument(
         "--namespace",
@@ -797,6 +806,7 @@ def parse_options(argv: Sequence[str]) -> Options:
         progress=ns.progress,
         timeout_s=ns.timeout,
         stall_timeout_s=ns.stall_timeout,
+        startup_timeout_s=ns.startup_timeout,
         summary_json=ns.summary_json,
         sim_params=dict(ns.sim_param),
         wbc_params=dict(ns.wbc_param),

@@ -29,7 +29,7 @@ import pinocchio as pin
 from numpy.typing import NDArray
 from wip_msgs_py.state import FullState
 
-from wip_wbc import _kernel
+import wip_wbc._kernel as _kernel
 from wip_wbc.config import WbcConfig
 from wip_wbc.controllers import (
     BALANCE_TASK,
@@ -42,11 +42,12 @@ from wip_wbc.controllers import (
     WbcStatus,
     WeightedQpController,
     WholeBodyController,
-    _qp_settings,
     observation_is_finite,
+    qp_settings,
 )
+from wip_wbc.limits import TorqueLimits
 from wip_wbc.model import FullBodyModel
-from wip_wbc.qp import Residuals, TorqueLimits
+from wip_wbc.qp import Residuals
 from wip_wbc.qp_backend import proxsuite
 from wip_wbc.tasks import ComAngleTask, FrameOrientationTask, FramePositionTask, FrameTask
 
@@ -259,7 +260,7 @@ class CompiledController(WholeBodyController):
         if isinstance(ref, WeightedQpController):
             spec.task_weights = ref.task_weights
             spec.w_posture, spec.w_speed, spec.w_reg = ref.w_posture, ref.w_speed, ref.w_reg
-        qs = _qp_settings(c)
+        qs = qp_settings(c)
         spec.eps_abs, spec.eps_rel = qs.eps_abs, qs.eps_rel
         spec.max_iter, spec.max_iter_in = qs.max_iter, qs.max_iter_in
         spec.check_duality_gap = qs.check_duality_gap
