@@ -8,7 +8,7 @@ Keys (sim seconds per wall second; medians of ``REPEATS`` runs, of 5 for the in-
 * ``dds_sim_responder_periods_per_s``: lockstep control periods per wall second of the sim with
   the PD ``responder_node`` (transport cost alone, no controller);
 * ``inprocess_rtf``: the same reach scenario with the cores composed in one process
-  (``wip_sim_bridge.runner``).
+  (``wip_sim_bridge.experiments.runner``).
 
 ``WIP_BENCH_WBC_MODULE`` selects the wbc module the DDS runs use (default ``wip_wbc.wbc_node``).
 A run that fails (stalls, a child dies) gives NaN for its key and the reason on stderr.
@@ -59,8 +59,8 @@ def _rtf(summary: dict, label: str) -> float:
 
 
 def _inprocess_rtf(duration_s: float) -> float:
-    from wip_sim_bridge.runner import ExperimentSpec, Runner, RunSpec
-    from wip_sim_bridge.scenario import load_scenario
+    from wip_sim_bridge.bringup.scenario import load_scenario
+    from wip_sim_bridge.experiments.runner import ExperimentSpec, Runner, RunSpec
 
     sc = load_scenario("reach").with_overrides(duration_s=duration_s)
     exp = ExperimentSpec("reach", sc, plan_final_time_s=duration_s, duration_s=duration_s)

@@ -36,8 +36,8 @@ from wip_msgs_py.geometry import quat_wxyz_to_matrix
 from wip_msgs_py.qos import qos_for, state_qos
 from wip_msgs_py.sync_ros import spin_until
 from wip_sim_bridge.bringup import Options, child_specs, resolve
+from wip_sim_bridge.bringup.supervisor import Supervisor
 from wip_sim_bridge.sim.scene import heading_and_pitch
-from wip_sim_bridge.supervisor import Supervisor
 
 from wip_msgs_py import conversions as cv
 from wip_msgs_py import names
@@ -236,8 +236,8 @@ class FaultRun:
     def _drive(self) -> None:
         """Send the goal; wait until the robot drives at ``drive_speed_m_s``."""
         from geometry_msgs.msg import PoseStamped
-        from wip_sim_bridge.monitor_node import goal_msg
-        from wip_sim_bridge.scenario import Goal
+        from wip_sim_bridge.bringup.monitor_node import goal_msg
+        from wip_sim_bridge.bringup.scenario import Goal
 
         pub = self._node.create_publisher(PoseStamped, names.GOAL_POSE, qos_for(names.GOAL_POSE))
         if not self.spin(lambda: pub.get_subscription_count() > 0, 10.0):

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import pytest
 import yaml
-from wip_sim_bridge.scenario import (
+from wip_sim_bridge.bringup.scenario import (
     ScenarioError,
     load_scenario,
     parse_scenario,
@@ -66,7 +66,8 @@ def test_help_exits_zero_without_ros():
     assert "reach" in proc.stdout  # the shipped scenarios are listed
     # the ROS-free parts import without rclpy
     code = (
-        "import sys, wip_sim_bridge.bringup, wip_sim_bridge.scenario; print('rclpy' in sys.modules)"
+        "import sys, wip_sim_bridge.bringup, wip_sim_bridge.bringup.scenario; "
+        "print('rclpy' in sys.modules)"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert out.stdout.strip() == "False", out.stderr
@@ -167,7 +168,7 @@ def test_tray_scenario_gives_the_wbc_its_payload_and_the_high_level_the_lumped_m
     model built from the payload parameters lumps, at the start state, to the simplified model
     the planner and TVLQR are given."""
     from wip_planner.params import WipParameters
-    from wip_sim_bridge.runner import scenario_simulator
+    from wip_sim_bridge.experiments.runner import scenario_simulator
     from wip_wbc.model import FullBodyModel
 
     sc = load_scenario("tray_cup")
@@ -275,7 +276,7 @@ def test_no_orphans_when_bringup_is_interrupted_or_killed(tmp_path, sig):
 def test_launch_file_is_valid_python_and_mirrors_bringup():
     import ast
 
-    path = Path(bringup.__file__).resolve().parents[1] / "launch" / "bringup.launch.py"
+    path = Path(bringup.__file__).resolve().parents[2] / "launch" / "bringup.launch.py"
     tree = ast.parse(path.read_text())
     functions = {n.name for n in ast.walk(tree) if isinstance(n, ast.FunctionDef)}
     assert "generate_launch_description" in functions

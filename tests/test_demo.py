@@ -4,8 +4,7 @@ from __future__ import annotations
 
 import pytest
 from wip_msgs_py.bag import BagReader, read_info
-
-from wip_sim_bridge import demo
+from wip_sim_bridge.experiments import demo
 
 
 @pytest.mark.dds

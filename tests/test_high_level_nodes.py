@@ -239,7 +239,7 @@ def test_help_exits_zero_without_starting_dds(module: str) -> None:
 def test_goal_publisher_waits_for_the_planner_not_any_subscriber():
     """bringup's monitor subscribes /goal_pose too: a goal sent when only it listens would be
     lost for the planner (seen once in CI), so the publisher waits for the planner's node."""
-    from wip_sim_bridge.goal_publisher_node import GoalPublisherNode
+    from wip_sim_bridge.bringup.goal_publisher_node import GoalPublisherNode
 
     ctx = rclpy.Context()
     rclpy.init(context=ctx)

@@ -8,8 +8,13 @@ import numpy as np
 import pytest
 from wip_planner.model import WipModel
 from wip_planner.params import WipParameters
-from wip_sim_bridge.metrics import compute_metrics, judge, settle_time, x_ddot_model_gain
-from wip_sim_bridge.runner import RunLog
+from wip_sim_bridge.experiments.metrics import (
+    compute_metrics,
+    judge,
+    settle_time,
+    x_ddot_model_gain,
+)
+from wip_sim_bridge.experiments.runner import RunLog
 
 
 def test_settle_time() -> None:

@@ -17,7 +17,7 @@ from rclpy.node import Node
 from wip_msgs_py.bag.reader import BagReader
 from wip_msgs_py.paths import config_path
 from wip_msgs_py.sync_ros import spin_until
-from wip_sim_bridge.supervisor import ChildSpec, Supervisor
+from wip_sim_bridge.bringup.supervisor import ChildSpec, Supervisor
 
 from wip_msgs_py import names
 
@@ -117,7 +117,7 @@ def test_every_node_moves_with_its_namespace(tmp_path):
             {names.PLAN, names.COM_STATE, names.BALANCE_COMMAND},
         ),
         "goal": (
-            "wip_sim_bridge.goal_publisher_node",
+            "wip_sim_bridge.bringup.goal_publisher_node",
             ("-p", "goal_x:=[1.0]"),
             names.GOAL_PUBLISHER_NODE,
             {names.GOAL_POSE},
@@ -321,7 +321,7 @@ def _load_launch_file(monkeypatch) -> object:
     }
     for name, attrs in modules.items():
         monkeypatch.setitem(sys.modules, name, types.SimpleNamespace(**attrs))
-    path = Path(bringup.__file__).resolve().parents[1] / "launch" / "bringup.launch.py"
+    path = Path(bringup.__file__).resolve().parents[2] / "launch" / "bringup.launch.py"
     spec = importlib.util.spec_from_file_location("bringup_launch", path)
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)

@@ -35,7 +35,7 @@ EXECUTABLES = {  # console script -> module
     "planner_node": "wip_planner.planner_node",
     "tvlqr_node": "wip_tvlqr.tvlqr_node",
     "mpc_node": "wip_tvlqr.mpc_node",
-    "goal_publisher_node": "wip_sim_bridge.goal_publisher_node",
+    "goal_publisher_node": "wip_sim_bridge.bringup.goal_publisher_node",
     "responder_node": "wip_sim_bridge.sim.responder_node",
 }
 CHILD_ENV = {**os.environ, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}

@@ -1,4 +1,5 @@
-"""In-process scenario runner (wip_sim_bridge.runner): composition, determinism, logging.
+"""In-process scenario runner (wip_sim_bridge.experiments.runner): composition, determinism,
+logging.
 
 Short horizons only: the full runs are ``make experiments``.
 """
@@ -9,7 +10,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from wip_sim_bridge.runner import (
+from wip_sim_bridge.experiments.runner import (
     ControllerParameters,
     Runner,
     RunSpec,

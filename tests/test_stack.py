@@ -112,7 +112,7 @@ def test_lockstep_bit_identical_sim_and_responder(tmp_path):
 def test_nodes_start_in_any_order(tmp_path):
     """The sim waits for its first command, the responder for its first state: either order."""
     from wip_msgs_py.paths import config_path
-    from wip_sim_bridge.supervisor import ChildSpec, Supervisor
+    from wip_sim_bridge.bringup.supervisor import ChildSpec, Supervisor
 
     sim = ChildSpec(
         "sim",
@@ -189,11 +189,11 @@ def test_goal_pose_from_another_node_replans_and_drives_there(tmp_path):
     (0.7-1 sim s at this stack's ~3x real time, more on a loaded machine) after its start
     stamp and the robot first catches up with it: 12 s of sim time leave room for that (at
     8 s, one CI run was still 15 cm short while local runs ended within 1 cm)."""
-    from wip_sim_bridge.supervisor import ChildSpec, Supervisor
+    from wip_sim_bridge.bringup.supervisor import ChildSpec, Supervisor
 
     goal = ChildSpec(
         "goal_publisher",
-        "wip_sim_bridge.goal_publisher_node",
+        "wip_sim_bridge.bringup.goal_publisher_node",
         (
             "--ros-args",
             "-p",

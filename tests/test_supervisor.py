@@ -10,7 +10,7 @@ import textwrap
 import time
 from pathlib import Path
 
-from wip_sim_bridge.supervisor import ChildFailedError, ChildSpec, Supervisor
+from wip_sim_bridge.bringup.supervisor import ChildFailedError, ChildSpec, Supervisor
 
 SLEEPER = ChildSpec("sleeper", "timeit", ("-n", "1", "-r", "1", "import time; time.sleep(30)"))
 
@@ -83,7 +83,7 @@ PARENT = textwrap.dedent(
     """
     import signal, sys, time
     signal.signal(signal.SIGINT, signal.default_int_handler)
-    from wip_sim_bridge.supervisor import ChildSpec, Supervisor
+    from wip_sim_bridge.bringup.supervisor import ChildSpec, Supervisor
     spec = ChildSpec("s", "timeit", ("-n", "1", "-r", "1", "import time; time.sleep(30)"))
     with Supervisor([spec, ChildSpec("t", spec.module, spec.args)]) as sup:
         print(" ".join(str(p.pid) for p in sup.processes.values()), flush=True)

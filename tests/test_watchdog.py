@@ -24,7 +24,7 @@ from wip_msgs_py.diagnostics import DiagLevel, status_level, status_values
 from wip_msgs_py.paths import config_path
 from wip_msgs_py.qos import qos_for, state_qos
 from wip_msgs_py.sync_ros import spin_until
-from wip_sim_bridge.supervisor import ChildSpec, Supervisor
+from wip_sim_bridge.bringup.supervisor import ChildSpec, Supervisor
 
 from wip_msgs_py import conversions as cv
 from wip_msgs_py import names

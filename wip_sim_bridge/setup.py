@@ -29,8 +29,8 @@ setup(
     entry_points={
         "console_scripts": [
             "sim_node = wip_sim_bridge.sim.sim_node:main",
-            "bringup = wip_sim_bridge.bringup:main",
-            "goal_publisher_node = wip_sim_bridge.goal_publisher_node:main",
+            "bringup = wip_sim_bridge.bringup.run:main",
+            "goal_publisher_node = wip_sim_bridge.bringup.goal_publisher_node:main",
             "responder_node = wip_sim_bridge.sim.responder_node:main",
         ]
     },

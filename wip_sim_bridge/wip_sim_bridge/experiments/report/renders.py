@@ -12,9 +12,9 @@ from typing import Any
 import matplotlib.pyplot as plt
 import numpy as np
 
-from wip_sim_bridge.report.figures import snapshot_indices, to_world
-from wip_sim_bridge.report.runs import run_label
-from wip_sim_bridge.runner import RunLog
+from wip_sim_bridge.experiments.report.figures import snapshot_indices, to_world
+from wip_sim_bridge.experiments.report.runs import run_label
+from wip_sim_bridge.experiments.runner import RunLog
 
 
 def _style_for_render(m: Any) -> None:
@@ -47,7 +47,14 @@ def render_in_subprocess(run_dir: Path, path: Path, n: int, timeout_s: float = 1
     env = dict(os.environ)
     if env.get("MUJOCO_GL", "").lower() not in ("egl", "osmesa"):
         env["MUJOCO_GL"] = "egl"
-    cmd = [sys.executable, "-m", "wip_sim_bridge.report", "--render", str(run_dir), str(path)]
+    cmd = [
+        sys.executable,
+        "-m",
+        "wip_sim_bridge.experiments.report",
+        "--render",
+        str(run_dir),
+        str(path),
+    ]
     try:
         proc = subprocess.run(
             [*cmd, str(n)], env=env, capture_output=True, text=True, timeout=timeout_s

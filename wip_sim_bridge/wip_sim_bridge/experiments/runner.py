@@ -41,7 +41,7 @@ from numpy.typing import NDArray
 from wip_msgs_py.paths import config_path
 from wip_msgs_py.state import FullState
 
-from wip_sim_bridge.scenario import Scenario, load_scenario
+from wip_sim_bridge.bringup.scenario import Scenario, load_scenario
 from wip_sim_bridge.sim.simulator import SimOptions, Simulator
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -659,7 +659,7 @@ class Runner:
 def execute(spec: RunSpec, output_dir: str | Path | None = None) -> dict[str, Any]:
     """Run ``spec``; with ``output_dir`` write ``<dir>/<experiment>/<label>/{log.npz,
     log_meta.json, metrics.json}``.  Returns the metrics (``metrics.compute_metrics``)."""
-    from wip_sim_bridge.metrics import compute_metrics
+    from wip_sim_bridge.experiments.metrics import compute_metrics
 
     wall0 = time.perf_counter()
     runner = Runner(spec)

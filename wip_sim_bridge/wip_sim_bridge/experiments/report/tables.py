@@ -10,8 +10,8 @@ from typing import Any
 
 import numpy as np
 
-from wip_sim_bridge.metrics import PSI_DOT_EXIT, THETA_DOT_EXIT, X_DOT_EXIT, settle_time
-from wip_sim_bridge.report.runs import NAMES, split_label
+from wip_sim_bridge.experiments.metrics import PSI_DOT_EXIT, THETA_DOT_EXIT, X_DOT_EXIT, settle_time
+from wip_sim_bridge.experiments.report.runs import NAMES, split_label
 
 
 def plan_arrival_s(meta: dict[str, Any], tolerance_m: float) -> float:

@@ -49,9 +49,11 @@ from wip_msgs_py.validation import InvalidInputError
 
 from wip_msgs_py import conversions as cv
 from wip_msgs_py import names
-from wip_sim_bridge.bringup import HandErrorMeter, MetricsCollector, Options
-from wip_sim_bridge.scenario import Goal, HandTarget, Scenario
-from wip_sim_bridge.supervisor import ChildFailedError, Supervisor
+from wip_sim_bridge.bringup.hand_targets import HandErrorMeter
+from wip_sim_bridge.bringup.options import Options
+from wip_sim_bridge.bringup.scenario import Goal, HandTarget, Scenario
+from wip_sim_bridge.bringup.summary import MetricsCollector
+from wip_sim_bridge.bringup.supervisor import ChildFailedError, Supervisor
 
 READY_TIMEOUT_S = 90.0
 """Wall seconds the controllers may take to appear (each imports numpy/Pinocchio/MuJoCo)."""

@@ -6,7 +6,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from wip_sim_bridge.runner import RunLog
+from wip_sim_bridge.experiments.runner import RunLog
 
 HIGH_COLORS = {"tvlqr": "tab:green", "mpc": "tab:blue"}
 LOW_STYLES = {"res_clf_qp": "-", "weighted_qp": "--"}

@@ -1,4 +1,5 @@
-"""Metrics of one experiment run, from its :class:`~wip_sim_bridge.runner.RunLog` (plain numpy).
+"""Metrics of one experiment run, from its :class:`~wip_sim_bridge.experiments.runner.RunLog`
+(plain numpy).
 
 Definitions (all on the ground truth; frame 0 = axle midpoint, heading x, z up):
 

@@ -10,8 +10,14 @@ from typing import Any
 import matplotlib.pyplot as plt
 import numpy as np
 
-from wip_sim_bridge.report.runs import HIGH_COLORS, LOW_STYLES, NAMES, run_label, split_label
-from wip_sim_bridge.runner import RunLog
+from wip_sim_bridge.experiments.report.runs import (
+    HIGH_COLORS,
+    LOW_STYLES,
+    NAMES,
+    run_label,
+    split_label,
+)
+from wip_sim_bridge.experiments.runner import RunLog
 
 
 def figure4(runs: dict[str, dict[str, Any]], low: str, path: Path) -> bool:

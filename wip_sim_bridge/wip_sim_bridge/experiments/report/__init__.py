@@ -16,19 +16,20 @@ Reads what ``wip_sim_bridge.experiments`` wrote under the output directory
 
 Nothing here changes a number: every value shown comes from the run's own files.
 
-Modules: :mod:`~wip_sim_bridge.report.runs` (reading the runs),
-:mod:`~wip_sim_bridge.report.figures` (the figures), :mod:`~wip_sim_bridge.report.renders` (MuJoCo
-renders),
-:mod:`~wip_sim_bridge.report.tables` (the Markdown), :mod:`~wip_sim_bridge.report.document`
-(``report.md`` and the command line ``python -m wip_sim_bridge.report``).
+Modules: :mod:`~wip_sim_bridge.experiments.report.runs` (reading the runs),
+:mod:`~wip_sim_bridge.experiments.report.figures` (the figures),
+:mod:`~wip_sim_bridge.experiments.report.renders` (MuJoCo renders),
+:mod:`~wip_sim_bridge.experiments.report.tables` (the Markdown),
+:mod:`~wip_sim_bridge.experiments.report.document` (``report.md`` and the command line
+``python -m wip_sim_bridge.experiments.report``).
 """
 
 import matplotlib
 
 matplotlib.use("Agg")
 
-from wip_sim_bridge.report.document import main, write_report
-from wip_sim_bridge.report.runs import load_runs
-from wip_sim_bridge.report.tables import summary_table
+from wip_sim_bridge.experiments.report.document import main, write_report
+from wip_sim_bridge.experiments.report.runs import load_runs
+from wip_sim_bridge.experiments.report.tables import summary_table
 
 __all__ = ["load_runs", "main", "summary_table", "write_report"]

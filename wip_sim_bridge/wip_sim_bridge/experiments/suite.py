@@ -3,8 +3,9 @@
 
 For every experiment of ``config/experiments.yaml`` and every combination of its high levels
 {TVLQR, MPC} and low levels {RES-CLF-QP, weighted QP}, one in-process lockstep run
-(``wip_sim_bridge.runner``) writes ``<output>/<experiment>/<high>-<low>/metrics.json`` (plus the
-tick log), then ``wip_sim_bridge.report`` writes ``<output>/report.md`` and the figures.  The runs
+(:mod:`wip_sim_bridge.experiments.runner`) writes
+``<output>/<experiment>/<high>-<low>/metrics.json`` (plus the tick log), then
+:mod:`wip_sim_bridge.experiments.report` writes ``<output>/report.md`` and the figures.  The runs
 are independent and deterministic; ``--workers`` runs them in parallel processes.
 
 Exit status: 0 when every run produced its metrics (whatever they say), 1 otherwise.
@@ -15,13 +16,12 @@ from __future__ import annotations
 import argparse
 import json
 import multiprocessing
-import sys
 import time
 import traceback
 from pathlib import Path
 from typing import Any
 
-from wip_sim_bridge.runner import (
+from wip_sim_bridge.experiments.runner import (
     ExperimentsConfig,
     RunSpec,
     execute,
@@ -63,13 +63,14 @@ def source_fingerprint() -> dict[str, str]:
 
     from wip_msgs_py.paths import config_dir
 
-    root = Path(__file__).resolve().parents[2]
-    files = sorted(root.glob("wip_*/wip_*/*.py")) + sorted(config_dir().rglob("*.yaml"))
+    root = Path(__file__).resolve().parents[3]
+    files = sorted(root.glob("wip_*/wip_*/**/*.py")) + sorted(config_dir().rglob("*.yaml"))
     files += sorted(config_dir().glob("robots/*.urdf"))
     h = hashlib.sha1()
     newest = 0.0
     for f in files:
-        h.update(str(f.relative_to(f.parents[2])).encode())
+        name = f.relative_to(root if f.is_relative_to(root) else config_dir().parent)
+        h.update(str(name).encode())
         h.update(f.read_bytes())
         newest = max(newest, f.stat().st_mtime)
     stamp = time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime(newest))
@@ -97,7 +98,7 @@ def tune_weighted_qp(cfg: ExperimentsConfig, output: Path, workers: int) -> dict
     ``<output>/weighted_qp_tuning.json``."""
     import itertools
 
-    from wip_sim_bridge.runner import ControllerParameters
+    from wip_sim_bridge.experiments.runner import ControllerParameters
 
     tcfg = cfg.weighted_qp_tuning
     if not tcfg:
@@ -210,7 +211,7 @@ def run_all(
             results.append(r)
             _print_result(r)
     runs_wall = time.perf_counter() - t0
-    from wip_sim_bridge.report import write_report
+    from wip_sim_bridge.experiments.report import write_report
 
     after = source_fingerprint()
     provenance = {
@@ -290,7 +291,3 @@ def main(argv: list[str] | None = None) -> int:
         flush=True,
     )
     return 1 if summary["failed_to_run"] else 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())
