@@ -30,7 +30,7 @@ import time
 
 import numpy as np
 import pinocchio as pin
-from wip_wbc.closed_loop import (
+from wip_sim_bridge.experiments.wbc_scenarios import (
     TORSO_BODY,
     make_loop,
     max_survivable_push,

@@ -168,7 +168,7 @@ def test_tray_scenario_gives_the_wbc_its_payload_and_the_high_level_the_lumped_m
     model built from the payload parameters lumps, at the start state, to the simplified model
     the planner and TVLQR are given."""
     from wip_planner.params import WipParameters
-    from wip_sim_bridge.experiments.runner import scenario_simulator
+    from wip_sim_bridge.bringup.scenario import scenario_simulator
     from wip_wbc.model import FullBodyModel
 
     sc = load_scenario("tray_cup")

@@ -21,7 +21,7 @@ import golden_ticks
 import numpy as np
 import pytest
 from wip_msgs_py.state import FullState
-from wip_wbc.closed_loop import TORSO_BODY, make_loop
+from wip_sim_bridge.experiments.wbc_scenarios import TORSO_BODY, make_loop
 from wip_wbc.compiled import CompiledController
 from wip_wbc.config import WbcConfig
 from wip_wbc.controllers import (

@@ -2,7 +2,7 @@
 
 import numpy as np
 import pytest
-from wip_wbc.closed_loop import ClosedLoop, LqrStationKeeping
+from wip_sim_bridge.experiments.closed_loop import ClosedLoop, LqrStationKeeping
 from wip_wbc.config import WbcConfig
 from wip_wbc.estimator import StateEstimator
 

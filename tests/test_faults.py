@@ -13,8 +13,8 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 import pytest
+from wip_sim_bridge.experiments.closed_loop import ClosedLoop, LqrStationKeeping
 from wip_sim_bridge.sim.faults import CommandWatchdog, FallbackController, WatchdogState
-from wip_wbc.closed_loop import ClosedLoop, LqrStationKeeping
 from wip_wbc.config import WbcConfig
 from wip_wbc.controllers import WbcStatus
 

@@ -70,15 +70,6 @@ ROSDEP_KEYS = {
 }
 """Import name -> rosdep key of every third-party import of the packages."""
 
-UNDECLARABLE = {
-    ("wip_wbc", "wip_sim_bridge"): (
-        "wip_wbc/closed_loop.py runs wip_sim_bridge's simulator, and wip_sim_bridge depends on "
-        "wip_wbc: declared, the two would form a cycle; the in-process closed loop moves into "
-        "wip_sim_bridge (issue 16), and this entry goes with it"
-    ),
-}
-"""(package, import) pairs imported but not declared, each with its reason."""
-
 
 class _RunTimeImports(ast.NodeVisitor):
     """Top-level names of the absolute imports a module makes at run time, with their lines."""
@@ -155,7 +146,7 @@ def test_every_import_is_declared_by_its_rosdep_key(pkg):
     missing = {
         f"{_key(name)} (import {name}: {', '.join(where[:3])})"
         for name, where in imports.items()
-        if _key(name) not in declared and (pkg, name) not in UNDECLARABLE
+        if _key(name) not in declared
     }
     assert not missing, f"{pkg}/package.xml lacks exec_depend: " + "; ".join(sorted(missing))
 
@@ -165,12 +156,6 @@ def test_every_declared_run_dependency_is_imported(pkg):
     used = {_key(name) for name in _imports(pkg)}
     unused = _declared(pkg) - used
     assert not unused, f"{pkg}/package.xml declares what none of its modules imports: {unused}"
-
-
-def test_undeclarable_imports_are_still_imported_and_undeclared():
-    for (pkg, name), reason in UNDECLARABLE.items():
-        assert name in _imports(pkg), f"{pkg} no longer imports {name}: drop it ({reason})"
-        assert name not in _declared(pkg), f"{pkg} declares {name}: drop it from UNDECLARABLE"
 
 
 def test_workspace_dependencies_form_no_cycle():

@@ -10,7 +10,7 @@ import sys
 
 import numpy as np
 import wip_wbc.qp as qp
-from wip_wbc.closed_loop import make_loop
+from wip_sim_bridge.experiments.wbc_scenarios import make_loop
 from wip_wbc.controllers import Observation
 
 from wip_wbc import qp_backend
@@ -45,7 +45,7 @@ def test_a_dense_qp_gives_one_solution_whatever_the_heap_layout():
 
 RUN = """
 import hashlib, numpy as np
-from wip_wbc.closed_loop import make_loop
+from wip_sim_bridge.experiments.wbc_scenarios import make_loop
 loop = make_loop("krang", "weighted_qp")
 ee = loop.model.end_effectors[0]
 loop.tick()

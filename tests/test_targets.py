@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 import pytest
-from wip_wbc.closed_loop import make_loop
+from wip_sim_bridge.experiments.wbc_scenarios import make_loop
 from wip_wbc.config import WbcConfig
 from wip_wbc.targets import HandTargetFilter, TargetLimits
 

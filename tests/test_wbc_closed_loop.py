@@ -2,7 +2,7 @@
 planar, RES-CLF-QP and the weighted QP of [8].  Figures are printed with -s."""
 
 import pytest
-from wip_wbc.closed_loop import (
+from wip_sim_bridge.experiments.wbc_scenarios import (
     push_recovered,
     scenario_push,
     scenario_standing,

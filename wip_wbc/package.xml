@@ -16,10 +16,6 @@
   <build_depend>python3-dev</build_depend>
 
   <exec_depend>wip_msgs_py</exec_depend>
-  <!-- wip_planner: closed_loop.py's station keeping. closed_loop.py also runs wip_sim_bridge's
-       simulator, undeclared: wip_sim_bridge depends on wip_wbc, and colcon refuses a cycle
-       (UNDECLARABLE in tests/test_package_dependencies.py) -->
-  <exec_depend>wip_planner</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>visualization_msgs</exec_depend>

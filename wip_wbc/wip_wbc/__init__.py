@@ -5,7 +5,7 @@ per module, eqs. 7-17), ``clf`` (RES-CLFs, eqs. 21-27), ``limits`` (actuator tor
 eq. 3), ``qp`` (QP data, proxsuite workspace, verification), ``controllers`` (the tick's I/O
 types, the shared base and one module per controller: eq. 17, RES-CLF-QP eqs. 20/28 with the
 section-V relaxation, weighted QP of [8]; ``make_controller``), ``compiled`` (the same tick in
-C++, ``src/``: the default backend), ``estimator`` (encoders + IMU -> state), ``closed_loop``
-(in-process simulator loop and scenarios), ``config`` (parameters), ``wbc_node`` (ROS 2
-adapter).
+C++, ``src/``: the default backend), ``estimator`` (encoders + IMU -> state), ``config``
+(parameters), ``wbc_node`` (ROS 2 adapter).  The in-process closed loop with the simulator is
+``wip_sim_bridge.experiments.closed_loop`` (the package that composes the three levels).
 """

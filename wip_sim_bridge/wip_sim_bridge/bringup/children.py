@@ -114,9 +114,7 @@ def high_level_period_s(high_level: str) -> float:
 
 def node_parameters(opts: Options, sc: Scenario) -> dict[str, dict[str, Any]]:
     """Per role, the parameters bringup sets on top of the role's ``config/`` file."""
-    from wip_sim_bridge.experiments.runner import (
-        start_parameters,  # MuJoCo and Pinocchio: not for --help
-    )
+    from wip_sim_bridge.bringup.scenario import start_parameters  # MuJoCo, Pinocchio: late
 
     # the sim publishes its first state once bringup's monitor (and the recorder) subscribe
     observers = [names.MONITOR_STATE_NODE] + (

@@ -37,10 +37,14 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
+import numpy as np
 import yaml
 from wip_msgs_py.paths import config_path
+
+if TYPE_CHECKING:
+    from wip_sim_bridge.sim.simulator import Simulator
 
 ROBOTS = ("krang", "krang_planar")
 HANDS = ("left", "right")
@@ -274,19 +278,8 @@ def initial_hand_poses(sc: Scenario) -> dict[str, Any]:
     and the full-body model."""
     from wip_wbc.model import FullBodyModel
 
-    from wip_sim_bridge.sim.simulator import SimOptions, Simulator
-
-    sim = Simulator(
-        SimOptions(
-            robot=sc.robot,
-            tray=sc.tray or sc.cup,
-            cup=sc.cup,
-            initial_body_joints=dict(sc.initial_joints) or None,
-            initial_base_pitch=sc.initial_base_pitch,
-        )
-    )
     model = FullBodyModel.load(sc.robot)
-    terms = model.compute(model.create_data(), sim.full_state())
+    terms = model.compute(model.create_data(), scenario_simulator(sc).full_state())
     return {ee: terms.frames[ee].pose_in_frame0.copy() for ee in model.end_effectors}
 
 
@@ -295,3 +288,97 @@ def hand_target_pose(sc: Scenario, target: HandTarget, initial: Mapping[str, Any
     T = initial[end_effector_of(sc.robot, target.hand)].copy()
     T[:3, 3] += target.offset_m
     return T
+
+
+# --- the scene and the controllers' payload at the start ----------------------------------------
+
+PAYLOAD_BODIES = {"none": (), "tray": ("tray",), "tray_and_cup": ("tray", "cup")}
+"""``payload_model`` choices: the scene bodies the controllers' model carries in the hand."""
+
+
+def scenario_simulator(sc: Scenario, physics_dt_s: float = 0.001) -> Simulator:
+    """The scenario's scene at its start: robot, tray and cup, initial pose."""
+    from wip_sim_bridge.sim.simulator import SimOptions, Simulator  # MuJoCo: import late
+
+    return Simulator(
+        SimOptions(
+            robot=sc.robot,
+            physics_dt=physics_dt_s,
+            tray=sc.tray or sc.cup,
+            cup=sc.cup,
+            initial_body_joints=dict(sc.initial_joints) or None,
+            initial_base_pitch=sc.initial_base_pitch,
+        )
+    )
+
+
+def scene_payload_bodies(sc: Scenario, payload_model: str) -> tuple[str, ...]:
+    """The scene bodies of ``PAYLOAD_BODIES[payload_model]`` that the scenario has."""
+    bodies = PAYLOAD_BODIES[payload_model] if (sc.tray or sc.cup) else ()
+    return tuple(b for b in bodies if b != "cup" or sc.cup)
+
+
+def payload_frame(model: Any) -> str:
+    """The hand that carries the tray: the planar robot's one hand, Krang's left."""
+    return "hand" if model.planar else "left_hand"
+
+
+def start_parameters(sc: Scenario) -> tuple[dict[str, Any], dict[str, float]]:
+    """``(wbc_node payload parameters, simplified-model parameters)`` of the scenario's start,
+    as the experiments' controllers have them (``payload_model: tray_and_cup``,
+    ``simplified_model: lumped``): the tray and cup measured in the hand frame, and the
+    simplified model lumped from the full model carrying them.  No tray: no payload."""
+    from wip_planner.params import WipParameters
+    from wip_wbc.model import FullBodyModel
+
+    sim = scenario_simulator(sc)
+    model = FullBodyModel.load(sc.robot)
+    bodies = scene_payload_bodies(sc, "tray_and_cup")
+    payload: dict[str, Any] = {}
+    if bodies:
+        hand = payload_frame(model)
+        total = attach_payload(model, sim, bodies, hand)
+        payload = {
+            "payload_frame": hand,
+            "payload_mass_kg": float(total.mass),
+            "payload_com_m": [float(v) for v in total.lever],
+            "payload_inertia_kgm2": [float(v) for v in total.inertia.reshape(-1)],
+        }
+    params, _ = WipParameters.from_lumped(model.lumped_body(sim.full_state()))
+    return payload, params.as_dict()
+
+
+def measure_payload(sim: Simulator, bodies: tuple[str, ...], hand: str) -> Any:
+    """The scene bodies ``bodies`` as one rigid ``pinocchio.Inertia`` in the ``hand`` frame
+    (mass, COM and inertia about it, at the simulator's current state; the cup is a free body in
+    the simulation and counts as fixed where it rests)."""
+    import mujoco
+    import pinocchio as pin
+
+    m, d = sim.model, sim.data
+    mujoco.mj_kinematics(m, d)
+    mujoco.mj_comPos(m, d)
+    h = m.body(hand).id
+    R_h, p_h = d.xmat[h].reshape(3, 3), d.xpos[h]
+    total = pin.Inertia.Zero()
+    for name in bodies:
+        b = m.body(name).id
+        R_i = d.ximat[b].reshape(3, 3)  # principal inertia frame in the world
+        I_world = R_i @ np.diag(m.body_inertia[b]) @ R_i.T
+        com_h = R_h.T @ (d.xipos[b] - p_h)
+        total += pin.Inertia(float(m.body_mass[b]), com_h, R_h.T @ I_world @ R_h)
+    return total
+
+
+def attach_payload(model: Any, sim: Simulator, bodies: tuple[str, ...], hand: str) -> Any:
+    """Attach the scene bodies ``bodies`` (:func:`measure_payload`) rigidly to the controllers'
+    model in the ``hand`` frame (:meth:`FullBodyModel.attach_payload`), so eqs. 1-5 and the
+    simplified model's lumped body carry the payload.  Returns what was attached (a zero
+    inertia for no bodies)."""
+    import pinocchio as pin
+
+    if not bodies:
+        return pin.Inertia.Zero()
+    total = measure_payload(sim, bodies, hand)
+    model.attach_payload(hand, float(total.mass), total.lever, total.inertia)
+    return total

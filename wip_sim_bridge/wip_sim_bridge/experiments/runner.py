@@ -1,5 +1,6 @@
-"""In-process scenario runner: MuJoCo simulator + whole-body controller + high level (TVLQR or
-MPC along a DDP plan), in lockstep, deterministic, no ROS.
+"""In-process scenario runner: a scenario's scene + whole-body controller + high level (TVLQR or
+MPC along a DDP plan) on the in-process closed loop
+(:class:`wip_sim_bridge.experiments.closed_loop.ClosedLoop`), in lockstep, deterministic, no ROS.
 
 It composes the same cores the nodes wrap, with the nodes' conventions:
 
@@ -19,10 +20,6 @@ It composes the same cores the nodes wrap, with the nodes' conventions:
 
 Each tick logs the ground truth (simplified state, end-effector errors, COM, cup pose, torques,
 statuses, timings) in a :class:`RunLog`; ``metrics.compute_metrics`` turns it into numbers.
-
-``wip_wbc.closed_loop.ClosedLoop`` is the same loop for the wbc tests; it does not take
-``SimOptions`` (tray, cup, initial pose) and does not log the ground truth needed here, hence
-this runner.
 """
 
 from __future__ import annotations
@@ -39,10 +36,19 @@ import numpy as np
 import yaml
 from numpy.typing import NDArray
 from wip_msgs_py.paths import config_path
-from wip_msgs_py.state import FullState
 
-from wip_sim_bridge.bringup.scenario import Scenario, load_scenario
-from wip_sim_bridge.sim.simulator import SimOptions, Simulator
+from wip_sim_bridge.bringup.scenario import (
+    PAYLOAD_BODIES,
+    Scenario,
+    attach_payload,
+    end_effector_of,
+    hand_target_pose,
+    load_scenario,
+    payload_frame,
+    scenario_simulator,
+    scene_payload_bodies,
+)
+from wip_sim_bridge.sim.simulator import Simulator
 
 if TYPE_CHECKING:  # pragma: no cover
     # imported where they are used: the runner's module stays cheap to import
@@ -57,8 +63,6 @@ FloatArray = NDArray[np.float64]
 HIGH_LEVELS = ("tvlqr", "mpc")
 LOW_LEVELS = ("res_clf_qp", "weighted_qp")
 STATUS_CODES = {"ok": 0, "relaxed": 1, "error": 2}
-PAYLOAD_BODIES = {"none": (), "tray": ("tray",), "tray_and_cup": ("tray", "cup")}
-"""``payload_model`` choices: the scene bodies the controllers' model carries in the hand."""
 _TICK_KEYS = (
     *("x", "psi", "theta", "x_dot", "psi_dot", "theta_dot", "x0", "y0"),
     *("ref_x", "ref_theta", "ref_x_dot", "ref_theta_dot", "ref_theta_ddot"),
@@ -273,106 +277,68 @@ def wbc_parameter_hash(config: Any) -> str:
     return hashlib.sha1(text.encode()).hexdigest()
 
 
-def scenario_simulator(sc: Scenario, physics_dt_s: float = 0.001) -> Simulator:
-    """The scenario's scene at its start: robot, tray and cup, initial pose."""
-    return Simulator(
-        SimOptions(
-            robot=sc.robot,
-            physics_dt=physics_dt_s,
-            tray=sc.tray or sc.cup,
-            cup=sc.cup,
-            initial_body_joints=dict(sc.initial_joints) or None,
-            initial_base_pitch=sc.initial_base_pitch,
-        )
-    )
-
-
-def scene_payload_bodies(sc: Scenario, payload_model: str) -> tuple[str, ...]:
-    """The scene bodies of ``PAYLOAD_BODIES[payload_model]`` that the scenario has."""
-    bodies = PAYLOAD_BODIES[payload_model] if (sc.tray or sc.cup) else ()
-    return tuple(b for b in bodies if b != "cup" or sc.cup)
-
-
-def payload_frame(model: Any) -> str:
-    """The hand that carries the tray: the planar robot's one hand, Krang's left."""
-    return "hand" if model.planar else "left_hand"
-
-
-def start_parameters(sc: Scenario) -> tuple[dict[str, Any], dict[str, float]]:
-    """``(wbc_node payload parameters, simplified-model parameters)`` of the scenario's start,
-    as the experiments' controllers have them (``payload_model: tray_and_cup``,
-    ``simplified_model: lumped``): the tray and cup measured in the hand frame, and the
-    simplified model lumped from the full model carrying them.  No tray: no payload."""
-    from wip_planner.params import WipParameters
-    from wip_wbc.model import FullBodyModel
-
-    sim = scenario_simulator(sc)
-    model = FullBodyModel.load(sc.robot)
-    bodies = scene_payload_bodies(sc, "tray_and_cup")
-    payload: dict[str, Any] = {}
-    if bodies:
-        hand = payload_frame(model)
-        total = attach_payload(model, sim, bodies, hand)
-        payload = {
-            "payload_frame": hand,
-            "payload_mass_kg": float(total.mass),
-            "payload_com_m": [float(v) for v in total.lever],
-            "payload_inertia_kgm2": [float(v) for v in total.inertia.reshape(-1)],
-        }
-    params, _ = WipParameters.from_lumped(model.lumped_body(sim.full_state()))
-    return payload, params.as_dict()
-
-
-def measure_payload(sim: Simulator, bodies: tuple[str, ...], hand: str) -> Any:
-    """The scene bodies ``bodies`` as one rigid ``pinocchio.Inertia`` in the ``hand`` frame
-    (mass, COM and inertia about it, at the simulator's current state; the cup is a free body in
-    the simulation and counts as fixed where it rests)."""
-    import mujoco
-    import pinocchio as pin
-
-    m, d = sim.model, sim.data
-    mujoco.mj_kinematics(m, d)
-    mujoco.mj_comPos(m, d)
-    h = m.body(hand).id
-    R_h, p_h = d.xmat[h].reshape(3, 3), d.xpos[h]
-    total = pin.Inertia.Zero()
-    for name in bodies:
-        b = m.body(name).id
-        R_i = d.ximat[b].reshape(3, 3)  # principal inertia frame in the world
-        I_world = R_i @ np.diag(m.body_inertia[b]) @ R_i.T
-        com_h = R_h.T @ (d.xipos[b] - p_h)
-        total += pin.Inertia(float(m.body_mass[b]), com_h, R_h.T @ I_world @ R_h)
-    return total
-
-
-def attach_payload(model: Any, sim: Simulator, bodies: tuple[str, ...], hand: str) -> Any:
-    """Attach the scene bodies ``bodies`` (:func:`measure_payload`) rigidly to the controllers'
-    model in the ``hand`` frame (:meth:`FullBodyModel.attach_payload`), so eqs. 1-5 and the
-    simplified model's lumped body carry the payload.  Returns what was attached (a zero
-    inertia for no bodies)."""
-    import pinocchio as pin
-
-    if not bodies:
-        return pin.Inertia.Zero()
-    total = measure_payload(sim, bodies, hand)
-    model.attach_payload(hand, float(total.mass), total.lever, total.inertia)
-    return total
-
-
 def rotation_angle(R: FloatArray) -> float:
     """Angle [rad] of a rotation matrix."""
     c = 0.5 * (float(np.trace(R)) - 1.0)
     return float(math.acos(min(1.0, max(-1.0, c))))
 
 
-def _hand_frame(model: Any, hand: str) -> str:
-    """Scenario hand name -> model end effector (the planar robot's one hand is "left")."""
-    return "hand" if model.planar else f"{hand}_hand"
+class PlanTracking:
+    """The high level as the loop's balance policy (``tvlqr_node`` / ``mpc_node`` with the wbc
+    node's zero-order hold): at the first tick of each of its periods (every ``every`` ticks)
+    ``policy`` answers the simplified state with u = (theta_ddot, tau0) and the command is
+    (theta, theta_dot) of that state with theta_ddot = u; within the period the reference is
+    propagated with theta_ddot held (``BalanceReference.propagate``'s rule), so theta_ddot_ref
+    is the second derivative of theta_ref.
+
+    Args:
+        tracker: ``wip_tvlqr.tvlqr.BalanceTracker`` with its policy (TVLQR of eq. 36 or [8]'s
+            MPC) set along the plan.
+        every: ticks per high-level period (>= 1).
+        planar: the planar robot's simplified state (x, theta, x_dot, theta_dot) and no tau0.
+    """
+
+    def __init__(self, tracker: Any, every: int, planar: bool) -> None:
+        self.tracker, self.every, self.planar = tracker, every, planar
+        self.solve_s = 0.0
+        """Wall time of the last call's high-level answer [s] (0 when it only propagated)."""
+        self._calls = 0
+        self._t = 0.0
+        self._theta = self._theta_dot = 0.0
+        self._u = np.zeros(1 if planar else 2)
+
+    def __call__(self, X: Any, t: float) -> Any:
+        """The balance reference at time ``t`` for the measured simplified state ``X``."""
+        from wip_wbc.controllers import BalanceReference
+
+        self.solve_s = 0.0
+        if self._calls % self.every == 0:
+            if self.planar:
+                x = np.array([X.x, X.theta, X.x_dot, X.theta_dot])
+            else:
+                x = np.array([X.x, X.psi, X.theta, X.x_dot, X.psi_dot, X.theta_dot, X.x0, X.y0])
+            h0 = time.perf_counter()
+            self._u, _mode = self.tracker.control(t, x)
+            self.solve_s = time.perf_counter() - h0
+            self._t, self._theta, self._theta_dot = t, X.theta, X.theta_dot
+        self._calls += 1
+        h, u0 = t - self._t, float(self._u[0])
+        return BalanceReference(
+            theta=self._theta + self._theta_dot * h + 0.5 * u0 * h * h,
+            theta_dot=self._theta_dot + u0 * h,
+            theta_ddot=u0,
+            tau0=0.0 if self.planar else float(self._u[1]),
+        )
 
 
 # --------------------------------------------------------------------------- the run
 class Runner:
-    """One lockstep run of a :class:`RunSpec` (build with the spec, call :meth:`run`)."""
+    """One lockstep run of a :class:`RunSpec` on the in-process closed loop
+    (:class:`~wip_sim_bridge.experiments.closed_loop.ClosedLoop`, build with the spec, call
+    :meth:`run`): the scenario's scene, the controllers' model carrying the payload, the DDP plan
+    to the goal and its TVLQR or MPC as the balance policy (:class:`PlanTracking`), the
+    scenario's hand events as targets, and the ground truth of every tick in a :class:`RunLog`.
+    """
 
     def __init__(self, spec: RunSpec, params: ControllerParameters | None = None) -> None:
         from wip_planner.model import WipModel
@@ -380,51 +346,54 @@ class Runner:
         from wip_planner.planner import DdpPlanner
         from wip_tvlqr.mpc import MpcController
         from wip_tvlqr.tvlqr import BalanceTracker, hold_point, tvlqr_along_plan
-        from wip_wbc.controllers import make_controller
-        from wip_wbc.estimator import StateEstimator
         from wip_wbc.model import FullBodyModel
-        from wip_wbc.targets import HandTargetFilter, TargetLimits
+
+        from wip_sim_bridge.experiments.closed_loop import ClosedLoop
 
         self.spec = spec
         sc = spec.experiment.scenario
         self.params = params or ControllerParameters.load(spec.parameter_files)
         p = self.params
-        self.sim = scenario_simulator(sc, spec.physics_dt_s)
-        self.model = FullBodyModel.load(sc.robot)
-        self.planar = self.model.planar
+        sim = scenario_simulator(sc, spec.physics_dt_s)
+        model = FullBodyModel.load(sc.robot)
+        self.planar = model.planar
         payload = scene_payload_bodies(sc, spec.experiment.payload_model)
-        attached = attach_payload(self.model, self.sim, payload, payload_frame(self.model))
+        attached = attach_payload(model, sim, payload, payload_frame(model))
         self.payload_kg = float(attached.mass)
         self.payload_bodies = payload
-        self._data = self.model.create_data()
-        self._data_est = self.model.create_data()
-        if tuple(self.sim.actuated_joint_names) != tuple(self.model.actuated_joint_names):
-            raise RuntimeError("simulator and model disagree on the actuated joints")
         self.dt = sc.control_period_s
-        self.substeps = round(self.dt / spec.physics_dt_s)
-        if self.substeps < 1 or abs(self.substeps * spec.physics_dt_s - self.dt) > 1e-9:
-            raise ValueError("control period must be a multiple of physics_dt")
         self.wbc_config = replace(
             p.wbc,
             controller=spec.low,
             control_period_s=self.dt,
             weights={**p.wbc.weights, **{k: float(v) for k, v in spec.wbc_weights.items()}},
         )
-        self.controller = make_controller(self.model, self.wbc_config)
-        self.targets = HandTargetFilter(TargetLimits.from_config(self.wbc_config))
-        self.estimator = StateEstimator.for_model(self.model)
-        truth = self.sim.full_state()
-        self.estimator.reset(truth.x, truth.x0, truth.y0)
-
-        # simplified model, plan, high level
+        # simplified model, plan, high level (from the true start state)
+        truth = sim.full_state()
         if spec.simplified_model == "lumped":
-            self.wip_params, _ = WipParameters.from_lumped(self.model.lumped_body(truth))
+            self.wip_params, _ = WipParameters.from_lumped(model.lumped_body(truth))
         else:
             self.wip_params = p.wip_file_params
         planner_settings = replace(p.planner, final_time_s=spec.experiment.plan_final_time_s)
         planner = DdpPlanner(self.wip_params, planner_settings, planar=self.planar)
         self.wip = planner.model
-        X0 = self._simplified(truth)
+        terms = model.compute(model.create_data(), truth)
+        theta, theta_dot = terms.theta, float(terms.theta_jacobian @ truth.q_dot)
+        if self.planar:
+            X0 = np.array([truth.x, theta, truth.x_dot, theta_dot])
+        else:
+            X0 = np.array(
+                [
+                    truth.x,
+                    truth.psi,
+                    theta,
+                    truth.x_dot,
+                    truth.psi_dot,
+                    theta_dot,
+                    truth.x0,
+                    truth.y0,
+                ]
+            )
         if sc.goals:
             g = sc.goals[0]
             goal = planner.goal_state(g.x, g.y, g.yaw)
@@ -437,7 +406,7 @@ class Runner:
         self.plan_time_s = time.perf_counter() - t0
         self.goal = goal
         Q, _, R = p.tvlqr.weights_for(self.wip)
-        self.tracker = BalanceTracker(
+        tracker = BalanceTracker(
             WipModel(self.wip_params, self.planar), Q, R, p.tvlqr.u_max_for(self.wip)
         )
         if spec.high == "tvlqr":
@@ -451,31 +420,33 @@ class Runner:
             self.high_period_s = p.mpc_period_s
         else:
             raise ValueError(f"unknown high level {spec.high!r}")
-        self.tracker.set_policy(policy, float(self.plan.times_s[-1]), self.plan.X[-1])
-        self.high_every = max(round(self.high_period_s / self.dt), 1)
-        self._cup_ref: FloatArray | None = None
-        self._base_id = self.sim.model.body("base_link").id
-        self._tray_site = self.sim.model.site("tray_top").id if (sc.tray or sc.cup) else None
-        self._cup_id = self.sim.model.body("cup").id if sc.cup else None
-
-    # ----------------------------------------------------------------- helpers
-    def _theta(self, data: Any, state: FullState, tau0: float = 0.0) -> tuple[Any, float, float]:
-        terms = self.model.compute(data, state, tau0)
-        return terms, terms.theta, float(terms.theta_jacobian @ state.q_dot)
-
-    def _simplified(self, state: FullState) -> FloatArray:
-        _, th, thd = self._theta(self._data_est, state)
-        if self.planar:
-            return np.array([state.x, th, state.x_dot, thd])
-        return np.array(
-            [state.x, state.psi, th, state.x_dot, state.psi_dot, thd, state.x0, state.y0]
+        tracker.set_policy(policy, float(self.plan.times_s[-1]), self.plan.X[-1])
+        self.high_level = PlanTracking(
+            tracker, max(round(self.high_period_s / self.dt), 1), self.planar
         )
+        self.loop = ClosedLoop(
+            sc.robot,
+            self.wbc_config,
+            balance=self.high_level,
+            use_estimator=spec.state_source != "truth",
+            physics_dt=spec.physics_dt_s,
+            sim=sim,
+            model=model,
+        )
+        self._cup_ref: FloatArray | None = None
+        self._base_id = sim.model.body("base_link").id
+        self._tray_site = sim.model.site("tray_top").id if (sc.tray or sc.cup) else None
+        self._cup_id = sim.model.body("cup").id if sc.cup else None
 
-    def observe(self) -> FullState:
-        """The state fed to the controllers: the estimator's, or the ground truth."""
-        if self.spec.state_source == "truth":
-            return self.sim.full_state()
-        return self.estimator.update_from_readings(self.sim.read_sensors()).state
+    @property
+    def sim(self) -> Simulator:
+        """The loop's simulator."""
+        return self.loop.sim
+
+    @property
+    def model(self) -> Any:
+        """The controllers' full-body model (carrying the payload)."""
+        return self.loop.model
 
     def _cup_relative(self) -> FloatArray:
         """Cup centre in the tray-top site frame [m] (absolute)."""
@@ -485,26 +456,21 @@ class Runner:
 
     def _hand_targets(self, t: float, initial: Mapping[str, FloatArray]) -> dict[str, FloatArray]:
         """Targets of the scenario's hand events due at tick time t (frame 0)."""
-        out = {}
-        for ev in self.spec.experiment.scenario.hand_targets:
-            if abs(ev.time_s - t) < 0.5 * self.dt or (t == 0.0 and ev.time_s < 0.5 * self.dt):
-                ee = _hand_frame(self.model, ev.hand)
-                T = initial[ee].copy()
-                T[:3, 3] += np.asarray(ev.offset_m)
-                out[ee] = T
-        return out
+        sc = self.spec.experiment.scenario
+        return {
+            end_effector_of(sc.robot, ev.hand): hand_target_pose(sc, ev, initial)
+            for ev in sc.hand_targets
+            if abs(ev.time_s - t) < 0.5 * self.dt or (t == 0.0 and ev.time_s < 0.5 * self.dt)
+        }
 
     # ----------------------------------------------------------------- loop
     def run(self) -> RunLog:
         """Run ``duration_s`` of simulated time (stops at a fall); return the log."""
-        from wip_wbc.controllers import BalanceReference, Observation
-
-        spec, sim, model = self.spec, self.sim, self.model
+        spec, loop, sim, model = self.spec, self.loop, self.sim, self.model
         n_ticks = round(spec.experiment.duration_s / self.dt)
         ees = model.end_effectors
         planar, dt, fall_pitch_rad = self.planar, self.dt, spec.fall_pitch_rad
         index = self.wip.index
-        i_theta, i_theta_dot = index("theta"), index("theta_dot")
         i_ref = [index(n) for n in ("x", "theta", "x_dot", "theta_dot")]
         # ref_psi, ref_x0, ref_y0 (the planar plan has none: 0, ref_x, 0)
         i_ref_3d = [] if planar else [index(n) for n in ("psi", "x0", "y0")]
@@ -519,43 +485,18 @@ class Runner:
         rows: list[list[Any]] = []  # one per tick, values in ``keys`` order
 
         truth0 = sim.full_state()
-        terms0 = model.compute(self._data, truth0)
+        terms0 = model.compute(model.create_data(), truth0)
         initial_pose = {ee: terms0.frames[ee].pose_in_frame0.copy() for ee in ees}
         if spec.experiment.scenario.cup:
             self._cup_ref = self._cup_relative()
-        hl_t = 0.0
-        hl_theta = hl_theta_dot = 0.0
-        u = np.zeros(self.wip.nu)
         fell_at = None
         for k in range(n_ticks):
             t = k * dt
-            state = self.observe()
-            high_s = 0.0
-            if k % self.high_every == 0:
-                X = self._simplified(state)
-                h0 = time.perf_counter()
-                u, _mode = self.tracker.control(t, X)
-                high_s = time.perf_counter() - h0
-                hl_t = t
-                hl_theta, hl_theta_dot = float(X[i_theta]), float(X[i_theta_dot])
-            h = t - hl_t
-            tau0 = 0.0 if planar else float(u[1])
-            cmd = BalanceReference(
-                theta=hl_theta + hl_theta_dot * h + 0.5 * float(u[0]) * h * h,
-                theta_dot=hl_theta_dot + float(u[0]) * h,
-                theta_ddot=float(u[0]),
-                tau0=tau0,
-            )
-            if not self.targets.latched:  # the poses the controller latches on its first tick
-                self.targets.latch(model.end_effector_poses(self._data, state))
-            for ee, T in self._hand_targets(t, initial_pose).items():
-                self.targets.request(ee, T, t)
-            references = self.targets.references(t)
-            out = self.controller.step(Observation(state, cmd, references), dt)
-
+            rec = loop.control(self._hand_targets(t, initial_pose), t)
+            out, cmd, truth, terms = rec.output, rec.command, rec.truth, loop.truth_terms
+            assert terms is not None
             # ground truth of this tick
-            truth = sim.full_state()
-            terms, th, thd = self._theta(self._data, truth, tau0)
+            th, thd = terms.theta, float(terms.theta_jacobian @ truth.q_dot)
             Xr, ur = self.plan.sample(t)
             if planar:
                 row: list[Any] = [truth.x, 0.0, th, truth.x_dot, 0.0, thd, truth.x0, 0.0]
@@ -573,10 +514,10 @@ class Runner:
             )
             row += [cmd.theta, cmd.theta_dot, cmd.theta_ddot, cmd.tau0, t]
             row += [np.array(out.tau, dtype=float), STATUS_CODES[out.status.value]]
-            row += [float(clf_ok), out.tick_time_s, high_s]
+            row += [float(clf_ok), out.tick_time_s, self.high_level.solve_s]
             for ee in ees:
                 T = terms.frames[ee].pose_in_frame0
-                Tt = self.controller.hand_target(ee)
+                Tt = loop.controller.hand_target(ee)
                 row.append(float(np.linalg.norm(T[:3, 3] - Tt[:3, 3])))
                 row.append(rotation_angle(Tt[:3, :3].T @ T[:3, :3]))
                 row.append(T[:3, 3].copy())
@@ -591,8 +532,7 @@ class Runner:
                 row.append(d.xpos[self._cup_id].copy())
             rows.append(row)
 
-            sim.apply_effort(out.tau)
-            sim.step(self.substeps)
+            loop.advance(rec)
             if sim.fallen(fall_pitch_rad):
                 fell_at = t + dt
                 break
@@ -604,7 +544,7 @@ class Runner:
             for key, column in zip(keys, columns, strict=bool(rows))
         }
         sc = spec.experiment.scenario
-        reach = [_hand_frame(model, ev.hand) for ev in sc.hand_targets]
+        reach = [end_effector_of(sc.robot, ev.hand) for ev in sc.hand_targets]
         meta = {
             "experiment": spec.experiment.name,
             "scenario": sc.name,
