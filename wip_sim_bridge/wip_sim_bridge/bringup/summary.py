@@ -1,6 +1,8 @@
-"""The figures of a bringup run (ROS-free): :class:`Metrics`, filled by :class:`MetricsCollector`
-from the converted contents of the stack's messages (``/wip/com_state``, ``/odom``,
-``/diagnostics``; stamps up to the duration), the scenario's expectations and the summary table.
+"""The figures of a run (ROS-free): :class:`Metrics`, filled by :class:`MetricsCollector` from a
+stream of samples -- in bringup the converted contents of the stack's messages
+(``/wip/com_state``, ``/odom``, ``/diagnostics``; stamps up to the duration), in the experiments
+the ground truth of each tick (:func:`wip_sim_bridge.experiments.metrics.compute_metrics`) --, the
+scenario's expectations and bringup's summary table.
 """
 
 from __future__ import annotations
@@ -10,6 +12,8 @@ import re
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
+
+import numpy as np
 
 
 @dataclass
@@ -96,7 +100,7 @@ class MetricsCollector:
             return
         gx, gy, gyaw = self._goal
         x, y = self.m.final_position_m
-        self.m.goal_error_m = math.hypot(x - gx, y - gy)
+        self.m.goal_error_m = float(np.hypot(x - gx, y - gy))
         self.m.goal_yaw_error_rad = abs(math.remainder(self.m.final_yaw_rad - gyaw, math.tau))
 
     def within(self, stamp_ns: int) -> bool:

@@ -36,10 +36,13 @@ Definitions (all on the ground truth; frame 0 = axle midpoint, heading x, z up):
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+
+from wip_sim_bridge.bringup.summary import Metrics, MetricsCollector
 
 FloatArray = NDArray[np.float64]
 
@@ -89,6 +92,28 @@ def x_ddot_model_gain(log: Any) -> float:
     return float(model_x_ddot @ x_ddot) / denominator if denominator > 0.0 else math.nan
 
 
+def collected_figures(log: Any, hands: Sequence[str]) -> Metrics:
+    """The figures of the run that bringup's monitor also computes, by the one implementation
+    (:class:`~wip_sim_bridge.bringup.summary.MetricsCollector`) fed the log's ground truth tick
+    by tick: the COM angle, the axle midpoint (heading distance only, planar) against the goal,
+    and the position errors of ``hands``."""
+    a, meta = log.arrays, log.meta
+    t = a["t"]
+    planar = bool(meta.get("planar", False))
+    collector = MetricsCollector(float(t[-1]) if t.size else 0.0)
+    goal = meta.get("goal_xy")
+    if goal is not None:
+        collector.accepted_goal(float(goal[0]), 0.0 if planar else float(goal[1]), 0.0)
+    errors = {e: a[f"ee_pos_err_{e}"] for e in hands}
+    for k in range(t.size):
+        stamp_ns = round(float(t[k]) * 1e9)
+        collector.com_state(stamp_ns, float(a["x"][k]), float(a["theta"][k]))
+        y0 = 0.0 if planar else float(a["y0"][k])
+        collector.odom(stamp_ns, float(a["x0"][k]), y0, float(a["psi"][k]), 0.0)
+        collector.hand_errors(stamp_ns, {e: float(err[k]) for e, err in errors.items()})
+    return collector.m
+
+
 def compute_metrics(log: Any) -> dict[str, Any]:
     """Metrics dict of a run log (see the module docstring); JSON-serialisable."""
     a, meta = log.arrays, log.meta
@@ -107,6 +132,10 @@ def compute_metrics(log: Any) -> dict[str, Any]:
     }
     goal = meta.get("goal_xy")
     planar = bool(meta.get("planar", False))
+    ees = list(meta.get("end_effectors", []))
+    reaching = list(meta.get("reaching_end_effectors", []))
+    held = [e for e in ees if e not in reaching]
+    figures = collected_figures(log, held)
     if goal is not None:
         if planar:
             dist = np.abs(a["x0"] - goal[0])
@@ -119,14 +148,11 @@ def compute_metrics(log: Any) -> dict[str, Any]:
         )
         if not planar:
             ok &= np.abs(a["psi_dot"]) < PSI_DOT_EXIT
-        out["final_position_error_m"] = float(dist[-1])
+        out["final_position_error_m"] = figures.goal_error_m
         out["arrival_time_s"] = math.nan if fell else settle_time(t, ok)
-    ees = list(meta.get("end_effectors", []))
-    reaching = list(meta.get("reaching_end_effectors", []))
-    held = [e for e in ees if e not in reaching]
     if reaching:
         err = np.max([a[f"ee_pos_err_{e}"] for e in reaching], axis=0)
-        out["reach_final_error_m"] = float(err[-1])
+        out["reach_final_error_m"] = collected_figures(log, reaching).ee_error_m
         if goal is None:
             ok = err < thr.get("reach_tolerance_m", 0.02)
             out["arrival_time_s"] = math.nan if fell else settle_time(t, ok)
@@ -135,8 +161,8 @@ def compute_metrics(log: Any) -> dict[str, Any]:
     out["theta_rms_rad"] = _rms(a["theta"] - a["ref_theta"])
     if not planar:
         out["xy_rms_m"] = _rms(np.hypot(a["x0"] - a["ref_x0"], a["y0"] - a["ref_y0"]))
-    out["max_abs_theta_rad"] = _max(np.abs(a["theta"]))
-    out["ee_pos_max_dev_m"] = max([_max(a[f"ee_pos_err_{e}"]) for e in held], default=0.0)
+    out["max_abs_theta_rad"] = figures.max_abs_theta_rad
+    out["ee_pos_max_dev_m"] = figures.max_ee_error_m if held else 0.0
     out["ee_rot_max_dev_rad"] = max([_max(a[f"ee_rot_err_{e}"]) for e in ees], default=0.0)
     if meta.get("cup"):
         rel = a["cup_rel"]
