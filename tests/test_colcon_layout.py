@@ -4,8 +4,9 @@ One ``colcon build`` of all ament_python packages into a temporary directory (ne
 tree; wip_wbc's compiled tick is built there too, by its setup.py's CMake ``build_ext``), then
 per package: the ament index marker, ``share/<pkg>/package.xml`` (format 3 with
 exec_depends), every console_script of its setup.py installed as ``lib/<pkg>/<exe>`` and
-answering ``--help`` with exit code 0 when run from the install; and wip_msgs_py's config/ is
-installed where :func:`wip_msgs_py.paths.config_dir` finds it.
+answering ``--help`` with exit code 0 when run from the install; and every file of config/ is
+installed by the one package that owns it, in ``share/<pkg>/config``, where
+:func:`wip_msgs_py.paths.config_path` finds it.
 """
 
 from __future__ import annotations
@@ -142,13 +143,19 @@ def test_install_layout_and_executables(install):
 
 @pytest.mark.slow
 def test_installed_packages_import_from_install_and_find_config(install):
+    sources = sorted(
+        f.relative_to(ROOT / "config")
+        for f in (ROOT / "config").rglob("*")
+        if f.is_file() and "__pycache__" not in f.parts
+    )
     code = (
-        "import wip_msgs_py, wip_sim_bridge, wip_msgs_py.paths as p, wip_wbc._kernel as k\n"
+        "import sys, wip_msgs_py, wip_sim_bridge, wip_msgs_py.paths as p, wip_wbc._kernel as k\n"
         "print(wip_msgs_py.__file__)\nprint(wip_sim_bridge.__file__)\nprint(p.config_dir())\n"
         "print(k.__file__)\n"
+        "for rel in sys.argv[1:]:\n    print(p.config_path(*rel.split('/')))\n"
     )
     proc = subprocess.run(
-        [sys.executable, "-c", code],
+        [sys.executable, "-c", code, *(rel.as_posix() for rel in sources)],
         env=_install_env(install),
         capture_output=True,
         text=True,
@@ -156,14 +163,20 @@ def test_installed_packages_import_from_install_and_find_config(install):
         cwd=install,
     )
     assert proc.returncode == 0, proc.stderr
-    msgs_file, bridge_file, config, kernel_file = proc.stdout.split()
+    msgs_file, bridge_file, config, kernel_file, *found = proc.stdout.split()
     assert Path(msgs_file).is_relative_to(install / "wip_msgs_py")
     assert Path(kernel_file).is_relative_to(
         install / "wip_wbc"
     )  # the compiled tick, built by colcon
     assert Path(bridge_file).is_relative_to(install / "wip_sim_bridge")
-    expected = install / "wip_msgs_py" / "share" / "wip_msgs_py" / "config"
-    assert Path(config) == expected
-    for src in (ROOT / "config").rglob("*"):
-        if src.is_file() and "__pycache__" not in src.parts:
-            assert (expected / src.relative_to(ROOT / "config")).is_file(), src
+    assert Path(config) == install / "wip_msgs_py" / "share" / "wip_msgs_py" / "config"
+    # every config file is installed by exactly one package, in its share/<pkg>/config, and
+    # found there
+    for rel, path in zip(sources, found, strict=True):
+        owners = [
+            pkg for pkg in PACKAGES if (install / pkg / "share" / pkg / "config" / rel).is_file()
+        ]
+        assert len(owners) == 1, f"{rel}: installed by {owners or 'no package'}"
+        (pkg,) = owners
+        assert Path(path) == install / pkg / "share" / pkg / "config" / rel
+        assert Path(path).read_bytes() == (ROOT / "config" / rel).read_bytes(), rel

@@ -9,17 +9,13 @@ DESCRIPTION = (
     (Path(__file__).resolve().parent / "package.xml").read_text().split("<description>")[1]
 ).split("</description>")[0]
 HERE = Path(__file__).resolve().parent
-CONFIG = HERE.parent / "config"
-
-
-def _config_data_files() -> list[tuple[str, list[str]]]:
-    """Mirror ../config into share/wip_msgs_py/config so installed nodes find robots and YAML."""
-    groups: dict[str, list[str]] = {}
-    for f in sorted(CONFIG.rglob("*")):
-        if f.is_file():
-            dest = f"share/{PACKAGE}/config/{f.parent.relative_to(CONFIG).as_posix()}".rstrip("/.")
-            groups.setdefault(dest, []).append(str(f.relative_to(HERE, walk_up=True)))
-    return sorted(groups.items())
+ROBOTS = [
+    str(f.relative_to(HERE, walk_up=True))
+    for f in sorted((HERE.parent / "config" / "robots").iterdir())
+    if f.is_file()
+]
+"""../config/robots, the robot descriptions every model is built from, installed to
+share/wip_msgs_py/config/robots (wip_msgs_py.paths finds them there)."""
 
 
 setup(
@@ -29,7 +25,7 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
-        *_config_data_files(),
+        (f"share/{PACKAGE}/config/robots", ROBOTS),
     ],
     install_requires=["setuptools"],
     zip_safe=True,

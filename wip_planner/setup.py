@@ -16,6 +16,8 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
+        # this package's parameter files (wip_msgs_py.paths finds them in share/<pkg>/config)
+        (f"share/{PACKAGE}/config", ["../config/planner.yaml", "../config/wip_model.yaml"]),
     ],
     install_requires=["setuptools"],
     zip_safe=True,

@@ -9,7 +9,12 @@ DESCRIPTION = (
     (Path(__file__).resolve().parent / "package.xml").read_text().split("<description>")[1]
 ).split("</description>")[0]
 
-LAUNCH = Path(__file__).resolve().parent / "launch"
+HERE = Path(__file__).resolve().parent
+LAUNCH = HERE / "launch"
+SCENARIOS = [
+    str(f.relative_to(HERE, walk_up=True))
+    for f in sorted((HERE.parent / "config" / "scenarios").glob("*.yaml"))
+]
 
 setup(
     name=PACKAGE,
@@ -19,6 +24,9 @@ setup(
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
         (f"share/{PACKAGE}/launch", [f"launch/{p.name}" for p in sorted(LAUNCH.glob("*.py"))]),
+        # this package's parameter files and scenarios (wip_msgs_py.paths finds them there)
+        (f"share/{PACKAGE}/config", ["../config/sim.yaml", "../config/experiments.yaml"]),
+        (f"share/{PACKAGE}/config/scenarios", SCENARIOS),
     ],
     install_requires=["setuptools"],
     zip_safe=True,

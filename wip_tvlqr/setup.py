@@ -16,6 +16,8 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
+        # this package's parameter files (wip_msgs_py.paths finds them in share/<pkg>/config)
+        (f"share/{PACKAGE}/config", ["../config/tvlqr.yaml", "../config/mpc.yaml"]),
     ],
     install_requires=["setuptools"],
     zip_safe=True,

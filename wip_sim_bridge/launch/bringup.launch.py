@@ -4,7 +4,7 @@
         high_level:=tvlqr low_level:=res_clf_qp record:=/tmp/reach_bag namespace:=/robot1
 
 Starts the same nodes as ``ros2 run wip_sim_bridge bringup`` with the same parameter files
-(``config/<node>.yaml`` from ``wip_msgs_py``'s share) and the scenario's overrides (robot,
+(``config/<node>.yaml`` from the owning package's share) and the scenario's overrides (robot,
 control period, initial pose, pushes, end time).  ``namespace`` puts every node, its topics and
 the sim's clock under it, as ``bringup --namespace`` does.  What only ``bringup`` does: the
 staged start (controllers first, the scenario's t = 0 goal and hand targets delivered before the

@@ -61,15 +61,16 @@ def source_fingerprint() -> dict[str, str]:
     plus the newest modification time among them."""
     import hashlib
 
-    from wip_msgs_py.paths import config_dir
+    from wip_msgs_py.paths import config_dirs
 
     root = Path(__file__).resolve().parents[3]
-    files = sorted(root.glob("wip_*/wip_*/**/*.py")) + sorted(config_dir().rglob("*.yaml"))
-    files += sorted(config_dir().glob("robots/*.urdf"))
+    files = [(f, f.relative_to(root)) for f in sorted(root.glob("wip_*/wip_*/**/*.py"))]
+    for directory in config_dirs():
+        found = sorted(directory.rglob("*.yaml")) + sorted(directory.glob("robots/*.urdf"))
+        files += [(f, f.relative_to(directory)) for f in found]
     h = hashlib.sha1()
     newest = 0.0
-    for f in files:
-        name = f.relative_to(root if f.is_relative_to(root) else config_dir().parent)
+    for f, name in files:
         h.update(str(name).encode())
         h.update(f.read_bytes())
         newest = max(newest, f.stat().st_mtime)
