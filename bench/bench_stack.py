@@ -60,7 +60,8 @@ def _rtf(summary: dict, label: str) -> float:
 
 def _inprocess_rtf(duration_s: float) -> float:
     from wip_sim_bridge.bringup.scenario import load_scenario
-    from wip_sim_bridge.experiments.runner import ExperimentSpec, Runner, RunSpec
+    from wip_sim_bridge.experiments.config import ExperimentSpec, RunSpec
+    from wip_sim_bridge.experiments.runner import Runner
 
     sc = load_scenario("reach").with_overrides(duration_s=duration_s)
     exp = ExperimentSpec("reach", sc, plan_final_time_s=duration_s, duration_s=duration_s)

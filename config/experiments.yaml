@@ -1,6 +1,7 @@
 # The paper's experiments (section IV) side by side with the baselines of [8]:
 # every scenario below x {TVLQR, MPC} x {RES-CLF-QP, weighted QP}, in-process lockstep
-# (wip_sim_bridge.experiments.runner), written to <output_dir>/<experiment>/<high>-<low>/.
+# (wip_sim_bridge.experiments.runner; this file is parsed by wip_sim_bridge.experiments.config),
+# written to <output_dir>/<experiment>/<high>-<low>/.
 # Run: make experiments   (python -m wip_sim_bridge.experiments --help)
 #
 # Only experiment settings live here; the robot, initial pose, targets and goals are the scenario

@@ -7,8 +7,8 @@ import json
 
 import pytest
 from wip_sim_bridge.experiments import kind_weights, main, run_specs
+from wip_sim_bridge.experiments.config import load_experiments_config
 from wip_sim_bridge.experiments.report import summary_table
-from wip_sim_bridge.experiments.runner import load_experiments_config
 
 REQUIRED = {
     "success",

@@ -10,13 +10,13 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from wip_sim_bridge.experiments.runner import (
+from wip_sim_bridge.experiments.config import (
     ControllerParameters,
-    Runner,
     RunSpec,
     load_experiments_config,
     wbc_parameter_hash,
 )
+from wip_sim_bridge.experiments.runner import Runner
 
 TIMING = {"wbc_tick_s", "high_tick_s"}
 

@@ -21,12 +21,8 @@ import traceback
 from pathlib import Path
 from typing import Any
 
-from wip_sim_bridge.experiments.runner import (
-    ExperimentsConfig,
-    RunSpec,
-    execute,
-    load_experiments_config,
-)
+from wip_sim_bridge.experiments.config import ExperimentsConfig, RunSpec, load_experiments_config
+from wip_sim_bridge.experiments.runner import execute
 
 
 def run_specs(
@@ -99,7 +95,7 @@ def tune_weighted_qp(cfg: ExperimentsConfig, output: Path, workers: int) -> dict
     ``<output>/weighted_qp_tuning.json``."""
     import itertools
 
-    from wip_sim_bridge.experiments.runner import ControllerParameters
+    from wip_sim_bridge.experiments.config import ControllerParameters
 
     tcfg = cfg.weighted_qp_tuning
     if not tcfg:
