@@ -17,9 +17,9 @@ from wip_planner.planner import Plan
 from wip_planner.planner_node import declare_dataclass
 
 from wip_msgs_py import names
+from wip_tvlqr.balance_command_node import BalanceCommandNode, parse_cli
 from wip_tvlqr.mpc import MpcController, MpcSettings
 from wip_tvlqr.tvlqr import Policy
-from wip_tvlqr.tvlqr_node import BalanceCommandNode, parse_cli
 
 
 class MpcNode(BalanceCommandNode):
