@@ -164,7 +164,8 @@ def test_divergence_stops_stepping_at_the_last_good_state():
 
 
 def test_fall_clamps_and_scheduled_pushes():
-    pushes = parse_pushes([0.015], [40.0, 0.0, 0.0], [0.2])
+    # given out of order: the one at 0.03 s lies on a step boundary
+    pushes = parse_pushes([0.03, 0.015], [0.0, 10.0, 0.0, 40.0, 0.0, 0.0], [0.1, 0.2])
     fake, st = _stepper(pushes=pushes, push_body="torso", fall_pitch_limit_rad=1.0)
     st.start(0)
     assert st.command(0, [20.0, 0.0, 0.0], 0) == [
@@ -180,8 +181,12 @@ def test_fall_clamps_and_scheduled_pushes():
     assert "push on torso" in _logs(actions, "info")[0]
     assert "robot fell" in _logs(actions, "error")[0]
     assert actions[-2] == PublishState() and _reports(actions)[0].fallen
-    # still stepping after the fall, reported fallen
-    assert st.command(3 * PERIOD_NS, EFFORT, 0) == STEPPED and st.report(0).fallen
+    # still stepping after the fall, reported fallen; a push due on a boundary starts there
+    assert st.command(3 * PERIOD_NS, EFFORT, 0) == [
+        Log("info", "push on torso: [0.0, 10.0, 0.0] N for 0.1 s at t=0.030 s"),
+        *STEPPED,
+    ]
+    assert fake.pushes[1] == (30, "torso", [0.0, 10.0, 0.0], 0.1) and st.report(0).fallen
 
 
 def test_real_time_factor_over_the_window_and_since_the_first_command():
