@@ -93,7 +93,7 @@ from wip_msgs_py.values import OdometryState
 
 from wip_msgs_py import conversions as cv
 from wip_msgs_py import names
-from wip_sim_bridge.sim.faults import Divergence, WatchdogState
+from wip_sim_bridge.sim.faults import CommandWatchdog, Divergence, WatchdogState
 from wip_sim_bridge.sim.stepping import (
     Actions,
     Log,
@@ -351,7 +351,7 @@ class SimNode(Node):
         return self.stepper.stale_count
 
     @property
-    def watchdog(self) -> object:
+    def watchdog(self) -> CommandWatchdog:
         """realtime: the effort-command watchdog (states, trip counters)."""
         return self.stepper.watchdog
 

@@ -40,7 +40,7 @@ import math
 from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any, NamedTuple
+from typing import Any, NamedTuple, Protocol
 
 import numpy as np
 from wip_msgs_py.rejections import BurstLimiter
@@ -48,12 +48,38 @@ from wip_msgs_py.simtime import NS_PER_S, ns_to_seconds, seconds_to_ns
 from wip_msgs_py.state import FloatArray
 
 from wip_sim_bridge.sim.faults import (
+    BalanceModel,
     CommandWatchdog,
     Divergence,
     FallbackController,
     SimulationDivergedError,
     WatchdogState,
 )
+
+
+class SteppedSimulator(Protocol):
+    """What the stepping uses of a simulator: :class:`wip_sim_bridge.sim.simulator.Simulator`'s
+    API (the tests' stand-in implements it with a double integrator)."""
+
+    @property
+    def actuated_joint_names(self) -> Sequence[str]: ...
+    @property
+    def n_wheels(self) -> int: ...
+    @property
+    def effort_limits(self) -> FloatArray: ...
+    @property
+    def clamp_count(self) -> int: ...
+    def apply_effort(self, effort: FloatArray) -> int: ...
+    def step(self, n_steps: int = 1) -> None: ...
+    def read_sensors(self) -> Any: ...
+    def apply_external_force(
+        self, body: str, force_in_world: FloatArray, duration_s: float
+    ) -> None: ...
+    def base_pitch(self) -> float: ...
+    def bias_torques(self) -> FloatArray: ...
+    def balance_model(self) -> BalanceModel: ...
+    def fallen(self, pitch_limit_rad: float) -> bool: ...
+
 
 MODES = ("lockstep", "realtime")
 FALLBACKS = ("balance", "zero")
@@ -257,8 +283,7 @@ class SimStepper:
     """The stepping of one simulator (module docstring).
 
     Args:
-        simulator: the simulator (``Simulator`` API: ``apply_effort``, ``step``,
-            ``read_sensors``, ``fallen``, ``base_pitch``, ``clamp_count``, ...).
+        simulator: the simulator (:class:`SteppedSimulator`).
         settings: the stepping parameters.
         wall_ns: wall time now (monotonic) [ns].
         log_quiet_s: wall seconds without a clamp that end a burst of clamp log lines.
@@ -267,7 +292,7 @@ class SimStepper:
 
     def __init__(
         self,
-        simulator: Any,
+        simulator: SteppedSimulator,
         settings: SteppingSettings,
         wall_ns: int,
         log_quiet_s: float = 1.0,
