@@ -24,7 +24,7 @@ from wip_msgs_py.diagnostics import DiagLevel, status_level, status_values
 from wip_msgs_py.paths import config_path
 from wip_msgs_py.qos import qos_for, state_qos
 from wip_msgs_py.sync_ros import spin_until
-from wip_sim_bridge.supervisor import ChildSpec, Supervisor
+from wip_sim_bridge.bringup.supervisor import ChildSpec, Supervisor
 
 from wip_msgs_py import conversions as cv
 from wip_msgs_py import names
@@ -39,7 +39,7 @@ def _sim_spec(*params: str) -> ChildSpec:
     args = ["--ros-args", "--params-file", str(config_path("sim.yaml"))]
     for p in params:
         args += ["-p", p]
-    return ChildSpec("sim", "wip_sim_bridge.sim_node", tuple(args), ENV)
+    return ChildSpec("sim", "wip_sim_bridge.sim.sim_node", tuple(args), ENV)
 
 
 class Peer:
@@ -90,7 +90,7 @@ def test_sim_holds_then_falls_back_on_a_stale_command_and_recovers(tmp_path):
         "robot:=krang",
     )
     responder = ChildSpec(
-        "responder", "wip_sim_bridge.responder_node", ("--ros-args", "-p", "kp:=50.0"), ENV
+        "responder", "wip_sim_bridge.sim.responder_node", ("--ros-args", "-p", "kp:=50.0"), ENV
     )
     try:
         with Supervisor([responder, sim], log_dir=tmp_path) as sup:
