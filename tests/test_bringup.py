@@ -338,3 +338,14 @@ def test_metrics_collector_reads_counters_it_cannot_parse_as_zero():
     m = c.m
     assert (m.clamps, m.watchdog_fallback_trips, m.plans, m.qp_failures) == (0, 0, 0, 0)
     assert m.wbc_errors == 5
+
+
+def test_metrics_collector_counts_the_sim_watchdogs_hold_and_fallback_trips():
+    """The sim's command watchdog reports its trips cumulatively: the summary keeps the largest
+    count of each, so a run with a held command (a late answer) is told from a clean one."""
+    c = bringup.MetricsCollector(duration_s=1.0)
+    c.status(10, "wip_sim: command watchdog", 0, "ok", {"hold_trips": "0", "fallback_trips": "0"})
+    c.status(20, "wip_sim: command watchdog", 1, "hold", {"hold_trips": "2", "fallback_trips": "0"})
+    c.status(30, "wip_sim: command watchdog", 2, "fb", {"hold_trips": "3", "fallback_trips": "1"})
+    c.status(40, "wip_sim: command watchdog", 0, "ok", {"hold_trips": "3", "fallback_trips": "1"})
+    assert (c.m.watchdog_hold_trips, c.m.watchdog_fallback_trips) == (3, 1)

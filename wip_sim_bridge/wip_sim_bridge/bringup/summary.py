@@ -35,6 +35,7 @@ class Metrics:
     clamps: int = 0
     qp_failures: int = 0
     wbc_errors: int = 0
+    watchdog_hold_trips: int = 0
     watchdog_fallback_trips: int = 0
     plans: int = 0
     com_states: int = 0
@@ -149,6 +150,9 @@ class MetricsCollector:
             if math.isfinite(rtf):
                 self.m.sim_rtf_reported = rtf
         elif name.startswith("wip_sim: command watchdog"):
+            self.m.watchdog_hold_trips = max(
+                self.m.watchdog_hold_trips, _count(values.get("hold_trips", "0"))
+            )
             self.m.watchdog_fallback_trips = max(
                 self.m.watchdog_fallback_trips, _count(values.get("fallback_trips", "0"))
             )
@@ -219,7 +223,10 @@ def format_summary(m: Metrics, header: str, failed: Sequence[str]) -> str:
         ("falls", str(m.falls)),
         ("effort clamps", str(m.clamps)),
         ("QP failures / wbc ERRORs", f"{m.qp_failures} / {m.wbc_errors}"),
-        ("watchdog fallback trips", str(m.watchdog_fallback_trips)),
+        (
+            "watchdog hold / fallback trips",
+            f"{m.watchdog_hold_trips} / {m.watchdog_fallback_trips}",
+        ),
         ("plans", str(m.plans)),
         (
             "inputs left out (monitor)",
