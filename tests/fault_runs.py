@@ -216,6 +216,16 @@ class FaultRun:
                 10.0,
             ):
                 raise RuntimeError("the sim's watchdog is not OK: the wbc does not keep up")
+            if not self.spin(
+                lambda: (
+                    bool(hl := self.status(names.DIAG_WBC_HIGH_LEVEL))
+                    and hl[-1].level == DiagLevel.OK
+                ),
+                30.0,
+            ):
+                raise RuntimeError(
+                    "the wbc reports no fresh balance command: the high level is down"
+                )
             if self.goal_x_m is not None:
                 self._drive()
         except BaseException:

@@ -135,8 +135,13 @@ def test_planner_node_plans_on_goal_and_rejects_bad_goals(planner_harness) -> No
     for bad in (_goal(float("nan"), 0.0), _goal(1.0, 0.0, frame="map"), _goal(30.0, 0.0)):
         before = len(h.statuses(names.DIAG_PLANNER_INPUT))
         h.pub_goal.publish(bad)
-        assert h.spin(lambda b=before: len(h.statuses(names.DIAG_PLANNER_INPUT)) > b, 10.0)
-        assert status_level(h.statuses(names.DIAG_PLANNER_INPUT)[-1]) == DiagLevel.WARN
+        # a WARN among the statuses after it (the reporter's periodic OK may come between)
+        assert h.spin(
+            lambda b=before: any(
+                status_level(s) == DiagLevel.WARN for s in h.statuses(names.DIAG_PLANNER_INPUT)[b:]
+            ),
+            10.0,
+        )
     h.spin(lambda: False, 0.3)
     assert len(h.plans) == 1  # the old plan stays
 
