@@ -221,6 +221,14 @@ def test_lockstep_run_summary_and_clean_exit(tmp_path):
     assert summary["children_exit_codes"] == {"responder": 0, "sim": 0}, out
     # the scenario expects no fall; the PD stand-in does not balance for long, but 0.5 s is fine
     assert summary["falls"] == 0 and summary["exit_code"] == 0, out
+    # every process's CPU, over the stepped periods (the first step bringup saw to the end)
+    cpu, periods = summary["cpu_s"], summary["cpu_window_periods"]
+    assert set(cpu) == {"sim", "responder", "monitor"}, summary
+    assert all(0.0 <= c <= 2.0 * summary["cpu_window_wall_s"] for c in cpu.values()), summary
+    assert sum(cpu.values()) > 0.0 and 0 < periods <= 50, summary
+    assert summary["cpu_us_per_period"]["sim"] == pytest.approx(cpu["sim"] / periods * 1e6)
+    assert summary["stack_cores"] == pytest.approx(sum(cpu.values()) / summary["wall_time_s"])
+    assert "CPU per control period" in out
 
 
 @pytest.mark.dds
@@ -302,6 +310,19 @@ def test_metrics_collector_counts_faults_from_diagnostics():
     assert (m.final_x_m, m.max_abs_theta_rad, m.com_states) == (0.5, 0.25, 1)
     c.status(80, "wbc: controller", 0, "ok", {"qp_error_ticks": "7"})  # a counter wins
     assert c.m.qp_failures == 7
+
+
+def test_cpu_account_per_control_period_and_in_cores():
+    c = bringup.MetricsCollector(duration_s=5.0)
+    before = {"sim": 1.0, "wbc": 2.0, "monitor": 0.5}
+    after = {"sim": 1.3, "wbc": 2.5, "monitor": 0.6, "late": 9.0}  # not in before: left out
+    c.cpu(before, after, wall_s=2.0, sim_s=2.0, control_period_s=0.01)
+    m = c.m
+    assert m.cpu_window_periods == 200 and m.cpu_window_wall_s == 2.0
+    assert m.cpu_s == pytest.approx({"sim": 0.3, "wbc": 0.5, "monitor": 0.1})
+    assert m.cpu_us_per_period == pytest.approx({"sim": 1500.0, "wbc": 2500.0, "monitor": 500.0})
+    assert m.stack_cores == pytest.approx(0.45)
+    assert "sim 1500 us" in bringup.format_summary(m, "", [])
 
 
 def test_summary_measures_against_the_last_accepted_goal():

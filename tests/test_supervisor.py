@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import os
 import signal
 import subprocess
@@ -10,7 +11,7 @@ import textwrap
 import time
 from pathlib import Path
 
-from wip_sim_bridge.supervisor import ChildFailedError, ChildSpec, Supervisor
+from wip_sim_bridge.supervisor import ChildFailedError, ChildSpec, Supervisor, process_cpu_s
 
 SLEEPER = ChildSpec("sleeper", "timeit", ("-n", "1", "-r", "1", "import time; time.sleep(30)"))
 
@@ -75,6 +76,45 @@ def test_early_exit_is_reported():
             assert "quick" in str(err)
         else:
             raise AssertionError("an exited child was not reported")
+
+
+def test_process_cpu_s_is_the_cpu_time_this_process_used():
+    """/proc's user + system time agrees with the process's own CPU clock (to two ticks: each
+    of the two is counted in whole ticks)."""
+    t0 = time.process_time()
+    while time.process_time() - t0 < 0.3:
+        pass
+    own, proc = time.process_time(), process_cpu_s(os.getpid())
+    assert own - 0.025 <= proc <= own + 0.005
+    assert math.isnan(process_cpu_s(2**22 + 1))  # above the kernel's largest pid: no process
+
+
+def test_children_cpu_time_counts_their_work_only():
+    """A child that burns CPU until its CPU clock reads 0.6 s, then sleeps: its CPU time reaches
+    0.6 s (less the ticks /proc truncates) and stays there; NaN once it has exited."""
+    burner = ChildSpec(
+        "burner",
+        "timeit",
+        (
+            *("-n", "1", "-r", "1", "-s", "import time"),
+            *("while time.process_time() < 0.6: pass", "time.sleep(30)"),
+        ),
+    )
+    with Supervisor([burner, SLEEPER]) as sup:
+        deadline = time.monotonic() + 30.0
+        while (cpu := sup.cpu_s())["burner"] < 0.55:
+            assert time.monotonic() < deadline, cpu
+            time.sleep(0.05)
+        time.sleep(0.5)
+        asleep = sup.cpu_s()
+        time.sleep(0.3)
+        later = sup.cpu_s()
+        assert 0.57 <= asleep["burner"] <= 0.63, asleep
+        assert later["burner"] == asleep["burner"]  # asleep: no more CPU
+        assert 0.0 <= later["sleeper"] < 0.5  # start-up and imports only
+        sup.processes["burner"].kill()
+        sup.processes["burner"].wait()
+        assert math.isnan(sup.cpu_s()["burner"])
 
 
 # The supervisor as launched from a terminal: SIGINT raises KeyboardInterrupt even where the

@@ -21,7 +21,10 @@ Metrics (from ``/wip/com_state``, ``/odom`` and ``/diagnostics``, stamps up to t
 final x (heading distance), final odom position, max |theta|, end-effector errors (frame 0,
 measured from the sensor messages), falls, effort clamps, QP failures, watchdog trips, sim time
 / wall time.  Base pitch and end-effector errors are sampled every 0.1 s of sim time; theta at
-every control period.
+every control period.  The CPU time of every process of the stack (each child, and bringup
+itself as ``monitor``; ``/proc/<pid>/stat``) from the first step bringup sees to the end of the
+run: per control period stepped (``cpu_us_per_period``) and in all per wall second
+(``stack_cores``).
 
 ``--namespace /robot1`` puts the whole stack under ``/robot1``: every child and the monitor get
 ``-r __ns:=/robot1`` and the sim's clock with it (``-r /clock:=/robot1/clock``: this sim is the
@@ -301,6 +304,17 @@ class Metrics:
     first_tracking_mode: str = ""
     rejected_inputs: dict[str, int] = field(default_factory=dict)
     """Messages bringup's monitor could not use, per cause (wrong clock, wrong joints, ...)."""
+    cpu_window_wall_s: float = math.nan
+    """Wall time of the CPU account: from the first step bringup saw to the end of the run."""
+    cpu_window_periods: int = 0
+    """Control periods the sim stepped in that window."""
+    cpu_s: dict[str, float] = field(default_factory=dict)
+    """CPU time [s] (user + system, all threads) of each process of the stack in the window:
+    the children by role, ``monitor`` for bringup itself (its monitor node and metrics)."""
+    cpu_us_per_period: dict[str, float] = field(default_factory=dict)
+    """``cpu_s`` per control period stepped in the window [us]."""
+    stack_cores: float = math.nan
+    """CPU of the whole stack (every ``cpu_s``) per wall second of the window [cores]."""
 
     def as_dict(self) -> dict[str, Any]:
         """Flat JSON-friendly dict (tuples as lists)."""
@@ -356,6 +370,25 @@ class MetricsCollector:
         x, y = self.m.final_position_m
         self.m.goal_error_m = math.hypot(x - gx, y - gy)
         self.m.goal_yaw_error_rad = abs(math.remainder(self.m.final_yaw_rad - gyaw, math.tau))
+
+    def cpu(
+        self,
+        before: dict[str, float],
+        after: dict[str, float],
+        wall_s: float,
+        sim_s: float,
+        control_period_s: float,
+    ) -> None:
+        """The CPU account of a window of ``wall_s`` wall and ``sim_s`` sim seconds: each
+        process's CPU times [s] at its start (``before``) and its end (``after``)."""
+        periods = round(sim_s / control_period_s)
+        m = self.m
+        m.cpu_window_wall_s, m.cpu_window_periods = wall_s, periods
+        m.cpu_s = {n: after[n] - before[n] for n in after if n in before}
+        m.cpu_us_per_period = {
+            n: (c / periods * 1e6 if periods > 0 else math.nan) for n, c in m.cpu_s.items()
+        }
+        m.stack_cores = sum(m.cpu_s.values()) / wall_s if wall_s > 0 else math.nan
 
     def within(self, stamp_ns: int) -> bool:
         """True for a stamp inside the run."""
@@ -536,6 +569,13 @@ def format_summary(m: Metrics, header: str, failed: Sequence[str]) -> str:
         ("effort clamps", str(m.clamps)),
         ("QP failures / wbc ERRORs", f"{m.qp_failures} / {m.wbc_errors}"),
         ("watchdog fallback trips", str(m.watchdog_fallback_trips)),
+        (
+            "CPU per control period",
+            ", ".join(f"{n} {us:.0f} us" for n, us in sorted(m.cpu_us_per_period.items()))
+            + f" ({m.stack_cores:.2f} cores in all, {m.cpu_window_periods} periods)"
+            if m.cpu_us_per_period
+            else "not measured",
+        ),
         ("plans", str(m.plans)),
         (
             "inputs left out (monitor)",

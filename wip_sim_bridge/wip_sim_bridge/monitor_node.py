@@ -22,6 +22,7 @@ level or value it cannot read are left out of the metrics, counted per cause
 from __future__ import annotations
 
 import math
+import os
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -51,7 +52,7 @@ from wip_msgs_py import conversions as cv
 from wip_msgs_py import names
 from wip_sim_bridge.bringup import HandErrorMeter, MetricsCollector, Options
 from wip_sim_bridge.scenario import Goal, HandTarget, Scenario
-from wip_sim_bridge.supervisor import ChildFailedError, Supervisor
+from wip_sim_bridge.supervisor import ChildFailedError, Supervisor, process_cpu_s
 
 READY_TIMEOUT_S = 90.0
 """Wall seconds the controllers may take to appear (each imports numpy/Pinocchio/MuJoCo)."""
@@ -118,6 +119,15 @@ def _read(path: Path) -> str:
 
 def _unused(_msg: object) -> None:
     """Callback of the sampler node's subscriptions, which no executor dispatches."""
+
+
+def _cpu_now(sups: Sequence[Supervisor]) -> dict[str, float]:
+    """CPU time [s] used so far by every child of ``sups`` (by role) and by this process
+    (``monitor``)."""
+    out = {"monitor": process_cpu_s(os.getpid())}
+    for sup in sups:
+        out.update(sup.cpu_s())
+    return out
 
 
 def _yaw_pitch(q_wxyz: Sequence[float]) -> tuple[float, float]:
@@ -541,6 +551,7 @@ class StackMonitor(Node):
         end_ns = round(self.sc.duration_s * 1e9)
         wall0 = time.monotonic()
         first: tuple[float, int] | None = None  # (wall, sim ns) at the first step seen
+        cpu_first: dict[str, float] = {}  # every process's CPU time [s] then
         last_t, last_change = self.sim_time_ns, wall0
         next_check = 0.0
         code, error = 0, ""
@@ -550,6 +561,7 @@ class StackMonitor(Node):
             t = self.odom_time_ns
             if t > 0 and first is None:
                 first = (now, t)
+                cpu_first = _cpu_now(sups)
             if t != last_t:
                 last_t, last_change = t, now
                 self._publish_due_events()
@@ -589,7 +601,11 @@ class StackMonitor(Node):
         wall_end = time.monotonic()
         if first is not None and wall_end > first[0]:
             m.wall_time_s = wall_end - first[0]
-            m.real_time_factor = (min(self.odom_time_ns, end_ns) - first[1]) * 1e-9 / m.wall_time_s
+            sim_s = (min(self.odom_time_ns, end_ns) - first[1]) * 1e-9
+            m.real_time_factor = sim_s / m.wall_time_s
+            self.collector.cpu(
+                cpu_first, _cpu_now(sups), m.wall_time_s, sim_s, self.sc.control_period_s
+            )
         # the last com state / diagnostics of the run are a step behind /odom: collect them
         if self._last_com_ns >= 0:
             spin_until(self._ex, lambda: self._last_com_ns >= end_ns, 1.0, poll_s=0.02)

@@ -4,11 +4,16 @@ ROS-free: used by ``bringup`` and the demo.  Each child gets ``PR_SET_PDEATHSIG 
 it dies with the supervisor even if the supervisor itself is killed with SIGKILL; on a normal
 exit or SIGINT the supervisor sends SIGINT to every child, waits ``grace_s``, then escalates to
 SIGTERM and SIGKILL.  No orphans in any case.
+
+:meth:`Supervisor.cpu_s` reads each running child's CPU time (user + system, all its threads)
+from ``/proc/<pid>/stat`` (:func:`process_cpu_s`): ``bringup`` accounts each node's CPU per
+control period with it.
 """
 
 from __future__ import annotations
 
 import ctypes
+import math
 import os
 import signal
 import subprocess
@@ -21,6 +26,22 @@ from types import TracebackType
 from typing import IO
 
 _PR_SET_PDEATHSIG = 1
+_CLOCK_TICKS_PER_S = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
+
+
+def process_cpu_s(pid: int) -> float:
+    """CPU time [s] a process has used so far: user + system of all its threads, from
+    ``/proc/<pid>/stat`` (resolution one clock tick, 10 ms); NaN where it cannot be read (the
+    process is gone, or no ``/proc``)."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            text = f.read()
+    except OSError:
+        return math.nan
+    # after "pid (comm) ": state ppid ... utime (field 14) stime (field 15); comm may hold
+    # spaces and parentheses, so count from the last ")"
+    fields = text[text.rindex(")") + 2 :].split()
+    return (int(fields[11]) + int(fields[12])) / _CLOCK_TICKS_PER_S
 
 
 def _prepare_child() -> None:
@@ -99,6 +120,13 @@ class Supervisor:
         dead = {n: p.returncode for n, p in self.processes.items() if p.poll() is not None}
         if dead:
             raise ChildFailedError(f"child process(es) exited early: {dead}")
+
+    def cpu_s(self) -> dict[str, float]:
+        """CPU time [s] each child has used so far (:func:`process_cpu_s`; NaN once exited)."""
+        return {
+            n: process_cpu_s(p.pid) if p.poll() is None else math.nan
+            for n, p in self.processes.items()
+        }
 
     def stop(self) -> dict[str, int | None]:
         """SIGINT every child, escalate after the grace period; return their exit codes."""
