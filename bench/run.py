@@ -1,7 +1,9 @@
 """Run every benchmark module and print one JSON object as the last line (also runs/bench.json).
 
 Each ``bench/bench_*.py`` exposes ``run() -> dict[str, float]`` returning medians measured on
-this machine.  A module that fails is reported under ``"errors"`` instead of aborting the rest.
+this machine, and optionally under ``"goals"`` the goals its keys have: ``{key: {"value", "goal",
+"met", "factor_to_goal"}}``, gathered into one ``"goals"`` object of the output (and a line per
+goal on stderr).  A module that fails is reported under ``"errors"`` instead of aborting the rest.
 ``WIP_BENCH_ONLY=name1,name2`` restricts the run to some modules (``model_sim``, ``high_level``,
 ``wbc``, ``roa``, ...).
 
@@ -80,6 +82,7 @@ def calibration() -> dict[str, float]:
 def main() -> int:
     only = {s for s in os.environ.get("WIP_BENCH_ONLY", "").split(",") if s}
     results: dict[str, object] = {}
+    goals: dict[str, dict[str, object]] = {}
     errors: dict[str, str] = {}
     timings: dict[str, float] = {}
     calibration_before = calibration()
@@ -90,12 +93,18 @@ def main() -> int:
         start = time.perf_counter()
         try:
             values = _load(path).run()
+            goals.update(values.pop("goals", {}))
             results.update(values)
             print(f"[bench] {name}: {json.dumps(values)}", file=sys.stderr, flush=True)
         except Exception:  # one failing module must not hide the others' figures
             errors[name] = traceback.format_exc(limit=3)
             print(f"[bench] {name} FAILED:\n{errors[name]}", file=sys.stderr, flush=True)
         timings[name] = round(time.perf_counter() - start, 2)
+    for key, g in goals.items():
+        state = "met" if g["met"] else f"NOT met (factor {g['factor_to_goal']:.3g} to go)"
+        print(f"[bench] goal {key} {g['goal']}: {g['value']:.4g}, {state}", file=sys.stderr)
+    if goals:
+        results["goals"] = goals
     results["_meta"] = {
         "commit": _commit(),
         "python": platform.python_version(),
