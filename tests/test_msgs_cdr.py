@@ -1,5 +1,5 @@
-"""wip_msgs_py.cdr: serialized JointState / Imu equal rmw_fastrtps' bytes and decode like the
-conversions (same values, same exceptions); truncated or garbled bytes raise CdrError."""
+"""wip_msgs_py.cdr: serialized JointState / Imu / Odometry equal rmw_fastrtps' bytes and decode
+like the conversions (same values, same exceptions); truncated or garbled bytes raise CdrError."""
 
 from __future__ import annotations
 
@@ -11,6 +11,7 @@ import timeit
 
 import numpy as np
 import pytest
+from nav_msgs.msg import Odometry
 from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import Imu, JointState
 from wip_msgs_py.cdr import (
@@ -18,6 +19,7 @@ from wip_msgs_py.cdr import (
     CdrError,
     ImuEncoder,
     JointStateEncoder,
+    OdometryEncoder,
     decode_imu,
     decode_joint_state,
 )
@@ -32,9 +34,10 @@ from wip_msgs_py.validation import (
     UnknownJointError,
     WrongFrameError,
 )
-from wip_msgs_py.values import ImuReading
+from wip_msgs_py.values import ComState, ImuReading, OdometryState
 
 from wip_msgs_py import conversions as cv
+from wip_msgs_py import names
 
 INT32_S = 2**31 * 1_000_000_000  # |stamp| bound [ns] for int32 seconds
 FRAMES = ("", "a", "ab", "abc", "odom", "base_link", "imu_link_frame", "/x")
@@ -131,6 +134,40 @@ def test_imu_encoding_equals_rclpy_serialization():
         ours = ImuEncoder(frame).encode(stamp, q, w, a)
         ref = serialize_message(cv.imu_to_msg(ImuReading(stamp, frame, q, w, a)))
         _assert_same_serialization(ours, ref, Imu)
+
+
+def test_odometry_encoding_equals_rclpy_serialization():
+    """What sim_node publishes on /odom: the bytes of odometry_to_msg, for every frame pair."""
+    rng = np.random.default_rng(12)
+    for k in range(300):
+        frame, child = FRAMES[k % len(FRAMES)], FRAMES[(k // len(FRAMES)) % len(FRAMES)]
+        stamp = _random_stamp(rng)
+        p, v, w = (_random_values(rng, 3) for _ in range(3))
+        odom = OdometryState(stamp, frame, child, p, _random_unit_wxyz(rng), v, w)
+        ours = OdometryEncoder(frame, child).encode(odom)
+        _assert_same_serialization(ours, serialize_message(cv.odometry_to_msg(odom)), Odometry)
+
+
+def test_odometry_encoder_takes_its_frames_only():
+    odom = OdometryState(5, "map", "base_link", np.zeros(3), [1.0, 0, 0, 0], np.zeros(3), [0, 0, 1])
+    with pytest.raises(WrongFrameError):
+        OdometryEncoder("odom", "base_link").encode(odom)
+    enc = OdometryEncoder("map", "base_link")
+    assert enc.encode(odom) == enc.encode(odom)  # the template is reused, bytes independent
+
+
+@pytest.mark.parametrize("planar", [False, True])
+def test_com_state_encoding_equals_the_conversion(planar):
+    """What wbc_node publishes on /wip/com_state: com_state_named's arrays through a
+    JointStateEncoder are the bytes of com_state_to_msg."""
+    rng = np.random.default_rng(13)
+    joints = names.COM_STATE_JOINTS_PLANAR if planar else names.COM_STATE_JOINTS
+    enc = JointStateEncoder(joints, "", ("position", "velocity"))
+    for _ in range(100):
+        com = ComState(_random_stamp(rng), _random_values(rng, 4 if planar else 8), planar)
+        named = cv.com_state_named(com)
+        ours = enc.encode(com.stamp_ns, named.position, named.velocity)
+        _assert_same_serialization(ours, serialize_message(cv.com_state_to_msg(com)), JointState)
 
 
 def test_encoder_reuses_its_template_and_returns_independent_bytes():

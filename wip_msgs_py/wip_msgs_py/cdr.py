@@ -1,4 +1,5 @@
-"""Serialized (CDR) form of the control-rate messages sensor_msgs/JointState and Imu (ROS-free).
+"""Serialized (CDR) form of the control-rate messages sensor_msgs/JointState and Imu, and of
+nav_msgs/Odometry (encoding only) (ROS-free).
 
 ``Publisher.publish(data: bytes)`` publishes already serialized data and a
 ``create_subscription(..., raw=True)`` callback receives the serialized bytes, so a node that
@@ -31,7 +32,8 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import ArrayLike
 
-from wip_msgs_py.names import BASE_LINK_FRAME
+from wip_msgs_py.geometry import normalized_wxyz
+from wip_msgs_py.names import BASE_LINK_FRAME, ODOM_FRAME
 from wip_msgs_py.simtime import join_ns, split_ns
 from wip_msgs_py.validation import (
     JOINT_FIELDS,
@@ -39,11 +41,18 @@ from wip_msgs_py.validation import (
     InvalidInputError,
     JointField,
     NamedArrays,
+    WrongFrameError,
     check_names,
     finite_array,
     require_frame,
 )
-from wip_msgs_py.values import ImuReading, checked_imu_arrays, wxyz_to_xyzw, xyzw_to_wxyz
+from wip_msgs_py.values import (
+    ImuReading,
+    OdometryState,
+    checked_imu_arrays,
+    wxyz_to_xyzw,
+    xyzw_to_wxyz,
+)
 
 ENCAPSULATION_CDR_LE = b"\x00\x01\x00\x00"
 """Encapsulation header of plain CDR, little endian (representation id 0x0001, options 0)."""
@@ -62,6 +71,12 @@ _EMPTY.setflags(write=False)
 _IMU_ANGULAR_VELOCITY = 8 * (4 + 9)
 _IMU_LINEAR_ACCELERATION = 8 * (4 + 9 + 3 + 9)
 _IMU_BODY_LEN = 8 * (4 + 9 + 3 + 9 + 3 + 9)
+# nav_msgs/Odometry after child_frame_id: pose (position 3, orientation 4, covariance 36), twist
+# (linear 3, angular 3, covariance 36), all float64 and contiguous.
+_ODOM_ORIENTATION = 8 * 3
+_ODOM_LINEAR = 8 * (3 + 4 + 36)
+_ODOM_ANGULAR = _ODOM_LINEAR + 8 * 3
+_ODOM_BODY_LEN = 8 * (3 + 4 + 36 + 3 + 3 + 36)
 
 
 class CdrError(InvalidInputError):
@@ -230,6 +245,50 @@ class ImuEncoder:
         _QUATERNION.pack_into(buf, self._body, *wxyz_to_xyzw(q))
         _VECTOR3.pack_into(buf, self._body + _IMU_ANGULAR_VELOCITY, *w.tolist())
         _VECTOR3.pack_into(buf, self._body + _IMU_LINEAR_ACCELERATION, *a.tolist())
+        return bytes(buf)
+
+
+class OdometryEncoder:
+    """Serializes nav_msgs/Odometry between fixed frames, covariances zero.
+
+    ``encode(odom)`` returns the bytes of :func:`conversions.odometry_to_msg(odom)
+    <wip_msgs_py.conversions.odometry_to_msg>` for an :class:`~wip_msgs_py.values.OdometryState`
+    (checked when it was built) in the encoder's frames.  Not thread-safe: one encoder per
+    publishing thread.
+
+    Attributes:
+        frame_id: the parent frame (``odom``).
+        child_frame_id: the body frame (``base_link``), in which the twist is expressed.
+    """
+
+    def __init__(self, frame_id: str = ODOM_FRAME, child_frame_id: str = BASE_LINK_FRAME) -> None:
+        """Build the message template."""
+        self.frame_id = frame_id
+        self.child_frame_id = child_frame_id
+        self._buf = _new_template(frame_id)
+        _put_string(self._buf, child_frame_id)
+        self._body = _put_zeros(self._buf, _ODOM_BODY_LEN // 8)
+
+    def encode(self, odom: OdometryState) -> bytes:
+        """The serialized Odometry of ``odom``.
+
+        Raises:
+            WrongFrameError: ``odom`` is not in the encoder's frames.
+            InvalidInputError: the stamp's seconds do not fit int32.
+        """
+        if (odom.frame_id, odom.child_frame_id) != (self.frame_id, self.child_frame_id):
+            raise WrongFrameError(
+                f"odometry of {odom.child_frame_id!r} in {odom.frame_id!r}: this encoder writes "
+                f"{self.child_frame_id!r} in {self.frame_id!r}"
+            )
+        buf, body = self._buf, self._body
+        _put_stamp(buf, odom.stamp_ns)
+        _VECTOR3.pack_into(buf, body, *odom.position_m.tolist())
+        # normalised again, as odometry_to_msg's quaternion conversion does: the same bytes
+        q = normalized_wxyz(odom.orientation_wxyz)
+        _QUATERNION.pack_into(buf, body + _ODOM_ORIENTATION, *wxyz_to_xyzw(q))
+        _VECTOR3.pack_into(buf, body + _ODOM_LINEAR, *odom.linear_velocity_m_s.tolist())
+        _VECTOR3.pack_into(buf, body + _ODOM_ANGULAR, *odom.angular_velocity_rad_s.tolist())
         return bytes(buf)
 
 

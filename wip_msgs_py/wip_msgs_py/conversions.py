@@ -318,28 +318,31 @@ def balance_command_from_msg(msg: JointTrajectory) -> BalanceCommand:
 # --- /wip/com_state ------------------------------------------------------------------------------
 
 
-def com_state_to_msg(com: ComState) -> JointState:
-    """:class:`ComState` -> JointState over ``x, psi, theta, x0, y0`` (planar ``x, theta``).
-
-    position = [x, ψ, θ, x0, y0], velocity = [ẋ, ψ̇, θ̇, ẋ cos ψ, ẋ sin ψ] (rolling without slip).
-    """
+def com_state_named(com: ComState) -> NamedArrays:
+    """:class:`ComState` -> the joints of its JointState: ``x, psi, theta, x0, y0`` (planar
+    ``x, theta``), position = [x, ψ, θ, x0, y0], velocity = [ẋ, ψ̇, θ̇, ẋ cos ψ, ẋ sin ψ]
+    (rolling without slip); no stamp (the message's is ``com.stamp_ns``)."""
     if com.planar:
-        named = NamedArrays(
+        return NamedArrays(
             names.COM_STATE_JOINTS_PLANAR, [com.x, com.theta], [com.x_dot, com.theta_dot]
         )
-    else:
-        named = NamedArrays(
-            names.COM_STATE_JOINTS,
-            [com.x, com.psi, com.theta, com.x0, com.y0],
-            [
-                com.x_dot,
-                com.psi_dot,
-                com.theta_dot,
-                com.x_dot * np.cos(com.psi),
-                com.x_dot * np.sin(com.psi),
-            ],
-        )
-    return named_to_joint_state(named, com.stamp_ns)
+    return NamedArrays(
+        names.COM_STATE_JOINTS,
+        [com.x, com.psi, com.theta, com.x0, com.y0],
+        [
+            com.x_dot,
+            com.psi_dot,
+            com.theta_dot,
+            com.x_dot * np.cos(com.psi),
+            com.x_dot * np.sin(com.psi),
+        ],
+    )
+
+
+def com_state_to_msg(com: ComState) -> JointState:
+    """:class:`ComState` -> JointState over :func:`com_state_named`'s joints, stamped
+    ``com.stamp_ns``."""
+    return named_to_joint_state(com_state_named(com), com.stamp_ns)
 
 
 def com_state_from_msg(msg: JointState) -> ComState:

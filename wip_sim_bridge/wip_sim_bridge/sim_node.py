@@ -31,10 +31,11 @@ and the states end at the last good state instead of MuJoCo's reset to its refer
 
 ``/joint_states`` and ``/imu/data`` go out with every state, published serialized (and
 ``/wbc/effort_command`` taken serialized) through :mod:`wip_msgs_py.cdr`, with the same
-validation as the message conversions.  ``/clock`` and the ground-truth
-``/odom`` go out with the first state at or after each multiple of ``clock_period`` /
-``odom_period`` (0: every state; the initial state always, re-published with it;
-:class:`wip_msgs_py.sync.PeriodGate`): at 1 kHz control each extra message per step costs
+validation as the message conversions; so does ``/odom`` (building a nav_msgs/Odometry object
+and converting it took more CPU than the physics of a 100 Hz control period).  ``/clock`` and
+the ground-truth ``/odom`` go out with the first state at or after each multiple of
+``clock_period`` / ``odom_period`` (0: every state; the initial state always, re-published with
+it; :class:`wip_msgs_py.sync.PeriodGate`): at 1 kHz control each extra message per step costs
 every subscriber a dispatch, and nothing in the stack needs the clock or the ground truth at the
 control rate (outputs are stamped with the state they answer).
 
@@ -76,7 +77,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile
 from std_msgs.msg import String
-from wip_msgs_py.cdr import ImuEncoder, JointStateEncoder, decode_joint_state
+from wip_msgs_py.cdr import ImuEncoder, JointStateEncoder, OdometryEncoder, decode_joint_state
 from wip_msgs_py.diagnostics import DiagLevel, input_status, make_array, make_status
 from wip_msgs_py.node_cli import node_arg_parser, parameter_value, parameters_epilog, user_args
 from wip_msgs_py.qos import topic_specs
@@ -313,6 +314,7 @@ class SimNode(Node):
         # the control-rate topics travel serialized (wip_msgs_py.cdr): no message objects; the
         # joint names are the readings' (the actuated joints) in every state
         self._imu_encoder = ImuEncoder(names.BASE_LINK_FRAME)
+        self._odom_encoder = OdometryEncoder(names.ODOM_FRAME, names.BASE_LINK_FRAME)
         self._joints_encoder = JointStateEncoder(self._actuated)
         self._pub_odom = self.create_publisher(_msg(names.ODOM), names.ODOM, qos[names.ODOM])
         self._pub_diag = self.create_publisher(
@@ -658,7 +660,7 @@ class SimNode(Node):
             self._pub_clock.publish(cv.clock_msg(t_ns))
         self._pub_imu.publish(imu)
         if odom_due:
-            self._pub_odom.publish(cv.odometry_to_msg(odom))
+            self._pub_odom.publish(self._odom_encoder.encode(odom))
         self._pub_joints.publish(joints)
 
     def diagnostics_statuses(self) -> list[DiagnosticStatus]:

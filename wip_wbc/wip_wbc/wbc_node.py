@@ -13,7 +13,8 @@ controller and publishes ``/wbc/effort_command`` stamped with the state it answe
 ``/wip/markers`` and ``/diagnostics`` (solve time, QP status, active torque limits, CLF margin
 V_dot + c V per task, slack used, rejected inputs).  The 1 kHz topics (``/joint_states``,
 ``/imu/data`` in, ``/wbc/effort_command`` out) are taken and published serialized, decoded and
-encoded by :mod:`wip_msgs_py.cdr` with the same validation as the message conversions.
+encoded by :mod:`wip_msgs_py.cdr` with the same validation as the message conversions;
+``/wip/com_state`` is published serialized too (the conversions' values).
 
 Inputs are checked before they are used (:class:`wip_msgs_py.rejections.InputGuard`): a
 malformed or non-finite message, a ``/joint_states`` whose names are not the robot's actuated
@@ -163,7 +164,7 @@ class WbcNode(Node):
         from wip_msgs_py.cdr import JointStateEncoder, decode_imu, decode_joint_state
         from wip_msgs_py.conversions import (  # message side, imported with rclpy
             balance_command_from_msg,
-            com_state_to_msg,
+            com_state_named,
             pose_from_msg,
         )
         from wip_msgs_py.values import ComState
@@ -173,7 +174,7 @@ class WbcNode(Node):
         # the control-rate topics travel serialized (wip_msgs_py.cdr): no message objects
         self._conv = {
             "balance": balance_command_from_msg,
-            "com": com_state_to_msg,
+            "com": com_state_named,
             "imu": decode_imu,
             "joints": decode_joint_state,
             "pose": pose_from_msg,
@@ -195,6 +196,8 @@ class WbcNode(Node):
             )
         self.controller = make_controller(self.model, self.config)
         self._effort_encoder = JointStateEncoder(self.model.actuated_joint_names, "", ("effort",))
+        com_joints = names.COM_STATE_JOINTS_PLANAR if self.model.planar else names.COM_STATE_JOINTS
+        self._com_encoder = JointStateEncoder(com_joints, "", ("position", "velocity"))
         self.estimator = StateEstimator.for_model(self.model)
         self._stale_ns = int(float(p["stale_timeout_s"]) * 1e9)
         self._balance_period_ns = int(float(p["balance_period_s"]) * 1e9)
@@ -540,7 +543,8 @@ class WbcNode(Node):
             X = [est.x, theta, est.x_dot, theta_dot]
         else:
             X = [est.x, est.psi, theta, est.x_dot, est.psi_dot, theta_dot, est.x0, est.y0]
-        self._com_pub.publish(self._conv["com"](self._ComState(stamp_ns, X, self.model.planar)))
+        named = self._conv["com"](self._ComState(stamp_ns, X, self.model.planar))
+        self._com_pub.publish(self._com_encoder.encode(stamp_ns, named.position, named.velocity))
 
     def _publish_diagnostics(
         self, stamp_ns: int, force_level: DiagLevel | None = None, message: str = ""
