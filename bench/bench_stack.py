@@ -7,11 +7,14 @@ Keys (medians of ``REPEATS`` runs, of 5 for the in-process one):
   step to the last;
 * ``dds_lockstep_rtf_1khz``: the same at 1 kHz control (``--control-period 0.001``, 2 s);
 * ``dds_sim_responder_periods_per_s``: lockstep control periods per wall second of the sim with
-  the PD ``responder_node`` (transport cost alone, no controller);
+  the PD ``responder_node`` (transport cost alone, no controller), the balance scenario's 100 Hz
+  control (10 physics steps per period); ``dds_sim_responder_periods_per_s_1khz``: the same at
+  1 kHz control (one physics step per period, 1 s);
 * ``dds_pingpong_floor_per_s``: the floor of that exchange, a bare two-process rclpy lockstep
   round trip of the same messages (``bench/dds_pingpong.py``: serialized, as the nodes send
   them), round trips per wall second; ``dds_pingpong_objects_per_s``: the same with rclpy
-  message objects; ``dds_sim_responder_over_floor`` = responder periods / floor;
+  message objects; ``dds_sim_responder_over_floor`` = responder periods / floor (100 Hz),
+  ``dds_sim_responder_1khz_over_floor`` the same at 1 kHz;
 * ``<role>_cpu_us_per_period_100hz`` (role: sim, wbc, tvlqr, planner, monitor = bringup's own
   process): CPU time (user + system) of each process of ``bringup --scenario reach --mode
   realtime`` (100 Hz control, 5 s) per control period, from the first step to the end of the
@@ -179,14 +182,17 @@ def run() -> dict[str, Any]:
         100.0 * _rtf(_bringup(*responder, "--duration", "5.0"), "responder") for _ in range(REPEATS)
     ]
     out["dds_sim_responder_periods_per_s"] = statistics.median(rates)
+    at_1khz = [*responder, "--duration", "1.0", "--control-period", "0.001"]
+    rates = [1000.0 * _rtf(_bringup(*at_1khz), "responder 1 kHz") for _ in range(REPEATS)]
+    out["dds_sim_responder_periods_per_s_1khz"] = statistics.median(rates)
     for transport, key in (
         ("raw", "dds_pingpong_floor_per_s"),
         ("objects", "dds_pingpong_objects_per_s"),
     ):
         out[key] = statistics.median(_pingpong(transport) for _ in range(REPEATS))
-    out["dds_sim_responder_over_floor"] = (
-        out["dds_sim_responder_periods_per_s"] / out["dds_pingpong_floor_per_s"]
-    )
+    floor = out["dds_pingpong_floor_per_s"]
+    out["dds_sim_responder_over_floor"] = out["dds_sim_responder_periods_per_s"] / floor
+    out["dds_sim_responder_1khz_over_floor"] = out["dds_sim_responder_periods_per_s_1khz"] / floor
     out.update(_realtime_cpu("100hz", *full, "--duration", "5.0"))
     out.update(_realtime_cpu("1khz", *full, "--duration", "3.0", "--control-period", "0.001"))
     return {**out, "goals": goals(out)}
