@@ -358,3 +358,43 @@ def test_metrics_collector_reads_counters_it_cannot_parse_as_zero():
     m = c.m
     assert (m.clamps, m.watchdog_fallback_trips, m.plans, m.qp_failures) == (0, 0, 0, 0)
     assert m.wbc_errors == 5
+
+
+def _com_state_bytes(stamp_ns: int, x: float, theta: float) -> bytes:
+    from rclpy.serialization import serialize_message
+    from sensor_msgs.msg import JointState
+
+    from wip_msgs_py import conversions as cv
+    from wip_msgs_py import names
+
+    msg = JointState(header=cv.make_header(stamp_ns), name=list(names.COM_STATE_JOINTS))
+    msg.position = [x, 0.0, theta, 0.0, 0.0]
+    msg.velocity = [0.0] * 5
+    return bytes(serialize_message(msg))
+
+
+@pytest.mark.dds
+def test_monitor_reads_com_states_from_their_bytes():
+    """bringup's monitor takes /wip/com_state serialized: x and theta of each state (the largest
+    |theta|), a wall-clock stamp rejected, and a non-finite state, which the decoder rejects,
+    read as a message object as before (its NaN theta is the final one, the maximum stays)."""
+    import rclpy
+    from wip_sim_bridge.monitor_node import StackMonitor
+
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    sc = load_scenario("balance")
+    monitor = StackMonitor(sc, bringup.MetricsCollector(sc.duration_s), context=ctx)
+    try:
+        monitor._on_com_state(_com_state_bytes(10_000_000, 0.5, -0.05))
+        monitor._on_com_state(_com_state_bytes(20_000_000, 0.6, 0.02))
+        m = monitor.collector.m
+        assert (m.final_x_m, m.final_theta_rad, m.max_abs_theta_rad) == (0.6, 0.02, 0.05)
+        monitor._on_com_state(_com_state_bytes(time.time_ns(), 9.0, 9.0))  # wall clock
+        assert monitor.rejections.counts == {"wip/com_state: wrong_clock": 1}
+        monitor._on_com_state(_com_state_bytes(30_000_000, 0.7, math.nan))
+        assert m.final_x_m == 0.7 and math.isnan(m.final_theta_rad)
+        assert m.max_abs_theta_rad == 0.05 and m.com_states == 3
+    finally:
+        monitor.destroy_node()
+        rclpy.try_shutdown(context=ctx)

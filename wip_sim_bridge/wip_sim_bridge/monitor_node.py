@@ -10,7 +10,11 @@ sampled, not dispatched: their subscriptions belong to a second node,
 every ``STATE_SAMPLE_PERIOD_S``, raw, deserialising only the samples a metric uses.  A
 per-message callback would wake this process a few thousand times per second at 1 kHz control,
 on a machine whose cores the lockstep loop needs (measured: the sim's state publication took
-twice as long with it).
+twice as long with it).  ``/clock`` and ``/wip/com_state`` (every control period at 100 Hz) are
+taken serialized too: the clock's stamp is read from the bytes, the com state decoded by
+:func:`wip_msgs_py.cdr.decode_joint_state` (a message it rejects, non-finite or inconsistent,
+is read as a message object, as every message was), so no rclpy message object is built for
+them.
 
 Every message is an input like any other: the monitor never fails on a well-typed message.
 A stamp from the wall clock (the stack runs on sim time), a ``/joint_states`` whose names are
@@ -39,7 +43,7 @@ from rclpy.serialization import deserialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState
 from trajectory_msgs.msg import JointTrajectory
-from wip_msgs_py.cdr import header_stamp_ns
+from wip_msgs_py.cdr import decode_joint_state, header_stamp_ns
 from wip_msgs_py.diagnostics import status_values
 from wip_msgs_py.qos import qos_for, state_qos
 from wip_msgs_py.rejections import RejectionLog
@@ -171,11 +175,11 @@ class StackMonitor(Node):
         # spin_once, which at 1 kHz control took CPU the lockstep loop needed
         self._ex = make_executor(context=self.context)
         self._ex.add_node(self)
-        self.create_subscription(Clock, names.CLOCK, self._on_clock, qos_for(names.CLOCK))
+        self.create_subscription(Clock, names.CLOCK, self._on_clock, qos_for(names.CLOCK), raw=True)
         deep = state_qos(MONITOR_DEPTH)
         self._last_odom: tuple[int, bytes] | None = None
         self._com_sub = self.create_subscription(
-            JointState, names.COM_STATE, self._on_com_state, deep
+            JointState, names.COM_STATE, self._on_com_state, deep, raw=True
         )
         self._diag_sub = self.create_subscription(
             DiagnosticArray, names.DIAGNOSTICS, self._on_diag, deep
@@ -242,9 +246,11 @@ class StackMonitor(Node):
         )
         return False
 
-    def _on_clock(self, msg: Clock) -> None:
+    def _on_clock(self, data: bytes) -> None:
         self.callbacks += 1
-        t = cv.time_msg_to_ns(msg.clock)
+        t = header_stamp_ns(data)  # a Clock's time sits where a header's stamp does
+        if t is None:
+            t = cv.time_msg_to_ns(deserialize_message(data, Clock).clock)
         if self._sim_stamp(names.CLOCK, t):
             self.sim_time_ns = max(self.sim_time_ns, t)
 
@@ -306,15 +312,20 @@ class StackMonitor(Node):
         p = msg.pose.pose.position
         self.collector.odom(t, p.x, p.y, yaw, pitch)
 
-    def _on_com_state(self, msg: JointState) -> None:
+    def _on_com_state(self, data: bytes) -> None:
         self.callbacks += 1
-        t = cv.time_msg_to_ns(msg.header.stamp)
+        try:  # decoded from the bytes (module docstring)
+            com = decode_joint_state(data)
+            t, joints, position = com.stamp_ns, list(com.names), com.position
+        except InvalidInputError:  # (non-finite, inconsistent): read as a message object
+            msg = deserialize_message(data, JointState)
+            t, joints, position = cv.time_msg_to_ns(msg.header.stamp), list(msg.name), msg.position
         if not self._sim_stamp(names.COM_STATE, t):
             return
         self._last_com_ns = max(self._last_com_ns, t)
         try:
-            x = msg.position[list(msg.name).index(names.X)]
-            theta = msg.position[list(msg.name).index(names.THETA)]
+            x = position[joints.index(names.X)]
+            theta = position[joints.index(names.THETA)]
         except (ValueError, IndexError):
             return
         self.collector.com_state(t, float(x), float(theta))
