@@ -222,6 +222,14 @@ def test_lockstep_run_summary_and_clean_exit(tmp_path):
     assert summary["children_exit_codes"] == {"responder": 0, "sim": 0}, out
     # the scenario expects no fall; the PD stand-in does not balance for long, but 0.5 s is fine
     assert summary["falls"] == 0 and summary["exit_code"] == 0, out
+    # every process's CPU, over the stepped periods (the first step bringup saw to the end)
+    cpu, periods = summary["cpu_s"], summary["cpu_window_periods"]
+    assert set(cpu) == {"sim", "responder", "monitor"}, summary
+    assert all(0.0 <= c <= 2.0 * summary["cpu_window_wall_s"] for c in cpu.values()), summary
+    assert sum(cpu.values()) > 0.0 and 0 < periods <= 50, summary
+    assert summary["cpu_us_per_period"]["sim"] == pytest.approx(cpu["sim"] / periods * 1e6)
+    assert summary["stack_cores"] == pytest.approx(sum(cpu.values()) / summary["wall_time_s"])
+    assert "CPU per control period" in out
 
 
 @pytest.mark.dds
@@ -305,6 +313,19 @@ def test_metrics_collector_counts_faults_from_diagnostics():
     assert c.m.qp_failures == 7
 
 
+def test_cpu_account_per_control_period_and_in_cores():
+    c = bringup.MetricsCollector(duration_s=5.0)
+    before = {"sim": 1.0, "wbc": 2.0, "monitor": 0.5}
+    after = {"sim": 1.3, "wbc": 2.5, "monitor": 0.6, "late": 9.0}  # not in before: left out
+    c.cpu(before, after, wall_s=2.0, sim_s=2.0, control_period_s=0.01)
+    m = c.m
+    assert m.cpu_window_periods == 200 and m.cpu_window_wall_s == 2.0
+    assert m.cpu_s == pytest.approx({"sim": 0.3, "wbc": 0.5, "monitor": 0.1})
+    assert m.cpu_us_per_period == pytest.approx({"sim": 1500.0, "wbc": 2500.0, "monitor": 500.0})
+    assert m.stack_cores == pytest.approx(0.45)
+    assert "sim 1500 us" in bringup.format_summary(m, "", [])
+
+
 def test_summary_measures_against_the_last_accepted_goal():
     """The goal error is measured against the goal of the planner's last published plan: a goal
     seen later but rejected (here 25 m away) or superseded changes nothing."""
@@ -349,3 +370,43 @@ def test_metrics_collector_counts_the_sim_watchdogs_hold_and_fallback_trips():
     c.status(30, "wip_sim: command watchdog", 2, "fb", {"hold_trips": "3", "fallback_trips": "1"})
     c.status(40, "wip_sim: command watchdog", 0, "ok", {"hold_trips": "3", "fallback_trips": "1"})
     assert (c.m.watchdog_hold_trips, c.m.watchdog_fallback_trips) == (3, 1)
+
+
+def _com_state_bytes(stamp_ns: int, x: float, theta: float) -> bytes:
+    from rclpy.serialization import serialize_message
+    from sensor_msgs.msg import JointState
+
+    from wip_msgs_py import conversions as cv
+    from wip_msgs_py import names
+
+    msg = JointState(header=cv.make_header(stamp_ns), name=list(names.COM_STATE_JOINTS))
+    msg.position = [x, 0.0, theta, 0.0, 0.0]
+    msg.velocity = [0.0] * 5
+    return bytes(serialize_message(msg))
+
+
+@pytest.mark.dds
+def test_monitor_reads_com_states_from_their_bytes():
+    """bringup's monitor takes /wip/com_state serialized: x and theta of each state (the largest
+    |theta|), a wall-clock stamp rejected, and a non-finite state, which the decoder rejects,
+    read as a message object as before (its NaN theta is the final one, the maximum stays)."""
+    import rclpy
+    from wip_sim_bridge.bringup.monitor_node import StackMonitor
+
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    sc = load_scenario("balance")
+    monitor = StackMonitor(sc, bringup.MetricsCollector(sc.duration_s), context=ctx)
+    try:
+        monitor._on_com_state(_com_state_bytes(10_000_000, 0.5, -0.05))
+        monitor._on_com_state(_com_state_bytes(20_000_000, 0.6, 0.02))
+        m = monitor.collector.m
+        assert (m.final_x_m, m.final_theta_rad, m.max_abs_theta_rad) == (0.6, 0.02, 0.05)
+        monitor._on_com_state(_com_state_bytes(time.time_ns(), 9.0, 9.0))  # wall clock
+        assert monitor.rejections.counts == {"wip/com_state: wrong_clock": 1}
+        monitor._on_com_state(_com_state_bytes(30_000_000, 0.7, math.nan))
+        assert m.final_x_m == 0.7 and math.isnan(m.final_theta_rad)
+        assert m.max_abs_theta_rad == 0.05 and m.com_states == 3
+    finally:
+        monitor.destroy_node()
+        rclpy.try_shutdown(context=ctx)

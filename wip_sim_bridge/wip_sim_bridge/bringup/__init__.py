@@ -21,7 +21,10 @@ Metrics (from ``/wip/com_state``, ``/odom`` and ``/diagnostics``, stamps up to t
 final x (heading distance), final odom position, max |theta|, end-effector errors (frame 0,
 measured from the sensor messages), falls, effort clamps, QP failures, watchdog trips, sim time
 / wall time.  Base pitch and end-effector errors are sampled every 0.1 s of sim time; theta at
-every control period.
+every control period.  The CPU time of every process of the stack (each child, and bringup
+itself as ``monitor``; ``/proc/<pid>/stat``) from the first step bringup sees to the end of the
+run: per control period stepped (``cpu_us_per_period``) and in all per wall second
+(``stack_cores``).
 
 ``--namespace /robot1`` puts the whole stack under ``/robot1``: every child and the monitor get
 ``-r __ns:=/robot1`` and the sim's clock with it (``-r /clock:=/robot1/clock``: this sim is the
