@@ -32,6 +32,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
+import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
@@ -40,6 +41,7 @@ from rclpy.clock import ClockType
 from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
+from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState
 from trajectory_msgs.msg import JointTrajectory
@@ -625,3 +627,22 @@ class StackMonitor(Node):
         spin_until(self._ex, lambda: False, 0.2, poll_s=0.02)
         self.finish_odom()
         return code, error
+
+
+def open_monitor(sc: Scenario, collector: MetricsCollector, ros_args: list[str]) -> StackMonitor:
+    """The monitor node in a context of its own, ``ros_args`` (e.g. the namespace remaps) given
+    to rclpy; no rclpy signal handlers: bringup handles SIGINT / SIGTERM itself."""
+    ctx = rclpy.Context()
+    rclpy.init(
+        args=["bringup", "--ros-args", *ros_args] if ros_args else None,
+        context=ctx,
+        signal_handler_options=SignalHandlerOptions.NO,
+    )
+    return StackMonitor(sc, collector, context=ctx)
+
+
+def close_monitor(monitor: StackMonitor) -> None:
+    """Destroy the node of :func:`open_monitor` and shut its context down."""
+    ctx = monitor.context
+    monitor.destroy_node()
+    rclpy.try_shutdown(context=ctx)

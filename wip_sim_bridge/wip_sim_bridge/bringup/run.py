@@ -66,9 +66,6 @@ class _Progress:
 def run(opts: Options) -> tuple[int, Metrics]:
     """Run the stack once; return (exit code, metrics).  Exit codes: 0 ok, 1 an expectation or
     the run failed, 130 interrupted."""
-    import rclpy
-    from rclpy.signals import SignalHandlerOptions
-
     sc = resolve(opts)
     stamp = time.strftime("%Y%m%d-%H%M%S")
     run_dir = opts.log_dir or Path("runs") / "bringup" / f"{sc.name}-{stamp}-{os.getpid()}"
@@ -80,16 +77,10 @@ def run(opts: Options) -> tuple[int, Metrics]:
         stop["signal"] = signum
 
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-    ctx = rclpy.Context()
-    ros_args = namespace_ros_args(opts.namespace)
-    rclpy.init(
-        args=["bringup", "--ros-args", *ros_args] if ros_args else None,
-        context=ctx,
-        signal_handler_options=SignalHandlerOptions.NO,
-    )
-    from wip_sim_bridge.bringup.monitor_node import StackMonitor  # rclpy side
+    # the rclpy side, imported here: ``bringup --help`` starts no ROS
+    from wip_sim_bridge.bringup.monitor_node import close_monitor, open_monitor
 
-    monitor = StackMonitor(sc, MetricsCollector(sc.duration_s), context=ctx)
+    monitor = open_monitor(sc, MetricsCollector(sc.duration_s), namespace_ros_args(opts.namespace))
     label = f"{sc.name} [{opts.mode}, {opts.high_level}, {opts.low_level}]"
     if opts.namespace:
         label += f" in {opts.namespace}"
@@ -130,8 +121,7 @@ def run(opts: Options) -> tuple[int, Metrics]:
         for s, h in old.items():
             signal.signal(s, h)
         metrics = monitor.collector.m
-        monitor.destroy_node()
-        rclpy.try_shutdown(context=ctx)
+        close_monitor(monitor)
     if stop["signal"]:
         code, error = 130, f"interrupted by signal {stop['signal']}"
     failed = check_expectations(metrics, sc.expect)
