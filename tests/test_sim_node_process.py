@@ -32,6 +32,21 @@ from wip_msgs_py import names
 SIM_CMD = [sys.executable, "-m", "wip_sim_bridge.sim.sim_node"]
 
 
+def _close(ex, node, ctx, proc: subprocess.Popen) -> str:
+    """Shut the probe down, SIGINT the sim_node process; everything it printed (a sim_node
+    that does not exit within 15 s is killed and fails the test)."""
+    ex.shutdown()
+    node.destroy_node()
+    rclpy.try_shutdown(context=ctx)
+    proc.send_signal(signal.SIGINT)
+    try:
+        return proc.communicate(timeout=15)[0]
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        out = proc.communicate()[0]
+        pytest.fail(f"sim_node did not exit on SIGINT:\n{out}")
+
+
 def test_help_exits_zero_without_ros():
     proc = subprocess.run(
         [*SIM_CMD, "--help"], capture_output=True, text=True, timeout=60, env=dict(os.environ)
@@ -135,16 +150,7 @@ def test_sim_process_lockstep_with_params_file():
             10.0,
         )
     finally:
-        ex.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown(context=ctx)
-        proc.send_signal(signal.SIGINT)
-        try:
-            out, _ = proc.communicate(timeout=15)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            out, _ = proc.communicate()
-            pytest.fail(f"sim_node did not exit on SIGINT:\n{out}")
+        out = _close(ex, node, ctx, proc)
     assert proc.returncode == 0, out
     assert "rejected wbc/effort_command: non_finite: effort: non-finite" in out
 
@@ -269,15 +275,7 @@ def test_mujoco_divergence_is_an_error_and_a_stop_not_a_teleport():
         assert stepping[-1][0] == DiagLevel.ERROR  # and it stays reported
         assert proc.poll() is None
     finally:
-        ex.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown(context=ctx)
-        proc.send_signal(signal.SIGINT)
-        try:
-            out, _ = proc.communicate(timeout=15)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            out, _ = proc.communicate()
+        out = _close(ex, node, ctx, proc)
     assert proc.returncode == 0, out
     errors = [line for line in out.splitlines() if "ERROR" in line and "diverged" in line]
     assert len(errors) == 1, out
