@@ -254,8 +254,8 @@ def format_summary(m: Metrics, header: str, failed: Sequence[str]) -> str:
         ("effort clamps", str(m.clamps)),
         ("QP failures / wbc ERRORs", f"{m.qp_failures} / {m.wbc_errors}"),
         (
-            "watchdog hold / fallback trips",
-            f"{m.watchdog_hold_trips} / {m.watchdog_fallback_trips}",
+            "watchdog hold/fallback",
+            f"{m.watchdog_hold_trips} / {m.watchdog_fallback_trips} trips",
         ),
         (
             "CPU per control period",
