@@ -39,8 +39,12 @@ $(STAMP): requirements.lock $(foreach p,$(PKGS),$(p)/setup.py $(p)/package.xml) 
 	$(PY) -m pip install -q --no-deps --no-build-isolation $(foreach p,$(PKGS),-e ./$(p))
 	touch $(STAMP)
 
+# two processes: the tests that start no DDS, then those that do (the rclpy contexts, executors
+# and participants the DDS tests leave in their process never share it with the cores' tests);
+# both run whatever the first reports, and either failing fails the target
 test: venv
-	$(PY) -m pytest -q tests
+	$(PY) -m pytest -q -m "not dds" tests; a=$$?; $(PY) -m pytest -q -m dds tests; b=$$?; \
+	  exit $$(( a != 0 ? a : b ))
 
 # the tests that start no DDS process (tests/conftest.py fails one that does without the marker)
 # and are not marked slow (the colcon build, the longest closed-loop scenarios)
