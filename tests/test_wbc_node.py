@@ -614,23 +614,3 @@ def test_states_queued_while_the_node_was_busy_are_judged_in_stamp_order(harness
     answered = [_stamp(m) for m in h.efforts[1:]]
     assert answered == [t for t in stamps if stamps[-1] - t <= 50_000_000]
     assert counts == {"state: stale": 10 - len(answered)}
-
-
-@pytest.mark.dds
-def test_the_state_answered_last_sent_again_gets_the_same_answer_again(harness):
-    """The lockstep sim re-sends the state it waits on (the initial one until its first
-    command): if the answer was lost (the sim's reader not yet matched to this publisher) it
-    must come again, or the loop waits for ever; the same bytes, the same stamp, no tick more."""
-    h = harness
-    t0 = 1_000_000_000
-    h.clock(t0)
-    h.pubs[names.BALANCE_COMMAND].publish(
-        cv.balance_command_to_msg(BalanceCommand(t0, 0.0, 0.0, 0.0))
-    )
-    h.publish_state(t0)
-    assert h.spin(lambda: len(h.efforts) == 1)
-    ticks = h.wbc.outputs
-    h.publish_state(t0)  # the same state again
-    assert h.spin(lambda: len(h.efforts) == 2, 5.0), "the answer was not sent again"
-    assert h.efforts[1] == h.efforts[0] and h.wbc.outputs == ticks
-    assert h.wbc.inputs.rejections.counts == {}

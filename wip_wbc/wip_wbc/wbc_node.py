@@ -9,9 +9,7 @@ state at or after each multiple of ``com_state_period_s``, and at high-level bou
 the balance command (the one with that stamp; at a ``balance_period_s`` boundary it waits up to
 ``balance_wait_s`` wall seconds for it, otherwise the newest before the stamp, propagated to it
 with theta_ddot held: ``BalanceReference.propagate``), runs the
-controller and publishes ``/wbc/effort_command`` stamped with the state it answers (the
-state answered last, received again, gets the same answer again: the lockstep sim re-sends the
-state it waits on, and an answer sent before the sim's reader matched is lost), plus
+controller and publishes ``/wbc/effort_command`` stamped with the state it answers, plus
 ``/wip/markers`` and ``/diagnostics`` (solve time, QP status, active torque limits, CLF margin
 V_dot + c V per task, slack used, rejected inputs).  The 1 kHz topics (``/joint_states``,
 ``/imu/data`` in, ``/wbc/effort_command`` out) are taken and published serialized, decoded and
@@ -254,9 +252,6 @@ class WbcNode(Node):
         self._last_estimate = None
         self._stale_reported = False
         self.outputs = 0
-        self._last_effort: tuple[int, bytes] | None = None
-        """The last effort command sent: (the stamp it answers, its bytes), sent again when that
-        same state comes again (:meth:`_take_state`)."""
 
         specs = topic_specs()
 
@@ -341,11 +336,6 @@ class WbcNode(Node):
                     f"stamped {stamp_ns * 1e-9:.9f} s like a message already taken, other "
                     "values (a second publisher?): the first one is kept",
                 )
-            elif key == "joints" and self._last_effort and self._last_effort[0] == stamp_ns:
-                # the state answered last, again: the lockstep sim re-sends the state it waits
-                # on (the initial one until its first command), so the answer may have been
-                # lost (the sim's reader not yet matched): send the same answer again
-                self._effort_pub.publish(self._last_effort[1])
             return
         joined = self._joiner.push(key, stamp_ns, value)
         if joined is not None:
@@ -534,9 +524,7 @@ class WbcNode(Node):
             self.config.control_period_s,
         )
         self._last_out = (out, cmd is None)
-        effort = self._effort_encoder.encode(stamp_ns, out.tau)
-        self._effort_pub.publish(effort)
-        self._last_effort = (stamp_ns, effort)
+        self._effort_pub.publish(self._effort_encoder.encode(stamp_ns, out.tau))
         self.outputs += 1
         if (
             out.theta is not None
