@@ -39,6 +39,8 @@ EXECUTABLES = {  # console script -> module
     "responder_node": "wip_sim_bridge.sim.responder_node",
 }
 CHILD_ENV = {**os.environ, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
+SIGINT_CHILD_ENV = {**CHILD_ENV, "PYTHONFAULTHANDLER": "1"}
+"""The SIGINT rounds' children: a stack dump on SIGABRT (a child that does not stop)."""
 PROBLEM = re.compile(r"Traceback|\[FATAL\]|Exception in |context is invalid")
 """What a clean stop never prints: a Python traceback, a FATAL log line, an executor's
 "Exception in '...' callback", a publication on a context already shut down."""
@@ -195,7 +197,7 @@ def _sigint_round(ex, observer, k: int, tmp_path: Path, delay_s: float) -> dict[
         for role, cmd in cmds.items():
             with open(logs[role], "w") as fh:
                 procs[role] = subprocess.Popen(
-                    cmd, stdout=fh, stderr=subprocess.STDOUT, env=CHILD_ENV
+                    cmd, stdout=fh, stderr=subprocess.STDOUT, env=SIGINT_CHILD_ENV
                 )
         assert spin_until(ex, running, 180.0), f"round {k}: the stack did not run"
         spin_until(ex, lambda: False, delay_s)  # anywhere mid-run
@@ -203,7 +205,14 @@ def _sigint_round(ex, observer, k: int, tmp_path: Path, delay_s: float) -> dict[
             p.send_signal(signal.SIGINT)
         deadline = time.monotonic() + 20.0
         for p in procs.values():
-            p.wait(timeout=max(0.1, deadline - time.monotonic()))
+            try:
+                p.wait(timeout=max(0.1, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                # still running 20 s after SIGINT: SIGABRT makes its faulthandler
+                # (PYTHONFAULTHANDLER) print every thread's stack into its log, and the
+                # round reports it (exit code -6) with that log
+                p.send_signal(signal.SIGABRT)
+                p.wait(timeout=10.0)
     finally:
         for p in procs.values():
             if p.poll() is None:

@@ -614,3 +614,31 @@ def test_states_queued_while_the_node_was_busy_are_judged_in_stamp_order(harness
     answered = [_stamp(m) for m in h.efforts[1:]]
     assert answered == [t for t in stamps if stamps[-1] - t <= 50_000_000]
     assert counts == {"state: stale": 10 - len(answered)}
+
+
+@pytest.mark.dds
+def test_the_first_state_sent_again_gets_the_same_answer_again(harness):
+    """The sim re-sends its initial state until its first command comes: if the answer was lost
+    (the sim's reader not yet matched to this publisher) it must come again, or the lockstep
+    loop waits for ever; the same bytes, the same stamp, no tick more.  A later state sent
+    again (the sim's final state, re-published after end_time) is not answered again."""
+    h = harness
+    t0 = 1_000_000_000
+    h.clock(t0)
+    h.pubs[names.BALANCE_COMMAND].publish(
+        cv.balance_command_to_msg(BalanceCommand(t0, 0.0, 0.0, 0.0))
+    )
+    h.publish_state(t0)
+    assert h.spin(lambda: len(h.efforts) == 1)
+    ticks = h.wbc.outputs
+    h.publish_state(t0)  # the same state again
+    assert h.spin(lambda: len(h.efforts) == 2, 5.0), "the answer was not sent again"
+    assert h.efforts[1] == h.efforts[0] and h.wbc.outputs == ticks
+    t1 = t0 + 10_000_000
+    h.clock(t1)
+    h.publish_state(t1)
+    assert h.spin(lambda: len(h.efforts) == 3)
+    h.publish_state(t1)
+    h.spin(lambda: False, 0.3)
+    assert len(h.efforts) == 3
+    assert h.wbc.inputs.rejections.counts == {}
