@@ -150,6 +150,17 @@ def test_child_parameters_follow_options(tmp_path):
     assert w["controller"] == "weighted_qp" and w["use_sim_time"] is True
     assert w["control_period_s"] == sc.control_period_s
     assert override("planner")["use_sim_time"] is True
+    # realtime: the stream subscriptions best-effort (a paused consumer cannot stall its
+    # producer's publish), by the standard QoS overrides; the sim's effort input stays reliable
+    best_effort = {"subscription": {"reliability": "best_effort"}}
+    assert w["qos_overrides"] == {
+        "/joint_states": best_effort,
+        "/imu/data": best_effort,
+        "/wip/balance_command": best_effort,
+    }
+    for role in ("planner", "mpc"):
+        assert override(role)["qos_overrides"] == {"/wip/com_state": best_effort}
+    assert "qos_overrides" not in p
     # no tray here: no payload; the high level gets the simplified model lumped at the start
     assert not any(k.startswith("payload") for k in w)
     wip = override("planner")["wip"]

@@ -278,6 +278,13 @@ def test_bringup_namespace_option_reaches_every_child(tmp_path):
         assert "-r __ns:=/robot7 -r /clock:=/robot7/clock" in args, spec
     recorder = next(s for s in first if s.name == "recorder")
     assert recorder.args[:6] == ("record", "--all", "-o", "x", "-x", "^(?!/robot7/)")
+    realtime = bringup.parse_options(["--namespace", "robot7", "--mode", "realtime"])
+    params = bringup.node_parameters(realtime, bringup.resolve(realtime))
+    assert set(params["wbc"]["qos_overrides"]) == {
+        "/robot7/joint_states",
+        "/robot7/imu/data",
+        "/robot7/wip/balance_command",
+    }
     plain = bringup.parse_options(["--scenario", "balance"])
     first, sim = bringup.child_specs(plain, bringup.resolve(plain), tmp_path)
     assert all("__ns" not in " ".join(s.args) for s in (*first, sim))

@@ -125,14 +125,14 @@ def test_lockstep_one_control_period_per_command(harness):
     imu_stamps = {cv.time_msg_to_ns(m.header.stamp) for m in h.imu}
     assert imu_stamps == set(distinct)
     assert all(m.header.frame_id == names.BASE_LINK_FRAME for m in h.imu)
-    # a second answer to the last state stepped is stale: ignored, counted
+    # a second answer to the last state stepped is a duplicate: ignored, counted apart
     h.send((n - 1) * PERIOD_NS, h.answer_effort)
-    assert h.spin(lambda: h.sim.stale_count == 1, 5.0)
+    assert h.spin(lambda: h.sim.duplicate_count == 1, 5.0)
     # a command for an older stamp goes backwards: rejected, counted per cause
     h.send(0, h.answer_effort)
     counts = h.sim.inputs.rejections.counts
     assert h.spin(lambda: counts.get("wbc/effort_command: backwards") == 1, 5.0)
-    assert h.sim.step_count == n and h.sim.stale_count == 1
+    assert h.sim.step_count == n and h.sim.stale_count == 0
 
 
 def test_clock_and_odom_throttled_to_their_periods(harness):

@@ -50,7 +50,11 @@ def test_lockstep_waits_for_the_command_of_the_published_state():
     assert fake.step_calls == [SUBSTEPS] * 3 and st.step_count == 3
     assert st.sim_time_ns == 3 * PERIOD_NS
     np.testing.assert_array_equal(fake.applied[-1], EFFORT * 3)
-    assert st.command(2 * PERIOD_NS, EFFORT, 6 * MS) == [] and st.stale_count == 3  # duplicate
+    # the state stepped last, answered again: counted apart; an older answer is stale
+    assert st.command(2 * PERIOD_NS, EFFORT, 6 * MS) == [] and st.duplicate_count == 1
+    assert st.command(PERIOD_NS, EFFORT, 6 * MS) == [] and st.stale_count == 3
+    report = st.report(7 * MS)
+    assert (report.duplicate_commands, report.stale_commands) == (1, 3)
     # the silent low level: physics frozen, and after command_timeout of wall time the wait shows
     assert st.republish(40 * MS) == []
     (waiting,) = _reports(st.republish(60 * MS))

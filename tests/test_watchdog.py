@@ -9,6 +9,7 @@ fallback keeps the robot up where zero torque drops it; the wbc reports a stale 
 
 from __future__ import annotations
 
+import itertools
 import os
 import signal
 import time
@@ -19,6 +20,7 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from fault_runs import FaultRun
 from rclpy.executors import SingleThreadedExecutor
+from rclpy.qos import ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from wip_msgs_py.diagnostics import DiagLevel, status_level, status_values
 from wip_msgs_py.paths import config_path
@@ -160,7 +162,8 @@ WBC_MODULE = os.environ.get("WIP_TEST_WBC_MODULE", "wip_wbc.wbc_node")
 
 @pytest.mark.slow
 def test_paused_wbc_trips_both_watchdogs_and_recovers(tmp_path):
-    """Full stack in realtime mode; the wbc process is paused for 0.35 s (SIGSTOP/SIGCONT).
+    """Full stack in realtime mode; the wbc process is paused (SIGSTOP/SIGCONT) until the sim
+    has fallen back, and 0.15 s of sim time more.
 
     (Failed 4 of 5 runs before the wbc took every queued state before judging staleness, against
     the newest one received as well as its clock: after SIGCONT its events executor dispatched
@@ -222,11 +225,25 @@ def test_paused_wbc_trips_both_watchdogs_and_recovers(tmp_path):
         # keeping up: the sim's watchdog reports OK (last status), the wbc has been answering
         assert peer.spin(lambda: peer.levels()[-1:] == [DiagLevel.OK], 10.0), peer.levels()
         n_sim, n_wbc, n_eff = len(peer.watchdog), len(wbc_status), len(efforts)
+        # realtime: bringup made the wbc's state subscriptions best-effort (a paused reliable
+        # reader would stall the sim's publish: wip_msgs_py.qos.stream_overriding_options)
+        for topic in (names.JOINT_STATES, names.IMU):
+            (wbc_sub,) = [
+                i
+                for i in peer.node.get_subscriptions_info_by_topic("/" + topic)
+                if i.node_name == names.WBC_NODE
+            ]
+            assert wbc_sub.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT, topic
         wbc_pid = json.loads((run_dir / "children.json").read_text())["wbc"]
         os.kill(wbc_pid, signal.SIGSTOP)
         paused_at = clock["t"]
         try:
-            peer.spin(lambda: clock["t"] >= paused_at + 350_000_000, 5.0)
+            # paused until the sim has fallen back (ERROR, command_timeout + command_hold after
+            # the last answer it got) and 0.15 s of sim time on: the pause then spans at least
+            # 0.35 s after the wbc's last answer, whatever this peer's own lag
+            peer.spin(lambda: DiagLevel.ERROR in peer.levels()[n_sim:], 5.0)
+            fallback_seen_at = clock["t"]
+            peer.spin(lambda: clock["t"] >= fallback_seen_at + 150_000_000, 5.0)
         finally:
             os.kill(wbc_pid, signal.SIGCONT)
         resumed_at = clock["t"]
@@ -242,12 +259,20 @@ def test_paused_wbc_trips_both_watchdogs_and_recovers(tmp_path):
         texts = [text for _, lvl, text in wbc_status[n_wbc:] if lvl == DiagLevel.ERROR]
         assert any("stale" in t for t in texts), texts
         assert peer.spin(lambda: any(s > resumed_at for s, _ in efforts[n_eff:]), 5.0)
-        # the states stamped while it was paused reached it only after SIGCONT, older than
-        # stale_timeout_s (0.05 s): none of them may be answered
-        window = (paused_at + 40_000_000, resumed_at - 120_000_000)  # > stale_timeout old
-        missed = [s for s, _ in efforts[n_eff:] if window[0] < s < window[1]]
-        print(f"paused {paused_at * 1e-9:.2f} .. {resumed_at * 1e-9:.2f} s; answered: {missed}")
-        assert not missed, f"{len(missed)} stale states answered: {missed[:5]}"
+        # The states stamped while it was paused reached it only after SIGCONT; those older
+        # than stale_timeout_s (0.1 s) may not be answered.  Where the wbc stopped is judged
+        # from the answers themselves, not from this peer's clock at SIGSTOP (which lagged the
+        # sim by up to 0.16 s in a CI run): the answered stamps must show one gap of at least
+        # 0.35 - 0.1 s - one period.  Answering every state leaves gaps of one period (0.02 s).
+        answered = sorted({s for s, _ in efforts})
+        gaps = [(b - a, a, b) for a, b in itertools.pairwise(answered)]
+        gap, last_before, first_after = max(gaps)
+        print(
+            f"paused {paused_at * 1e-9:.2f} .. {resumed_at * 1e-9:.2f} s (peer's clock); "
+            f"answers stop at {last_before * 1e-9:.2f}, resume at {first_after * 1e-9:.2f} s"
+        )
+        assert gap >= 230_000_000, f"largest gap in answered states {gap * 1e-9:.3f} s"
+        assert paused_at - 500_000_000 < last_before and first_after <= resumed_at + 200_000_000
         proc.send_signal(signal.SIGINT)
         assert proc.wait(timeout=30) == 130
     finally:

@@ -12,6 +12,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry, Path
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos_overriding_options import QoSOverridingOptions
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Header, String
@@ -102,6 +103,35 @@ def topic_specs() -> dict[str, TopicSpec]:
         (names.PLAN_PENDING, Header, latched_qos()),
     ]
     return {t: TopicSpec(t, m, q) for t, m, q in table}
+
+
+STREAM_TOPICS = (
+    names.JOINT_STATES,
+    names.IMU,
+    names.ODOM,
+    names.COM_STATE,
+    names.BALANCE_COMMAND,
+    names.EFFORT_COMMAND,
+)
+"""The periodic state and command streams: their subscriptions take the standard ROS 2 QoS
+overrides (:func:`stream_overriding_options`)."""
+
+
+def stream_overriding_options(topic: str) -> QoSOverridingOptions | None:
+    """For a subscription of ``topic``: a stream's reliability, history and depth may be
+    overridden with the standard ROS 2 parameters
+    ``qos_overrides.<resolved topic>.subscription.{reliability,history,depth}``; None (no
+    overrides) for any other topic.
+
+    A reliable subscription whose process is paused (SIGSTOP, a debugger) lets the reliable
+    writer's history fill with unacknowledged samples, and Fast DDS then blocks that writer's
+    ``publish()`` for up to about 1 s at a time (``bench/paused_consumer.py``); a best-effort
+    subscription never holds the writer.  Bringup therefore makes the stream subscriptions
+    best-effort in realtime mode (``docs/faults.md``); lockstep keeps them reliable (every
+    state must be answered).  The writers stay reliable either way: a best-effort reader
+    matches a reliable writer, and the recorder still gets every sample.
+    """
+    return QoSOverridingOptions.with_default_policies() if topic in STREAM_TOPICS else None
 
 
 def qos_for(topic: str) -> QoSProfile:

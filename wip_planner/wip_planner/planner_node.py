@@ -81,7 +81,7 @@ from wip_msgs_py.diagnostics import (
 )
 from wip_msgs_py.geometry import tilt_of_wxyz, yaw_of_wxyz
 from wip_msgs_py.node_cli import node_arg_parser, user_args
-from wip_msgs_py.qos import qos_for
+from wip_msgs_py.qos import qos_for, stream_overriding_options
 from wip_msgs_py.rejections import InputGuard
 from wip_msgs_py.stamps import (
     DEFAULT_FUTURE_TOLERANCE_NS,
@@ -312,7 +312,11 @@ class PlannerNode(Node):
             PoseStamped, names.GOAL_POSE, self._on_goal, qos_for(names.GOAL_POSE)
         )
         self.create_subscription(
-            JointState, names.COM_STATE, self._on_com_state, qos_for(names.COM_STATE)
+            JointState,
+            names.COM_STATE,
+            self._on_com_state,
+            qos_for(names.COM_STATE),
+            qos_overriding_options=stream_overriding_options(names.COM_STATE),
         )
         self.create_subscription(
             Header, names.REPLAN_REQUEST, self._on_replan, qos_for(names.REPLAN_REQUEST)

@@ -25,7 +25,7 @@ from wip_msgs_py.diagnostics import (
     make_status,
 )
 from wip_msgs_py.node_cli import node_arg_parser
-from wip_msgs_py.qos import qos_for
+from wip_msgs_py.qos import qos_for, stream_overriding_options
 from wip_msgs_py.rejections import InputGuard
 from wip_msgs_py.simtime import seconds_to_ns
 from wip_msgs_py.stamps import (
@@ -165,7 +165,11 @@ class BalanceCommandNode(Node):
             Header, names.PLAN_PENDING, self._on_plan_pending, qos_for(names.PLAN_PENDING)
         )
         self.create_subscription(
-            JointState, names.COM_STATE, self._on_com_state, qos_for(names.COM_STATE)
+            JointState,
+            names.COM_STATE,
+            self._on_com_state,
+            qos_for(names.COM_STATE),
+            qos_overriding_options=stream_overriding_options(names.COM_STATE),
         )
 
     @property

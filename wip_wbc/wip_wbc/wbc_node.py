@@ -76,7 +76,7 @@ from wip_msgs_py.diagnostics import (
     make_status,
 )
 from wip_msgs_py.node_cli import node_arg_parser, parameters_epilog, user_args
-from wip_msgs_py.qos import topic_specs
+from wip_msgs_py.qos import stream_overriding_options, topic_specs
 from wip_msgs_py.rejections import InputGuard
 from wip_msgs_py.stamps import (
     DEFAULT_FUTURE_TOLERANCE_NS,
@@ -265,7 +265,14 @@ class WbcNode(Node):
 
         def sub(topic: str, cb: Any, raw: bool = False) -> Any:
             spec = specs[topic]
-            return self.create_subscription(spec.msg_type, topic, cb, spec.qos, raw=raw)
+            return self.create_subscription(
+                spec.msg_type,
+                topic,
+                cb,
+                spec.qos,
+                raw=raw,
+                qos_overriding_options=stream_overriding_options(topic),
+            )
 
         self._effort_pub = pub(names.EFFORT_COMMAND)
         self._com_pub = pub(names.COM_STATE)

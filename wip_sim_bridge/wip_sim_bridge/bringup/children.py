@@ -98,6 +98,33 @@ LOCKSTEP_PLAN_LEAD_S = 0.3
 the lead only has to cover the goal's way to the planner and its announcement)."""
 
 
+REALTIME_BEST_EFFORT_INPUTS: dict[str, tuple[str, ...]] = {
+    "wbc": (names.JOINT_STATES, names.IMU, names.BALANCE_COMMAND),
+    "responder": (names.JOINT_STATES,),
+    "planner": (names.COM_STATE,),
+    "tvlqr": (names.COM_STATE,),
+    "mpc": (names.COM_STATE,),
+}
+"""realtime: per role, the stream subscriptions made best-effort (standard ROS 2 QoS overrides,
+``wip_msgs_py.qos.stream_overriding_options``): a paused consumer with a reliable subscription
+stalls its producer's ``publish()`` (Fast DDS, ``docs/faults.md``), and a controller wants the
+newest sample, not every one.  The sim's effort-command input stays reliable (a paused sim
+stops nothing that matters), and so do the monitor and the recorder."""
+
+
+def best_effort_overrides(topics: Sequence[str], namespace: str) -> dict[str, Any]:
+    """``qos_overrides`` parameters making the subscriptions of ``topics`` (as resolved in
+    ``namespace``) best-effort."""
+    return {
+        "qos_overrides": {
+            names.resolve_topic(t, namespace or "/"): {
+                "subscription": {"reliability": "best_effort"}
+            }
+            for t in topics
+        }
+    }
+
+
 def high_level_period_s(high_level: str) -> float:
     """``control_period_s`` of the high level's config file (0 for none)."""
     if high_level == "none":
@@ -159,6 +186,10 @@ def node_parameters(opts: Options, sc: Scenario) -> dict[str, dict[str, Any]]:
             **payload,
             **opts.wbc_params,
         }
+    if opts.mode == "realtime":
+        for role, topics in REALTIME_BEST_EFFORT_INPUTS.items():
+            if role in out:
+                out[role].update(best_effort_overrides(topics, opts.namespace))
     return out
 
 

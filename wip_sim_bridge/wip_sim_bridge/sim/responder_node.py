@@ -20,7 +20,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from wip_msgs_py.cdr import JointStateEncoder, decode_joint_state
 from wip_msgs_py.node_cli import node_arg_parser, parameters_epilog, user_args
-from wip_msgs_py.qos import qos_for
+from wip_msgs_py.qos import qos_for, stream_overriding_options
 from wip_msgs_py.sync_ros import run_node
 from wip_msgs_py.validation import InvalidInputError
 
@@ -63,6 +63,7 @@ class ResponderNode(Node):
             self._on_state,
             qos_for(names.JOINT_STATES),
             raw=True,
+            qos_overriding_options=stream_overriding_options(names.JOINT_STATES),
         )
 
     def _on_state(self, data: bytes) -> None:

@@ -83,7 +83,7 @@ from std_msgs.msg import String
 from wip_msgs_py.cdr import ImuEncoder, JointStateEncoder, OdometryEncoder, decode_joint_state
 from wip_msgs_py.diagnostics import DiagLevel, input_status, make_array, make_status
 from wip_msgs_py.node_cli import node_arg_parser, parameter_value, parameters_epilog, user_args
-from wip_msgs_py.qos import topic_specs
+from wip_msgs_py.qos import stream_overriding_options, topic_specs
 from wip_msgs_py.rejections import InputGuard
 from wip_msgs_py.simtime import NS_PER_S, ns_to_seconds, seconds_to_ns
 from wip_msgs_py.stamps import StampRules
@@ -298,6 +298,7 @@ class SimNode(Node):
             self._on_effort_command,
             qos[names.EFFORT_COMMAND],
             raw=True,
+            qos_overriding_options=stream_overriding_options(names.EFFORT_COMMAND),
         )
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._next_diag_ns = 0
@@ -349,8 +350,13 @@ class SimNode(Node):
 
     @property
     def stale_count(self) -> int:
-        """Commands that answered no state (late, duplicate, before the start)."""
+        """Commands that answered no state (late, before the start)."""
         return self.stepper.stale_count
+
+    @property
+    def duplicate_count(self) -> int:
+        """lockstep: commands again for the state stepped last (harmless, counted apart)."""
+        return self.stepper.duplicate_count
 
     @property
     def watchdog(self) -> CommandWatchdog:
@@ -523,6 +529,7 @@ class SimNode(Node):
                     "steps": r.steps,
                     "substeps": r.substeps,
                     "stale_commands": r.stale_commands,
+                    "duplicate_commands": r.duplicate_commands,
                     "real_time_factor": r.real_time_factor,
                     "real_time_factor_total": r.real_time_factor_total,
                     **_divergence_values(r.divergence),

@@ -183,7 +183,10 @@ class SteppingReport:
         mode: the stepping mode.
         sim_time_ns: sim time of the last published state [ns].
         steps: control periods stepped; substeps: physics steps per period.
-        stale_commands: commands that answered no state (late, duplicate, before the start).
+        stale_commands: commands that answered no state (late, before the start).
+        duplicate_commands: lockstep, commands again for the state answered last (the wbc
+            answers the initial state again each time it is re-sent: the first answer may
+            have been lost before the sim's reader matched); harmless, counted apart.
         started: the initial state went out; first_command: a command was taken.
         waiting: lockstep, waiting longer than ``command_timeout`` (wall) for the command.
         finished: ``end_time`` reached.
@@ -205,6 +208,7 @@ class SteppingReport:
     steps: int
     substeps: int
     stale_commands: int
+    duplicate_commands: int
     started: bool
     first_command: bool
     waiting: bool
@@ -324,6 +328,8 @@ class SimStepper:
         """The simulator's account once the physics diverged (stepping stopped)."""
         self.fallen = False
         self.stale_count = 0
+        self.duplicate_count = 0
+        self._answered_ns: int | None = None  # lockstep: the stamp of the command stepped last
         self.clamped_commands = 0
         self.clamped_now = 0
         self._latest: tuple[int, FloatArray] | None = None  # realtime: (stamp, effort)
@@ -354,8 +360,12 @@ class SimStepper:
                 self.stale_count += 1
             return []
         if stamp_ns == self.sim_time_ns:
+            self._answered_ns = stamp_ns
             return self._advance(effort, wall_ns)
-        self.stale_count += 1  # admitted, so not after the state: a duplicate or late answer
+        if stamp_ns == self._answered_ns:
+            self.duplicate_count += 1  # the state stepped last, answered again
+        else:
+            self.stale_count += 1  # admitted, so not after the state: a late answer
         return []
 
     def pace(self, wall_ns: int) -> Actions:
@@ -405,6 +415,7 @@ class SimStepper:
             steps=self.step_count,
             substeps=self.substeps,
             stale_commands=self.stale_count,
+            duplicate_commands=self.duplicate_count,
             started=self.started,
             first_command=self.first_command,
             waiting=self._waiting(wall_ns) and not self.finished,
