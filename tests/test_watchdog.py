@@ -161,7 +161,7 @@ WBC_MODULE = os.environ.get("WIP_TEST_WBC_MODULE", "wip_wbc.wbc_node")
 
 
 @pytest.mark.slow
-def test_paused_wbc_trips_both_watchdogs_and_recovers(tmp_path):
+def test_paused_wbc_trips_the_sim_watchdog_and_answers_no_stale_state(tmp_path):
     """Full stack in realtime mode; the wbc process is paused (SIGSTOP/SIGCONT) until the sim
     has fallen back, and 0.15 s of sim time more.
 
@@ -170,10 +170,11 @@ def test_paused_wbc_trips_both_watchdogs_and_recovers(tmp_path):
     the queued states one by one, before the /clock that followed them.)
 
     sim: the commands go stale -> hold (WARN) -> fallback (ERROR) -> OK again.
-    wbc: on resuming it finds the states it missed older than ``stale_timeout_s`` -> it does
-    not answer them (no effort command for a stale state) and reports ERROR, then answers the
-    fresh ones again.  50 Hz control and 0.1 s timeouts, so that a loaded 2-core machine keeps
-    up in realtime.
+    wbc: its state subscriptions are best-effort in realtime (a paused reliable reader could
+    stall the sim's publish); of the states stamped during the pause, those the transport
+    still delivers after SIGCONT are older than ``stale_timeout_s``: it reports them stale
+    (ERROR) and answers none of them, then answers the fresh ones again.  50 Hz control and
+    0.1 s timeouts, so that a loaded 2-core machine keeps up in realtime.
     """
     import json
     import subprocess
@@ -252,12 +253,12 @@ def test_paused_wbc_trips_both_watchdogs_and_recovers(tmp_path):
         sim_levels = peer.levels()[n_sim:]
         assert DiagLevel.WARN in sim_levels and DiagLevel.ERROR in sim_levels, sim_levels
         assert sim_levels.index(DiagLevel.WARN) < sim_levels.index(DiagLevel.ERROR)
-        # wbc: ERROR for the stale states, and none of them answered
-        assert peer.spin(
-            lambda: any(lvl == DiagLevel.ERROR for _, lvl, _ in wbc_status[n_wbc:]), 5.0
-        ), wbc_status[n_wbc:]
-        texts = [text for _, lvl, text in wbc_status[n_wbc:] if lvl == DiagLevel.ERROR]
-        assert any("stale" in t for t in texts), texts
+        # wbc: none of the states stamped during the pause answered.  Its subscriptions are
+        # best-effort here, so the transport may drop them while it is stopped; those that do
+        # reach it are older than stale_timeout_s, and it reports them stale (ERROR) instead
+        # of answering them (tests/test_wbc_node.py judges that part with reliable delivery)
+        stale_texts = [t for _, lvl, t in wbc_status[n_wbc:] if lvl == DiagLevel.ERROR]
+        assert all("stale" in t for t in stale_texts), stale_texts
         assert peer.spin(lambda: any(s > resumed_at for s, _ in efforts[n_eff:]), 5.0)
         # The states stamped while it was paused reached it only after SIGCONT; those older
         # than stale_timeout_s (0.1 s) may not be answered.  Where the wbc stopped is judged
@@ -269,7 +270,8 @@ def test_paused_wbc_trips_both_watchdogs_and_recovers(tmp_path):
         gap, last_before, first_after = max(gaps)
         print(
             f"paused {paused_at * 1e-9:.2f} .. {resumed_at * 1e-9:.2f} s (peer's clock); "
-            f"answers stop at {last_before * 1e-9:.2f}, resume at {first_after * 1e-9:.2f} s"
+            f"answers stop at {last_before * 1e-9:.2f}, resume at {first_after * 1e-9:.2f} s; "
+            f"wbc stale reports: {len(stale_texts)}"
         )
         assert gap >= 230_000_000, f"largest gap in answered states {gap * 1e-9:.3f} s"
         assert paused_at - 500_000_000 < last_before and first_after <= resumed_at + 200_000_000

@@ -30,6 +30,7 @@ from collections.abc import Callable
 from types import FrameType
 
 import rclpy
+from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.context import Context
 from rclpy.exceptions import NameValidationException, ParameterException
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
@@ -40,6 +41,12 @@ from rclpy.signals import SignalHandlerOptions
 
 from wip_msgs_py.conversions import time_msg_to_ns
 from wip_msgs_py.node_cli import exit_fatal
+from wip_msgs_py.stamps import (
+    DEFAULT_FUTURE_TOLERANCE_NS,
+    TOLERANCE_DESCRIPTION,
+    TOLERANCE_PARAMETER,
+    StampRules,
+)
 from wip_msgs_py.sync import StampBuffer
 from wip_msgs_py.validation import InvalidInputError
 
@@ -263,3 +270,15 @@ class FreshClock:
                 while (taken := sub.handle.take_message(sub.msg_type, True)) is not None:
                     self._on_clock(taken[0])
         return max(self._node.get_clock().now().nanoseconds, self._newest_ns)
+
+
+def declare_stamp_rules(node: Node) -> StampRules:
+    """The stamp rules of ``node``'s inputs (:mod:`wip_msgs_py.stamps`): it declares the
+    ``stamp_future_tolerance_s`` parameter every node has, and judges on its ``use_sim_time``."""
+    tolerance_s = node.declare_parameter(
+        TOLERANCE_PARAMETER,
+        DEFAULT_FUTURE_TOLERANCE_NS * 1e-9,
+        ParameterDescriptor(description=TOLERANCE_DESCRIPTION),
+    ).value
+    use_sim_time = bool(node.get_parameter("use_sim_time").value)
+    return StampRules.for_node(use_sim_time, float(tolerance_s))

@@ -84,14 +84,10 @@ from wip_msgs_py.node_cli import node_arg_parser, user_args
 from wip_msgs_py.qos import qos_for, stream_overriding_options
 from wip_msgs_py.rejections import InputGuard
 from wip_msgs_py.stamps import (
-    DEFAULT_FUTURE_TOLERANCE_NS,
-    TOLERANCE_DESCRIPTION,
-    TOLERANCE_PARAMETER,
     StampGate,
-    StampRules,
     is_wall_clock,
 )
-from wip_msgs_py.sync_ros import FreshClock, run_node
+from wip_msgs_py.sync_ros import FreshClock, declare_stamp_rules, run_node
 from wip_msgs_py.validation import InvalidInputError
 from wip_msgs_py.values import ComState, WipPlan
 
@@ -255,17 +251,7 @@ class PlannerNode(Node):
         self._learned_lead_s = 0.0
         self._plan_count = 0
         self._replan_count = 0
-        tolerance_s = float(
-            self.declare_parameter(
-                TOLERANCE_PARAMETER,
-                DEFAULT_FUTURE_TOLERANCE_NS * 1e-9,
-                ParameterDescriptor(description=TOLERANCE_DESCRIPTION),
-            ).value
-        )
-        use_sim_time = bool(self.get_parameter("use_sim_time").value)
-        self.inputs = InputGuard(
-            StampRules.for_node(use_sim_time, tolerance_s), self.get_logger().warning
-        )
+        self.inputs = InputGuard(declare_stamp_rules(self), self.get_logger().warning)
         """Stamp gates, per-cause rejection counts and the input status."""
         self._inputs_lock = threading.Lock()  # the executor and the worker both reject
         self._goal_gate = self.inputs.gate(

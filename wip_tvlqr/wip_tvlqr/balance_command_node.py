@@ -29,13 +29,9 @@ from wip_msgs_py.qos import qos_for, stream_overriding_options
 from wip_msgs_py.rejections import InputGuard
 from wip_msgs_py.simtime import seconds_to_ns
 from wip_msgs_py.stamps import (
-    DEFAULT_FUTURE_TOLERANCE_NS,
-    TOLERANCE_DESCRIPTION,
-    TOLERANCE_PARAMETER,
     StampGate,
-    StampRules,
 )
-from wip_msgs_py.sync_ros import FreshClock
+from wip_msgs_py.sync_ros import FreshClock, declare_stamp_rules
 from wip_msgs_py.validation import InvalidInputError
 from wip_msgs_py.values import BalanceCommand, ComState
 from wip_planner.model import WipModel
@@ -111,17 +107,7 @@ class BalanceCommandNode(Node):
         self._last_period: int | None = None
         self._last_diag_ns: int | None = None
         self._answered = 0
-        tolerance_s = float(
-            self.declare_parameter(
-                TOLERANCE_PARAMETER,
-                DEFAULT_FUTURE_TOLERANCE_NS * 1e-9,
-                ParameterDescriptor(description=TOLERANCE_DESCRIPTION),
-            ).value
-        )
-        use_sim_time = bool(self.get_parameter("use_sim_time").value)
-        self.inputs = InputGuard(
-            StampRules.for_node(use_sim_time, tolerance_s), self.get_logger().warning
-        )
+        self.inputs = InputGuard(declare_stamp_rules(self), self.get_logger().warning)
         """Stamp gates, per-cause rejection counts and the input status."""
         self._com_gate = self.inputs.gate(names.COM_STATE.lstrip("/"))
         plan_max_lead_s = float(
