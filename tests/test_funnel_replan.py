@@ -358,8 +358,8 @@ def test_tvlqr_keeps_commanding_while_the_funnel_is_pending(tmp_path) -> None:
     import threading
 
     from wip_planner.params import WipParameters
+    from wip_planner.plan_values import plan_to_wip_plan
     from wip_planner.planner import DdpPlanner, PlannerSettings
-    from wip_planner.planner_node import plan_to_wip_plan
 
     planner = DdpPlanner(WipParameters(), PlannerSettings(final_time_s=2.0), planar=True)
     plan = planner.plan(np.zeros(4), planner.goal_state(0.5))

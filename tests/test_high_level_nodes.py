@@ -20,8 +20,9 @@ from wip_msgs_py.qos import qos_for
 from wip_msgs_py.sync_ros import spin_until
 from wip_msgs_py.values import ComState
 from wip_planner.params import WipParameters
+from wip_planner.plan_values import plan_to_wip_plan
 from wip_planner.planner import DdpPlanner, PlannerSettings
-from wip_planner.planner_node import PlannerNode, plan_to_wip_plan
+from wip_planner.planner_node import PlannerNode
 from wip_tvlqr.mpc import MpcController, MpcSettings
 from wip_tvlqr.mpc_node import MpcNode
 from wip_tvlqr.tvlqr import TvlqrSettings, tvlqr_along_plan

@@ -257,6 +257,21 @@ def test_plan_round_trip(planar):
     np.testing.assert_allclose(back.times_s, plan.times_s, atol=1e-9)
 
 
+@pytest.mark.parametrize("planar", [False, True])
+def test_plan_path_follows_the_axle_midpoint_and_heading(planar):
+    plan = _plan(planar)
+    msg = cv.plan_path_msg(plan)
+    assert msg.header.frame_id == "odom" and len(msg.poses) == len(plan.times_s)
+    for t_s, X, pose in zip(plan.times_s, plan.states, msg.poses, strict=True):
+        assert cv.time_msg_to_ns(pose.header.stamp) == plan.stamp_ns + round(t_s * 1e9)
+        x0, y0, psi = (X[0], 0.0, 0.0) if planar else (X[6], X[7], X[1])
+        p, q = pose.pose.position, pose.pose.orientation
+        assert (p.x, p.y, p.z) == (x0, y0, 0.0)
+        assert math.atan2(2 * q.w * q.z, 1 - 2 * q.z**2) == pytest.approx(
+            math.atan2(math.sin(psi), math.cos(psi)), abs=1e-12
+        )
+
+
 def test_plan_lookup_by_name_and_bad_input():
     plan = _plan()
     msg = cv.plan_to_msg(plan)

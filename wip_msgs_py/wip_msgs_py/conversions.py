@@ -20,7 +20,7 @@ from collections.abc import Sequence
 import numpy as np
 from builtin_interfaces.msg import Duration, Time
 from geometry_msgs.msg import Point, Pose, PoseStamped, Quaternion, Vector3
-from nav_msgs.msg import Odometry
+from nav_msgs.msg import Odometry, Path
 from numpy.typing import ArrayLike
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState
@@ -391,6 +391,23 @@ def plan_to_msg(plan: WipPlan) -> JointTrajectory:
             )
         )
     msg.points = points
+    return msg
+
+
+def plan_path_msg(plan: WipPlan) -> Path:
+    """:class:`WipPlan` -> nav_msgs/Path of the axle midpoint (x0, y0, heading ψ; planar: x, 0,
+    0) at every sample, each pose stamped with its sample's time."""
+    msg = Path()
+    msg.header = make_header(plan.stamp_ns, plan.frame_id)
+    for t_s, X in zip(plan.times_s, plan.states, strict=True):
+        x0, y0, psi = (X[0], 0.0, 0.0) if plan.planar else (X[6], X[7], X[1])
+        pose = PoseStamped()
+        pose.header = make_header(plan.stamp_ns + seconds_to_ns(float(t_s)), plan.frame_id)
+        pose.pose = Pose()
+        pose.pose.position.x = float(x0)
+        pose.pose.position.y = float(y0)
+        pose.pose.orientation = wxyz_to_quaternion_msg([np.cos(psi / 2), 0.0, 0.0, np.sin(psi / 2)])
+        msg.poses.append(pose)
     return msg
 
 

@@ -1,5 +1,6 @@
 """Command line of the node executables: ``--help`` (the module docstring and the node's ROS
-parameters), the ROS arguments, start-up errors as one FATAL line, unset typed parameters.
+parameters), the ROS arguments, start-up errors as one FATAL line, unset typed parameters,
+a dataclass's fields declared as parameters.
 
 Message side (reads ``rclpy.parameter.Parameter.Type`` for parameters without a default).  The
 ROS arguments are removed before parsing (:func:`user_args`).
@@ -12,9 +13,11 @@ import os
 import re
 import sys
 from collections.abc import Mapping
-from typing import NoReturn
+from dataclasses import fields
+from typing import Any, NoReturn
 
 import rclpy.logging
+from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.exceptions import ParameterUninitializedException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -73,3 +76,24 @@ def parameters_epilog(
         for k, (d, text) in parameters.items()
     ]
     return f"ROS parameters ({how}):\n" + "\n".join(lines)
+
+
+def declare_dataclass(node: Node, prefix: str, default: Any) -> dict[str, Any]:
+    """Declare ``<prefix>.<field>`` ROS parameters for a dataclass instance's fields (defaults =
+    its values; tuples become double arrays, non-empty tuples of strings string arrays) and return
+    ``{field: value}`` as set."""
+    out: dict[str, Any] = {}
+    for f in fields(default):
+        value = getattr(default, f.name)
+        is_str = isinstance(value, tuple) and bool(value) and all(isinstance(v, str) for v in value)
+        if isinstance(value, tuple):
+            value = [str(v) for v in value] if is_str else [float(v) for v in value]
+        param = node.declare_parameter(
+            f"{prefix}.{f.name}", value, ParameterDescriptor(description=f"{prefix} {f.name}")
+        )
+        got = param.value
+        if isinstance(value, list):
+            out[f.name] = tuple(str(v) for v in got) if is_str else tuple(float(v) for v in got)
+        else:
+            out[f.name] = got
+    return out

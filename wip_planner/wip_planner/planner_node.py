@@ -59,12 +59,12 @@ import os
 import threading
 import time
 from collections import deque
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import Pose, PoseStamped
+from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Path
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.clock import Clock, ClockType
@@ -80,7 +80,7 @@ from wip_msgs_py.diagnostics import (
     make_status,
 )
 from wip_msgs_py.geometry import tilt_of_wxyz, yaw_of_wxyz
-from wip_msgs_py.node_cli import node_arg_parser, user_args
+from wip_msgs_py.node_cli import declare_dataclass, node_arg_parser, user_args
 from wip_msgs_py.qos import qos_for, stream_overriding_options
 from wip_msgs_py.rejections import InputGuard
 from wip_msgs_py.stamps import (
@@ -89,35 +89,15 @@ from wip_msgs_py.stamps import (
 )
 from wip_msgs_py.sync_ros import FreshClock, declare_stamp_rules, run_node
 from wip_msgs_py.validation import InvalidInputError
-from wip_msgs_py.values import ComState, WipPlan
+from wip_msgs_py.values import ComState
 
 from wip_msgs_py import conversions as cv
 from wip_msgs_py import names
 from wip_planner.ddp import Abandoned, PlanningError
 from wip_planner.params import MODEL_FILE, WipParameters, load_model_file, resolve_model_file
+from wip_planner.plan_values import com_state_to_model, plan_to_wip_plan
 from wip_planner.planner import DdpPlanner, Plan, PlannerSettings
 from wip_planner.replanning import NominalPlan, goal_state, plan_start_ns, predict_start
-
-
-def declare_dataclass(node: Node, prefix: str, default: Any) -> dict[str, Any]:
-    """Declare ``<prefix>.<field>`` ROS parameters for a dataclass instance's fields (defaults =
-    its values; tuples become double arrays, non-empty tuples of strings string arrays) and return
-    ``{field: value}`` as set."""
-    out: dict[str, Any] = {}
-    for f in fields(default):
-        value = getattr(default, f.name)
-        is_str = isinstance(value, tuple) and bool(value) and all(isinstance(v, str) for v in value)
-        if isinstance(value, tuple):
-            value = [str(v) for v in value] if is_str else [float(v) for v in value]
-        param = node.declare_parameter(
-            f"{prefix}.{f.name}", value, ParameterDescriptor(description=f"{prefix} {f.name}")
-        )
-        got = param.value
-        if isinstance(value, list):
-            out[f.name] = tuple(str(v) for v in got) if is_str else tuple(float(v) for v in got)
-        else:
-            out[f.name] = got
-    return out
 
 
 def declare_model_parameters(node: Node) -> WipParameters:
@@ -140,46 +120,6 @@ def declare_model_parameters(node: Node) -> WipParameters:
         base = WipParameters.from_dict(load_model_file(path))
         node.get_logger().info(f"model parameters from {path}")
     return WipParameters(**declare_dataclass(node, "wip", base))
-
-
-def com_state_to_model(com: ComState, planar: bool) -> np.ndarray:
-    """The simplified-model state X (planar or 3-D) from a com state of either kind."""
-    if planar:
-        return np.array([com.x, com.theta, com.x_dot, com.theta_dot])
-    return np.array(
-        [com.x, com.psi, com.theta, com.x_dot, com.psi_dot, com.theta_dot, com.x0, com.y0]
-    )
-
-
-def plan_to_wip_plan(plan: Plan, stamp_ns: int, frame_id: str) -> WipPlan:
-    """Core :class:`Plan` -> :class:`WipPlan` (controls padded with a zero last row)."""
-    controls = np.vstack([plan.U, np.zeros((1, plan.U.shape[1]))])
-    return WipPlan(
-        stamp_ns=stamp_ns,
-        frame_id=frame_id,
-        times_s=plan.times_s,
-        states=plan.X,
-        controls=controls,
-        planar=plan.planar,
-    )
-
-
-def plan_path_msg(plan: Plan, stamp_ns: int, frame_id: str) -> Path:
-    """nav_msgs/Path of the axle midpoint (x0, y0, heading psi) at every knot."""
-    msg = Path()
-    msg.header = cv.make_header(stamp_ns, frame_id)
-    for t_s, X in zip(plan.times_s, plan.X, strict=True):
-        x0, y0, psi = (X[0], 0.0, 0.0) if plan.planar else (X[6], X[7], X[1])
-        pose = PoseStamped()
-        pose.header = cv.make_header(stamp_ns + round(float(t_s) * 1e9), frame_id)
-        pose.pose = Pose()
-        pose.pose.position.x = float(x0)
-        pose.pose.position.y = float(y0)
-        pose.pose.orientation = cv.wxyz_to_quaternion_msg(
-            [math.cos(psi / 2), 0.0, 0.0, math.sin(psi / 2)]
-        )
-        msg.poses.append(pose)
-    return msg
 
 
 MAX_LATE_ATTEMPTS = 3
@@ -639,8 +579,9 @@ class PlannerNode(Node):
         stamp_ns = req.start_ns
         self._busy = None  # published: a replan request from now on is for this plan
         self._plan_count += 1
-        self._pub_plan.publish(cv.plan_to_msg(plan_to_wip_plan(plan, stamp_ns, self.frame_id)))
-        self._pub_path.publish(plan_path_msg(plan, stamp_ns, self.frame_id))
+        wip_plan = plan_to_wip_plan(plan, stamp_ns, self.frame_id)
+        self._pub_plan.publish(cv.plan_to_msg(wip_plan))
+        self._pub_path.publish(cv.plan_path_msg(wip_plan))
         nominal = self._nominal
         self._nominal = (
             NominalPlan(plan, stamp_ns) if nominal is None else nominal.then(plan, stamp_ns)

@@ -24,7 +24,7 @@ from wip_msgs_py.diagnostics import (
     make_array,
     make_status,
 )
-from wip_msgs_py.node_cli import node_arg_parser
+from wip_msgs_py.node_cli import declare_dataclass, node_arg_parser
 from wip_msgs_py.qos import qos_for, stream_overriding_options
 from wip_msgs_py.rejections import InputGuard
 from wip_msgs_py.simtime import seconds_to_ns
@@ -35,12 +35,9 @@ from wip_msgs_py.sync_ros import FreshClock, declare_stamp_rules
 from wip_msgs_py.validation import InvalidInputError
 from wip_msgs_py.values import BalanceCommand, ComState
 from wip_planner.model import WipModel
+from wip_planner.plan_values import com_state_to_model
 from wip_planner.planner import Plan
-from wip_planner.planner_node import (
-    com_state_to_model,
-    declare_dataclass,
-    declare_model_parameters,
-)
+from wip_planner.planner_node import declare_model_parameters
 
 from wip_msgs_py import conversions as cv
 from wip_msgs_py import names

@@ -11,10 +11,9 @@ from __future__ import annotations
 
 from typing import Any
 
-from wip_msgs_py.node_cli import user_args
+from wip_msgs_py.node_cli import declare_dataclass, user_args
 from wip_msgs_py.sync_ros import run_node
 from wip_planner.planner import Plan
-from wip_planner.planner_node import declare_dataclass
 
 from wip_msgs_py import names
 from wip_tvlqr.balance_command_node import BalanceCommandNode, parse_cli

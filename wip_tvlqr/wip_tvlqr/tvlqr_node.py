@@ -60,13 +60,10 @@ from wip_msgs_py.diagnostics import (
     make_array,
     make_status,
 )
-from wip_msgs_py.node_cli import user_args
+from wip_msgs_py.node_cli import declare_dataclass, user_args
 from wip_msgs_py.qos import qos_for
 from wip_msgs_py.sync_ros import run_node
 from wip_planner.planner import Plan
-from wip_planner.planner_node import (
-    declare_dataclass,
-)
 
 from wip_msgs_py import conversions as cv
 from wip_msgs_py import names
