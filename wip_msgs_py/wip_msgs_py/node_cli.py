@@ -12,7 +12,7 @@ import argparse
 import os
 import re
 import sys
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import fields
 from typing import Any, NoReturn
 
@@ -97,3 +97,25 @@ def declare_dataclass(node: Node, prefix: str, default: Any) -> dict[str, Any]:
         else:
             out[f.name] = got
     return out
+
+
+def declare_dataclass_from_file[T](
+    node: Node,
+    prefix: str,
+    file_parameter: tuple[str, str, str],
+    load: Callable[[str], tuple[T, object | None]],
+) -> T:
+    """Declare a file parameter and ``<prefix>.<field>`` for the dataclass the file holds: the
+    file's values are the defaults, parameters given (params file, overrides) win.
+
+    ``file_parameter`` is ``(name, default, description)``; ``load(value)`` returns the
+    dataclass instance of that file value and where it came from (None: no file, e.g. empty).
+    """
+    name, default, description = file_parameter
+    value = str(
+        node.declare_parameter(name, default, ParameterDescriptor(description=description)).value
+    )
+    base, source = load(value)
+    if source is not None:
+        node.get_logger().info(f"{prefix}.* parameters from {source}")
+    return type(base)(**declare_dataclass(node, prefix, base))

@@ -237,6 +237,25 @@ def load_model_file(path: str | Path) -> dict[str, Any]:
     return dict(section["wip"])
 
 
+MODEL_FILE_PARAMETER = (
+    "model_file",
+    MODEL_FILE,
+    "YAML with the simplified model's wip.* parameters",
+)
+"""The ``model_file`` ROS parameter of the planner, TVLQR and MPC nodes: (name, default,
+description); its file's values are the ``wip.*`` defaults (:func:`wip_parameters_from_file`)."""
+
+
+def wip_parameters_from_file(name: str) -> tuple[WipParameters, Path | None]:
+    """``(parameters, path)`` of a ``model_file`` value: absolute path, or a name in the config
+    directory (:func:`resolve_model_file`); empty: the built-in :class:`WipParameters`
+    defaults and no path."""
+    if not name:
+        return WipParameters(), None
+    path = resolve_model_file(name)
+    return load_wip_parameters(path), path
+
+
 def load_wip_parameters(path: str | Path) -> WipParameters:
     """:class:`WipParameters` of a model file (``wip_model.yaml``)."""
     return WipParameters.from_dict(load_model_file(path))

@@ -80,7 +80,12 @@ from wip_msgs_py.diagnostics import (
     make_status,
 )
 from wip_msgs_py.geometry import tilt_of_wxyz, yaw_of_wxyz
-from wip_msgs_py.node_cli import declare_dataclass, node_arg_parser, user_args
+from wip_msgs_py.node_cli import (
+    declare_dataclass,
+    declare_dataclass_from_file,
+    node_arg_parser,
+    user_args,
+)
 from wip_msgs_py.qos import qos_for, stream_overriding_options
 from wip_msgs_py.rejections import InputGuard
 from wip_msgs_py.stamps import (
@@ -94,33 +99,10 @@ from wip_msgs_py.values import ComState
 from wip_msgs_py import conversions as cv
 from wip_msgs_py import names
 from wip_planner.ddp import Abandoned, PlanningError
-from wip_planner.params import MODEL_FILE, WipParameters, load_model_file, resolve_model_file
+from wip_planner.params import MODEL_FILE_PARAMETER, wip_parameters_from_file
 from wip_planner.plan_values import com_state_to_model, plan_to_wip_plan
 from wip_planner.planner import DdpPlanner, Plan, PlannerSettings
 from wip_planner.replanning import NominalPlan, goal_state, plan_start_ns, predict_start
-
-
-def declare_model_parameters(node: Node) -> WipParameters:
-    """Declare ``model_file`` and ``wip.*``; the file's values are the ``wip.*`` defaults.
-
-    ``model_file`` (default :data:`~wip_planner.params.MODEL_FILE`): absolute path, or a name in
-    the config directory; empty: the built-in :class:`WipParameters` defaults.  ``wip.*`` given as
-    parameters (params file, overrides) win over the file.
-    """
-    name = str(
-        node.declare_parameter(
-            "model_file",
-            MODEL_FILE,
-            ParameterDescriptor(description="YAML with the simplified model's wip.* parameters"),
-        ).value
-    )
-    base = WipParameters()
-    if name:
-        path = resolve_model_file(name)
-        base = WipParameters.from_dict(load_model_file(path))
-        node.get_logger().info(f"model parameters from {path}")
-    return WipParameters(**declare_dataclass(node, "wip", base))
-
 
 MAX_LATE_ATTEMPTS = 3
 """Plans in a row for one goal that may come too late for their start before one is published
@@ -154,7 +136,9 @@ class PlannerNode(Node):
         super().__init__(names.PLANNER_NODE, **node_kwargs)
         self.planar = bool(self.declare_parameter("planar", False).value)
         self.frame_id = str(self.declare_parameter("frame_id", names.ODOM_FRAME).value)
-        params = declare_model_parameters(self)
+        params = declare_dataclass_from_file(
+            self, "wip", MODEL_FILE_PARAMETER, wip_parameters_from_file
+        )
         settings = PlannerSettings(**declare_dataclass(self, "ddp", PlannerSettings()))
         history = int(self.declare_parameter("replan_history", 50).value)
         self.lead_s = self._float_parameter(

@@ -24,7 +24,7 @@ from wip_msgs_py.diagnostics import (
     make_array,
     make_status,
 )
-from wip_msgs_py.node_cli import declare_dataclass, node_arg_parser
+from wip_msgs_py.node_cli import declare_dataclass, declare_dataclass_from_file, node_arg_parser
 from wip_msgs_py.qos import qos_for, stream_overriding_options
 from wip_msgs_py.rejections import InputGuard
 from wip_msgs_py.simtime import seconds_to_ns
@@ -35,9 +35,9 @@ from wip_msgs_py.sync_ros import FreshClock, declare_stamp_rules
 from wip_msgs_py.validation import InvalidInputError
 from wip_msgs_py.values import BalanceCommand, ComState
 from wip_planner.model import WipModel
+from wip_planner.params import MODEL_FILE_PARAMETER, wip_parameters_from_file
 from wip_planner.plan_values import com_state_to_model
 from wip_planner.planner import Plan
-from wip_planner.planner_node import declare_model_parameters
 
 from wip_msgs_py import conversions as cv
 from wip_msgs_py import names
@@ -70,7 +70,9 @@ class BalanceCommandNode(Node):
         if not period > 0.0:
             raise ValueError(f"control_period_s must be > 0, got {period}")
         self.period_ns = round(period * 1e9)
-        params = declare_model_parameters(self)
+        params = declare_dataclass_from_file(
+            self, "wip", MODEL_FILE_PARAMETER, wip_parameters_from_file
+        )
         self.model = WipModel(params, planar=self.planar)
         self.tvlqr_settings = TvlqrSettings(**declare_dataclass(self, "tvlqr", TvlqrSettings()))
         Q, _, R = self.tvlqr_settings.weights_for(self.model)
