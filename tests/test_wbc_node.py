@@ -246,7 +246,7 @@ def test_balance_command_propagated_inside_the_period_and_com_state_from_the_tic
     h.pubs[names.BALANCE_COMMAND].publish(
         cv.balance_command_to_msg(BalanceCommand(t_k, theta_k, theta_dot_k, theta_ddot))
     )
-    assert h.spin(lambda: len(h.wbc._balance) == 1)
+    assert h.spin(lambda: len(h.wbc.balance) == 1)
     bal = h.wbc.controller.stack["balance"]
     for k in range(3):
         t_ns = t_k + k * 4_000_000
@@ -312,7 +312,7 @@ def test_stale_high_level_holds_theta_zero_with_warn_then_recovers(harness):
     h.pubs[names.BALANCE_COMMAND].publish(
         cv.balance_command_to_msg(BalanceCommand(t0, 0.0, 0.0, theta_ddot))
     )
-    assert h.spin(lambda: len(h.wbc._balance) == 1)
+    assert h.spin(lambda: len(h.wbc.balance) == 1)
     bal = h.wbc.controller.stack["balance"]
     refs = []
     for k in range(26):  # 0 .. 0.5 s, no new command
@@ -327,7 +327,7 @@ def test_stale_high_level_holds_theta_zero_with_warn_then_recovers(harness):
     np.testing.assert_allclose([th for th, _ in fresh], 0.5 * theta_ddot * h_s**2)  # propagated
     assert all(r == theta_ddot for _, r in fresh)
     assert stale and all(th == 0.0 and r == 0.0 for th, r in stale)  # COM above the axle
-    assert h.wbc.high_level_stale_events == 1
+    assert h.wbc.balance.stale_events == 1
     assert h.spin(lambda: any(lvl == DiagLevel.WARN for _, lvl, _, _ in _high_level(h)))
     stamp, _, message, values = next(r for r in _high_level(h) if r[1] == DiagLevel.WARN)
     assert stamp == t0 + 16 * period  # the first state more than 0.3 s after the command
@@ -338,7 +338,7 @@ def test_stale_high_level_holds_theta_zero_with_warn_then_recovers(harness):
     h.pubs[names.BALANCE_COMMAND].publish(
         cv.balance_command_to_msg(BalanceCommand(t_ns, 0.0, 0.0, -0.25))
     )
-    assert h.spin(lambda: len(h.wbc._balance) == 2)
+    assert h.spin(lambda: len(h.wbc.balance) == 2)
     h.publish_state(t_ns)
     assert h.spin(lambda: len(h.efforts) > 26)
     assert bal.theta_ddot_ref == -0.25

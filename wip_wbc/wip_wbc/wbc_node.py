@@ -8,8 +8,7 @@ estimates the full state, publishes ``/wip/com_state`` (stamped with the state; 
 state at or after each multiple of ``com_state_period_s``, and at high-level boundaries), picks
 the balance command (the one with that stamp; at a ``balance_period_s`` boundary it waits up to
 ``balance_wait_s`` wall seconds for it, otherwise the newest before the stamp, propagated to it
-with theta_ddot held: ``BalanceReference.propagate``), runs the
-controller and publishes ``/wbc/effort_command`` stamped with the state it answers (the
+with theta_ddot held; :mod:`wip_wbc.balance_input`), runs the controller and publishes ``/wbc/effort_command`` stamped with the state it answers (the
 first state, received again, gets the same answer again: the sim re-sends its initial state
 until its first command comes, and an answer sent before the sim's reader matched is lost), plus
 ``/wip/markers`` and ``/diagnostics`` (solve time, QP status, active torque limits, CLF margin
@@ -84,11 +83,12 @@ from wip_msgs_py.stamps import (
     TOLERANCE_PARAMETER,
     StampRules,
 )
-from wip_msgs_py.sync import PeriodGate, StampBuffer, StampJoiner
+from wip_msgs_py.sync import PeriodGate, StampJoiner
 from wip_msgs_py.sync_ros import run_node
 from wip_msgs_py.validation import InvalidInputError, WrongFrameError
 
 from wip_msgs_py import names
+from wip_wbc.balance_input import BalanceInput
 from wip_wbc.config import WbcConfig, flatten_parameters
 from wip_wbc.controllers import BalanceReference, Observation, WbcStatus, make_controller
 from wip_wbc.estimator import StateEstimator
@@ -202,17 +202,11 @@ class WbcNode(Node):
         self._com_encoder = JointStateEncoder(com_joints, "", ("position", "velocity"))
         self.estimator = StateEstimator.for_model(self.model)
         self._stale_ns = int(float(p["stale_timeout_s"]) * 1e9)
-        self._balance_period_ns = int(float(p["balance_period_s"]) * 1e9)
-        self._balance_wait_s = float(p["balance_wait_s"])
-        balance_timeout_s = float(p["balance_timeout_s"])
-        if not balance_timeout_s > 0.0:
-            raise ValueError(f"balance_timeout_s must be > 0, got {balance_timeout_s}")
-        self._balance_timeout_ns = round(balance_timeout_s * 1e9)
-        # high-level staleness: the age of the newest command at the last tick, whether it is
-        # stale (theta_ref = 0 held), the wait report
-        self._balance_age_ns: int | None = None
-        self._stale = False
-        self.high_level_stale_events = 0
+        self.balance = BalanceInput(
+            float(p["balance_period_s"]), float(p["balance_wait_s"]), float(p["balance_timeout_s"])
+        )
+        """The balance commands and the choice for each state (exact, wait, propagate, stale
+        hold: :mod:`wip_wbc.balance_input`)."""
         self._wait_reported = False
         self._diag_period_ns = int(float(p["diagnostics_period_s"]) * 1e9)
         com_period_s = float(p["com_state_period_s"])
@@ -238,7 +232,6 @@ class WbcNode(Node):
         """The target limits (how far and how fast a target may pull the hand)."""
         self._fk_data = self.model.create_data()
         self._last_diag_wall = time.monotonic()
-        self._balance = StampBuffer[BalanceReference](256)
         self._pending: list[tuple[int, Any, Any]] = []
         # Estimate of the head pending state (stamp, FullState): computed once per stamp, and
         # whether its /wip/com_state went out early (while waiting at a high-level boundary).
@@ -247,7 +240,6 @@ class WbcNode(Node):
         # Hand targets received since the last tick, handed over with the next observation (so
         # the controller's first-tick latch of the current pose cannot overwrite them).
         self._new_targets: dict[str, Any] = {}
-        self._waiting_since: float | None = None
         self._last_state_ns: int | None = None
         self._last_diag_ns: int | None = None
         self._last_out = None
@@ -374,7 +366,7 @@ class WbcNode(Node):
             return
         if self.inputs.admit(self._balance_gate, cmd.stamp_ns, self._now_ns()) is None:
             return
-        self._balance.push(
+        self.balance.push(
             cmd.stamp_ns,
             BalanceReference(
                 cmd.theta_rad, cmd.theta_dot_rad_s, cmd.theta_ddot_rad_s2, cmd.tau0_nm
@@ -407,58 +399,23 @@ class WbcNode(Node):
     # --- processing --------------------------------------------------------------------------
 
     def _balance_for(self, stamp_ns: int) -> tuple[BalanceReference | None, bool]:
-        """(command, ready): the reference at ``stamp_ns``, or None to keep waiting.
-
-        The command stamped ``stamp_ns`` is used as is; otherwise the newest one before it,
-        propagated to ``stamp_ns`` (:meth:`BalanceReference.propagate`, theta_ddot held), unless
-        it is older than ``balance_timeout_s``: then theta_ref = 0 (module docstring).
-        """
-        exact = self._balance.get(stamp_ns)
-        if exact is not None:
-            self._high_level_fresh(stamp_ns, 0)
-            return exact, True
-        boundary = self._balance_period_ns > 0 and stamp_ns % self._balance_period_ns == 0
-        if boundary:
-            now = time.monotonic()
-            if self._waiting_since is None:
-                self._waiting_since = now
-            if now - self._waiting_since < self._balance_wait_s:
-                return None, False
-        latest = self._balance.latest_at_or_before(stamp_ns)
-        if latest is None:
-            return None, True
-        cmd_stamp_ns, cmd = latest
-        age_ns = stamp_ns - cmd_stamp_ns
-        if age_ns > self._balance_timeout_ns:
-            return self._stale_reference(stamp_ns, age_ns), True
-        self._high_level_fresh(stamp_ns, age_ns)
-        return cmd.propagate(age_ns * 1e-9), True
-
-    def _stale_reference(self, stamp_ns: int, age_ns: int) -> BalanceReference:
-        """The reference while the high level is stale (module docstring); WARN on entry."""
-        self._balance_age_ns = age_ns
-        if not self._stale:
-            self._stale = True
-            self.high_level_stale_events += 1
+        """(command, ready) for the state stamped ``stamp_ns`` (:class:`BalanceInput`); entering
+        and leaving the stale hold are logged and reported at once."""
+        choice = self.balance.reference_at(stamp_ns, time.monotonic())
+        age_s = (self.balance.age_ns or 0) * 1e-9
+        if choice.transition == "stale":
             self.get_logger().warning(
-                f"balance command {age_ns * 1e-9:.3f} s old at t={stamp_ns * 1e-9:.3f} s "
-                f"(> balance_timeout_s {self._balance_timeout_ns * 1e-9:g} s): holding theta = 0 "
+                f"balance command {age_s:.3f} s old at t={stamp_ns * 1e-9:.3f} s "
+                f"(> balance_timeout_s {self.balance.timeout_ns * 1e-9:g} s): holding theta = 0 "
                 "(COM above the axle) until the high level answers"
             )
             self._publish_diagnostics(stamp_ns)
-        return BalanceReference()
-
-    def _high_level_fresh(self, stamp_ns: int, age_ns: int) -> None:
-        """A command at most ``balance_timeout_s`` old answers the state: the stale hold (if
-        any) ends, reported."""
-        self._balance_age_ns = age_ns
-        if self._stale:
-            self._stale = False
+        elif choice.transition == "fresh":
             self.get_logger().info(
-                f"balance command {age_ns * 1e-9:.3f} s old at t={stamp_ns * 1e-9:.3f} s: "
-                "high level back"
+                f"balance command {age_s:.3f} s old at t={stamp_ns * 1e-9:.3f} s: high level back"
             )
             self._publish_diagnostics(stamp_ns)
+        return choice.reference, choice.ready
 
     def _process(self) -> None:
         while self._pending:
@@ -490,7 +447,7 @@ class WbcNode(Node):
                     self._com_published_ns = stamp_ns
                 return
             self._pending.pop(0)
-            self._waiting_since = None
+            self.balance.answered()
             if self._wait_reported:
                 self._wait_reported = False
                 self._publish_diagnostics(stamp_ns)
@@ -609,21 +566,22 @@ class WbcNode(Node):
     def _high_level_status(self) -> Any:
         """``wip_wbc: high level``: OK while balance commands are fresh, WARN while stale (theta = 0
         held) or while waiting at a boundary longer than ``balance_timeout_s``."""
-        timeout_s = self._balance_timeout_ns * 1e-9
-        age_s = float("nan") if self._balance_age_ns is None else self._balance_age_ns * 1e-9
+        b = self.balance
+        timeout_s = b.timeout_ns * 1e-9
+        age_s = float("nan") if b.age_ns is None else b.age_ns * 1e-9
         values: dict[str, object] = {
             "balance_age_s": age_s,
             "balance_timeout_s": timeout_s,
-            "stale_events": self.high_level_stale_events,
+            "stale_events": b.stale_events,
         }
         level, text = DiagLevel.OK, "ok"
-        if self._balance_age_ns is None:
+        if b.age_ns is None:
             level, text = DiagLevel.WARN, "no balance command received"
-        if self._stale:
+        if b.stale:
             level = DiagLevel.WARN
             text = f"balance command {age_s:.3f} s old (> {timeout_s:g} s): holding theta = 0"
-        if self._wait_reported and self._waiting_since is not None:
-            waited_s = time.monotonic() - self._waiting_since
+        waited_s = b.waited_s(time.monotonic())
+        if self._wait_reported and waited_s is not None:
             level = DiagLevel.WARN
             text = (
                 f"waiting {waited_s:.3f} s (wall) for the balance command stamped "
@@ -688,16 +646,18 @@ class WbcNode(Node):
                 make_array(self._now_ns(), [self._input_status(), self._target_status()])
             )
             self._last_diag_wall = time.monotonic()
-        waiting = self._waiting_since is not None and self._pending
+        waited_s = self.balance.waited_s(time.monotonic())
+        timeout_s = self.balance.timeout_ns * 1e-9
         if (
-            waiting
+            waited_s is not None
+            and self._pending
             and not self._wait_reported
-            and time.monotonic() - self._waiting_since > self._balance_timeout_ns * 1e-9
+            and waited_s > timeout_s
         ):
             self._wait_reported = True
             stamp_ns = self._pending[0][0]
             self.get_logger().warning(
-                f"waiting longer than {self._balance_timeout_ns * 1e-9:g} s (wall) for the "
+                f"waiting longer than {timeout_s:g} s (wall) for the "
                 f"balance command stamped {stamp_ns * 1e-9:.6f} s"
             )
             self._publish_diagnostics(stamp_ns)
