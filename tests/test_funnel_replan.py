@@ -128,7 +128,7 @@ def _run(cache_dir: str, replan: bool) -> dict:
         X = np.zeros(4)
         clock(BASE_NS)
         pub_com.publish(cv.com_state_to_msg(ComState(stamp_ns=BASE_NS, state=X, planar=True)))
-        assert spin_until(ex, lambda: BASE_NS in cmds and planner._com is not None, 5.0)
+        assert spin_until(ex, lambda: BASE_NS in cmds and planner.scheduler.com is not None, 5.0)
         pub_goal.publish(_goal(5.0))
         assert spin_until(ex, lambda: tvlqr._pending_ns is not None, 10.0)  # announced
         u = cmds[BASE_NS]
@@ -277,7 +277,7 @@ def test_planner_replans_from_the_requested_com_state() -> None:
     try:
         planner = h.nodes[0]
         h.pub_com.publish(_com(BASE_NS, np.zeros(4)))
-        assert h.spin(lambda: planner._com is not None, 5.0)
+        assert h.spin(lambda: planner.scheduler.com is not None, 5.0)
         h.pub_req.publish(cv.make_header(BASE_NS, "odom"))  # no goal yet: rejected
         assert h.spin(lambda: len(h.statuses(names.DIAG_PLANNER_INPUT)) == 1, 5.0)
         assert status_level(h.statuses(names.DIAG_PLANNER_INPUT)[0]) == DiagLevel.WARN
@@ -291,7 +291,7 @@ def test_planner_replans_from_the_requested_com_state() -> None:
         )
         h.pub_com.publish(_com(BASE_NS + 3 * PERIOD_NS, X1))
         h.pub_com.publish(_com(BASE_NS + 4 * PERIOD_NS, X2))
-        assert h.spin(lambda: planner._com.stamp_ns == BASE_NS + 4 * PERIOD_NS, 5.0)
+        assert h.spin(lambda: planner.scheduler.com.stamp_ns == BASE_NS + 4 * PERIOD_NS, 5.0)
         h.pub_req.publish(cv.make_header(BASE_NS + 3 * PERIOD_NS, "odom"))  # an older state
         h.spin(lambda: False, 0.2)
         h.pub_com.publish(_com(BASE_NS + 3 * PERIOD_NS + lead_ns, X3))

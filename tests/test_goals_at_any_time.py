@@ -320,7 +320,7 @@ def test_goal_that_is_not_a_heading_is_rejected_with_one_line(capfd):
     try:
         spin_until(ex, lambda: False, 0.3)
         pub_com.publish(cv.com_state_to_msg(ComState(1_000_000_000, np.zeros(8), False)))
-        assert spin_until(ex, lambda: node._com is not None, 5.0)
+        assert spin_until(ex, lambda: node.scheduler.com is not None, 5.0)
         capfd.readouterr()
         for _ in range(5):
             pub_goal.publish(goal_message(1.0, 0.3, 0.3, pitch=math.pi / 2))

@@ -118,7 +118,7 @@ def test_planner_node_plans_on_goal_and_rejects_bad_goals(planner_harness) -> No
     h = planner_harness
     X = np.zeros(8)
     h.pub_com.publish(_com(2_000_000_000, X))
-    h.spin(lambda: h.node._com is not None, 5.0)
+    h.spin(lambda: h.node.scheduler.com is not None, 5.0)
     h.pub_goal.publish(_goal(2.0, 0.0))
     assert h.spin(lambda: len(h.plans) == 1 and len(h.paths) == 1, 20.0)
     plan = cv.plan_from_msg(h.plans[0])
@@ -324,7 +324,7 @@ def test_planner_rejects_future_and_wrong_clock_goals_and_com_states(planner_har
         goal.header.stamp = cv.ns_to_time_msg(stamp)
         h.pub_goal.publish(goal)
     h.spin(lambda: False, 1.0)  # delivered (and planned, if it were accepted)
-    assert h.plans == [] and h.node._com.stamp_ns == t
+    assert h.plans == [] and h.node.scheduler.com.stamp_ns == t
     goal = _goal(1.0, 0.0)
     goal.header.stamp = cv.ns_to_time_msg(SIM_NOW_NS)
     h.pub_goal.publish(goal)

@@ -16,7 +16,8 @@ stamp, else the newest com state's stamp) plus ``plan_lead_s``; ``/wip/plan_pend
   (``wip_planner.replanning.predict_start``) carried from the reference state to T_s.
 
 A plan is published only while its start is ahead of the newest com state (measured: not
-passed); otherwise it is planned again for a later start, at most ``MAX_LATE_ATTEMPTS`` times.
+passed); otherwise it is planned again for a later start, at most ``MAX_LATE_ATTEMPTS`` times
+(:mod:`wip_planner.scheduler`, the worker).
 Predicted starts use a lead of at least 1.5 times the last plan's latency (sim time from its
 reference state to its publication), so on a slow machine plans start later but on time.  The
 tracker takes the plan over at T_s, so the hand-over is continuous
@@ -55,14 +56,10 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
 import threading
 import time
-from collections import deque
-from dataclasses import dataclass
 from typing import Any
 
-import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Path
@@ -94,38 +91,15 @@ from wip_msgs_py.stamps import (
 )
 from wip_msgs_py.sync_ros import FreshClock, declare_stamp_rules, run_node
 from wip_msgs_py.validation import InvalidInputError
-from wip_msgs_py.values import ComState
 
 from wip_msgs_py import conversions as cv
 from wip_msgs_py import names
-from wip_planner.ddp import Abandoned, PlanningError
+from wip_planner.ddp import PlanningError
 from wip_planner.params import MODEL_FILE_PARAMETER, wip_parameters_from_file
 from wip_planner.plan_values import com_state_to_model, plan_to_wip_plan
 from wip_planner.planner import DdpPlanner, Plan, PlannerSettings
-from wip_planner.replanning import NominalPlan, goal_state, plan_start_ns, predict_start
-
-MAX_LATE_ATTEMPTS = 3
-"""Plans in a row for one goal that may come too late for their start before one is published
-anyway (the tracker then takes it over late)."""
-MAX_LEAD_S = 10.0
-"""Upper bound of the learned lead (realtime) [s]."""
-LATE_MARGIN_NS = 50_000_000
-"""Predicted start: a plan ready less than this before its start [ns] counts as late (it must
-reach the tracker, which computes its gains, before the state at the start does)."""
-REFERENCE_WAIT_S = 1.0
-"""Wall seconds the worker waits for a com state at a sim-time goal stamp that is ahead of the
-newest com state, before it plans from the newest."""
-
-
-@dataclass(frozen=True)
-class _Request:
-    """An accepted goal (or replan request) waiting to be planned."""
-
-    goal: tuple[float, float, float]
-    reason: str  # "goal" | "replan"
-    reference_ns: int | None  # the state it refers to (None: no com state yet)
-    start_ns: int  # T_s, the plan's t = 0
-    received_s: float  # wall (monotonic) time it was accepted
+from wip_planner.replanning import goal_state
+from wip_planner.scheduler import PlanScheduler, Request
 
 
 class PlannerNode(Node):
@@ -168,11 +142,6 @@ class PlannerNode(Node):
         if self.nice < 0:
             raise ValueError(f"planning_nice must be >= 0, got {self.nice}")
         self.planner = DdpPlanner(params, settings, planar=self.planar)
-        self._com: ComState | None = None
-        self._recent: deque[ComState] = deque(maxlen=max(history, 1))
-        self._goal: tuple[float, float, float] | None = None  # goal of the last plan published
-        self._nominal: NominalPlan | None = None  # the last plan published and its start
-        self._learned_lead_s = 0.0
         self._plan_count = 0
         self._replan_count = 0
         self.inputs = InputGuard(declare_stamp_rules(self), self.get_logger().warning)
@@ -184,24 +153,11 @@ class PlannerNode(Node):
         self._com_gate = self.inputs.gate(names.COM_STATE.lstrip("/"))
         self._replan_gate = self.inputs.gate(names.REPLAN_REQUEST.lstrip("/"), monotonic=False)
         self._fresh_clock = FreshClock(self)
-        self.counts = {
-            "goals_received": 0,
-            "goals_accepted": 0,
-            "goals_superseded": 0,
-            "solves": 0,
-            "solves_abandoned": 0,
-            "late_replans": 0,
-        }
-        """Goal and plan counts since the start (also on ``/diagnostics``)."""
+        self.counts = {"goals_received": 0, "goals_accepted": 0, "goals_superseded": 0}
+        """Goal counts since the start (on ``/diagnostics`` with the scheduler's)."""
         self._superseded_since_plan = 0
         self.max_latency_s = 0.0
         """Longest wall time from accepting a goal to publishing its plan [s]."""
-        # worker state, guarded by _lock
-        self._lock = threading.Lock()
-        self._wake = threading.Condition(self._lock)
-        self._request: _Request | None = None  # accepted, not yet taken by the worker
-        self._busy: _Request | None = None  # being planned
-        self._closing = False
         self._pub_plan = self.create_publisher(JointTrajectory, names.PLAN, qos_for(names.PLAN))
         self._pub_path = self.create_publisher(Path, names.PLAN_PATH, qos_for(names.PLAN_PATH))
         self._pub_pending = self.create_publisher(
@@ -231,8 +187,10 @@ class PlannerNode(Node):
         self.create_subscription(
             Header, names.REPLAN_REQUEST, self._on_replan, qos_for(names.REPLAN_REQUEST)
         )
-        self._worker = threading.Thread(target=self._work, name="ddp-planner", daemon=True)
-        self._worker.start()
+        self.scheduler = PlanScheduler(
+            self.planner, self, self.lead_s, self.start_wait_s, history, self.nice
+        )
+        """The worker: plans each accepted request (:mod:`wip_planner.scheduler`)."""
         self.get_logger().info(
             f"planner ready ({'planar' if self.planar else '3-D'} model, "
             f"{settings.n_knots} knots of {settings.dt_s} s; plans start {self.lead_s} s after "
@@ -258,10 +216,7 @@ class PlannerNode(Node):
             return
         if self._admit(self._com_gate, com.stamp_ns) is None:
             return
-        with self._wake:
-            self._com = com
-            self._recent.append(com)
-            self._wake.notify_all()
+        self.scheduler.on_com_state(com)
 
     def _admit(self, gate: StampGate, stamp_ns: int) -> int | None:
         """The stamp to use under the stamp rules on the node clock, or None (rejected:
@@ -284,7 +239,7 @@ class PlannerNode(Node):
             self._input_reporter.on_timer()
 
     def _publish_diag(self, status: Any) -> None:
-        com = self._com
+        com = self.scheduler.com
         stamp = com.stamp_ns if com is not None else self.get_clock().now().nanoseconds
         self._pub_diag.publish(make_array(stamp, [status]))
 
@@ -308,7 +263,7 @@ class PlannerNode(Node):
             )
             return
         yaw = yaw_of_wxyz(goal.orientation_wxyz)
-        com = self._com
+        com = self.scheduler.com
         if com is not None:
             X = com_state_to_model(com, self.planar)
             try:
@@ -320,7 +275,7 @@ class PlannerNode(Node):
         stamp = goal.stamp_ns
         sim_stamp = stamp if stamp > 0 and not is_wall_clock(stamp) else None
         self.counts["goals_accepted"] += 1
-        self._submit((px, py, yaw), "goal", sim_stamp)
+        self.scheduler.submit((px, py, yaw), "goal", sim_stamp, self._now_ns())
 
     def _on_replan(self, msg: Header) -> None:
         """Replan request: plan from the com state stamped ``msg.stamp`` (else the newest)."""
@@ -328,15 +283,14 @@ class PlannerNode(Node):
         if self._admit(self._replan_gate, stamp) is None:
             return
         what = self._replan_gate.what
-        if self._goal is None:
+        goal = self.scheduler.goal
+        if goal is None:
             self._rejected(f"{what}: no_goal", f"stamped {stamp} ns: no goal yet")
             return
-        if self._com is None:
+        if self.scheduler.com is None:
             self._rejected(f"{what}: no_com_state", f"stamped {stamp} ns: no com state yet")
             return
-        with self._lock:
-            waiting = (self._request, self._busy)
-        if any(r is not None and r.reason == "goal" for r in waiting):
+        if self.scheduler.goal_in_progress():
             self.get_logger().info(
                 f"replan request (stamp {stamp} ns) dropped: a new goal is being planned"
             )
@@ -344,40 +298,28 @@ class PlannerNode(Node):
         self._replan_count += 1
         self.get_logger().warn(
             f"replan request {self._replan_count} (stamp {stamp} ns): planning from the com "
-            f"state stamped {stamp} ns to goal ({self._goal[0]:.3f}, {self._goal[1]:.3f})"
+            f"state stamped {stamp} ns to goal ({goal[0]:.3f}, {goal[1]:.3f})"
         )
-        self._submit(self._goal, "replan", stamp)
+        self.scheduler.submit(goal, "replan", stamp, self._now_ns())
 
-    def _submit(self, goal: tuple[float, float, float], reason: str, stamp_ns: int | None) -> None:
-        """Hand a goal to the worker (superseding a waiting one) and announce its plan's start.
+    def _now_ns(self) -> int:
+        return self.get_clock().now().nanoseconds
 
-        The reference time is ``stamp_ns`` when given and not after the newest com state, else
-        the newest com state's stamp; the start is ``plan_lead_s`` (or the learned lead) later.
-        """
-        with self._wake:
-            com = self._com
-            if com is None:
-                reference, start = None, self.get_clock().now().nanoseconds
-            else:
-                reference = com.stamp_ns if stamp_ns is None else min(stamp_ns, com.stamp_ns)
-                dt = self.planner.settings.dt_s
-                start = plan_start_ns(reference, self._lead(), dt)
-                if start <= com.stamp_ns:  # an old reference: start after the newest state
-                    start = plan_start_ns(com.stamp_ns, dt, dt)
-            old = self._request
-            self._request = _Request(goal, reason, reference, start, time.monotonic())
-            if reference is not None:
-                self._pub_pending.publish(cv.make_header(start, self.frame_id))
-            self._wake.notify_all()
-        if old is not None and old.reason == "goal":
-            self._superseded(old)
+    # ------------------------------------------------------------------ scheduler hooks
+    def publish_pending(self, start_ns: int) -> None:
+        """:class:`PlannerHooks`: ``/wip/plan_pending`` (0: none coming)."""
+        self._pub_pending.publish(cv.make_header(start_ns, self.frame_id))
 
-    def _lead(self) -> float:
-        """The lead of a new plan's start [s]: ``plan_lead_s``, or (predicted start) more when
-        the last plan's latency asks for it."""
-        return self.lead_s if self.start_wait_s > 0 else max(self.lead_s, self._learned_lead_s)
+    def warn(self, text: str) -> None:
+        """:class:`PlannerHooks`: a warning line."""
+        self.get_logger().warn(text)
 
-    def _superseded(self, req: _Request) -> None:
+    def error(self, text: str) -> None:
+        """:class:`PlannerHooks`: an error line."""
+        self.get_logger().error(text)
+
+    def superseded(self, req: Request) -> None:
+        """:class:`PlannerHooks`: counted and reported as a rejected goal."""
         self.counts["goals_superseded"] += 1
         self._superseded_since_plan += 1
         px, py, yaw = req.goal
@@ -387,163 +329,9 @@ class PlannerNode(Node):
             "was published (the latest goal wins)",
         )
 
-    # ------------------------------------------------------------------ worker thread
-    def _work(self) -> None:
-        """Plan the newest request, publish its plan, repeat."""
-        self._lower_priority()
-        while True:
-            with self._wake:
-                while self._request is None and not self._closing:
-                    self._wake.wait()
-                if self._closing:
-                    return
-                req, self._request = self._request, None
-                self._busy = req
-            try:
-                self._serve(req)
-            except Exception as exc:  # never let the worker die: report and go on
-                self.get_logger().error(
-                    f"planning failed unexpectedly: {type(exc).__name__}: {exc}"
-                )
-            finally:
-                with self._lock:
-                    self._busy = None
-
-    def _lower_priority(self) -> None:
-        if self.nice <= 0 or not hasattr(os, "setpriority"):
-            return
-        try:
-            tid = threading.get_native_id()
-            os.setpriority(os.PRIO_PROCESS, tid, os.getpriority(os.PRIO_PROCESS, tid) + self.nice)
-        except OSError as exc:
-            self.get_logger().warn(f"planning thread priority unchanged: {exc}")
-
-    def _newer(self) -> bool:
-        with self._lock:
-            return self._request is not None or self._closing
-
-    def _start_state(self, req: _Request) -> tuple[np.ndarray, np.ndarray, str] | None:
-        """``(X(T_s), u_prev, how)`` of the request's plan; None when superseded meanwhile."""
-        nu = self.planner.model.nu
-        if req.reference_ns is None:
-            return np.zeros(self.planner.model.nx), np.zeros(nu), "initial"
-        if self.start_wait_s > 0:
-            com = self._wait_for_com(req.start_ns, self.start_wait_s)
-            if com is None:
-                return None
-            if com.stamp_ns == req.start_ns:
-                nominal = self._nominal
-                u_prev = nominal.at(req.start_ns)[1] if nominal is not None else np.zeros(nu)
-                return com_state_to_model(com, self.planar), u_prev, "measured"
-        com = self._wait_for_com(req.reference_ns, REFERENCE_WAIT_S)
-        if com is None:
-            return None
-        with self._lock:
-            before = [c for c in self._recent if c.stamp_ns <= req.reference_ns]
-        ref = before[-1] if before else com
-        X, u_prev = predict_start(
-            com_state_to_model(ref, self.planar), ref.stamp_ns, req.start_ns, self._nominal, nu
-        )
-        return X, u_prev, "predicted"
-
-    def _wait_for_com(self, stamp_ns: int, timeout_s: float) -> ComState | None:
-        """The first com state at or after ``stamp_ns`` (waiting up to ``timeout_s`` wall
-        seconds; then the newest); None when a newer request came or the node closes."""
-        deadline = time.monotonic() + timeout_s
-        with self._wake:
-            while True:
-                if self._request is not None or self._closing:
-                    return None
-                after = [c for c in self._recent if c.stamp_ns >= stamp_ns]
-                if after:
-                    return after[0]
-                left = deadline - time.monotonic()
-                if left <= 0.0:
-                    return self._com
-                self._wake.wait(min(left, 0.1))
-
-    def _serve(self, req: _Request) -> None:
-        """Plan ``req`` (again, for a later start, while too late for its start), publish."""
-        for attempt in range(MAX_LATE_ATTEMPTS + 1):
-            start = self._start_state(req)
-            if start is None:
-                self._drop(req)
-                return
-            X_init, u_prev, how = start
-            try:
-                plan = self.planner.plan(
-                    X_init,
-                    goal_state(self.planner, X_init, req.goal),
-                    u_prev=u_prev,
-                    stop=self._newer,
-                )
-            except Abandoned:
-                self.counts["solves_abandoned"] += 1
-                self._drop(req)
-                return
-            except PlanningError as exc:
-                self._failed(req, exc)
-                return
-            self.counts["solves"] += 1
-            with self._wake:
-                superseded = self._request is not None or self._closing
-                if not superseded:
-                    self._learn_latency(req, how)
-                    late_ns = self._late_ns(req, how)
-                    if late_ns is None or attempt == MAX_LATE_ATTEMPTS:
-                        self._publish(req, plan, how, late_ns or 0)
-                        return
-                    req = self._later(req, how)
-            if superseded:
-                self._drop(req)
-                return
-            self.get_logger().warn(
-                f"the plan for goal ({req.goal[0]:.3f}, {req.goal[1]:.3f}) came after the "
-                f"robot passed its start ({plan.solve_time_s * 1e3:.0f} ms, {plan.iterations} "
-                f"iterations): planning again from t = {req.start_ns * 1e-9:.3f} s"
-            )
-
-    def _learn_latency(self, req: _Request, how: str) -> None:
-        """Predicted start: the next leads are 1.5 times this plan's latency in sim time (from
-        its reference state to the newest state now), at least ``plan_lead_s``."""
-        if how == "predicted" and self._com is not None and req.reference_ns is not None:
-            latency_s = (self._com.stamp_ns - req.reference_ns) * 1e-9
-            self._learned_lead_s = min(1.5 * latency_s, MAX_LEAD_S)
-
-    def _late_ns(self, req: _Request, how: str) -> int | None:
-        """How far the newest com state is past the start (None: the plan is in time).  Measured
-        start: the tracker holds the start state, so late means past it; predicted: the tracker
-        answers the start state as it comes, so coming within ``LATE_MARGIN_NS`` of it is late."""
-        com = self._com
-        if com is None or how == "initial":
-            return None
-        if how == "measured":
-            late = com.stamp_ns > req.start_ns
-        else:
-            late = com.stamp_ns + LATE_MARGIN_NS >= req.start_ns
-        return com.stamp_ns - req.start_ns if late else None
-
-    def _later(self, req: _Request, how: str) -> _Request:
-        """``req`` planned again from the newest state (lock held): measured, from the state
-        the loop waits at; predicted, with the lead learned from this plan's latency."""
-        assert self._com is not None and req.reference_ns is not None
-        newest = self._com.stamp_ns
-        lead = self._lead() if how == "predicted" else 0.0
-        start = plan_start_ns(newest, lead, self.planner.settings.dt_s)
-        self._pub_pending.publish(cv.make_header(start, self.frame_id))
-        self.counts["late_replans"] += 1
-        return _Request(req.goal, req.reason, newest, start, req.received_s)
-
-    def _drop(self, req: _Request) -> None:
-        """A newer request replaced ``req`` while it was being planned."""
-        if req.reason == "goal" and not self._closing:
-            self._superseded(req)
-
-    def _failed(self, req: _Request, exc: PlanningError) -> None:
+    def failed(self, req: Request, exc: PlanningError) -> None:
+        """:class:`PlannerHooks`: rejected (the old plan stays), ERROR on ``/diagnostics``."""
         px, py, yaw = req.goal
-        with self._wake:
-            if self._request is None and req.reference_ns is not None:
-                self._pub_pending.publish(cv.make_header(0, self.frame_id))  # none coming
         what = self._goal_gate.what if req.reason == "goal" else self._replan_gate.what
         self._rejected(
             f"{what}: no_plan", f"goal ({px:.3f}, {py:.3f}, yaw {yaw:.3f}): old plan kept: {exc}"
@@ -557,21 +345,16 @@ class PlannerNode(Node):
             )
         )
 
-    def _publish(self, req: _Request, plan: Plan, how: str, late_s: float) -> None:
-        """Publish ``plan`` (start ``req.start_ns``); called with the lock held."""
+    def publish_plan(self, req: Request, plan: Plan, how: str, late_ns: int) -> None:
+        """:class:`PlannerHooks`: ``/wip/plan``, ``/wip/plan_path``, the diagnostics and a
+        line (the scheduler's lock held)."""
         px, py, yaw = req.goal
         stamp_ns = req.start_ns
-        self._busy = None  # published: a replan request from now on is for this plan
+        late_s = late_ns * 1e-9
         self._plan_count += 1
         wip_plan = plan_to_wip_plan(plan, stamp_ns, self.frame_id)
         self._pub_plan.publish(cv.plan_to_msg(wip_plan))
         self._pub_path.publish(cv.plan_path_msg(wip_plan))
-        nominal = self._nominal
-        self._nominal = (
-            NominalPlan(plan, stamp_ns) if nominal is None else nominal.then(plan, stamp_ns)
-        )
-        if req.reason == "goal":
-            self._goal = req.goal
         latency_s = time.monotonic() - req.received_s
         self.max_latency_s = max(self.max_latency_s, latency_s)
         superseded, self._superseded_since_plan = self._superseded_since_plan, 0
@@ -599,6 +382,7 @@ class PlannerNode(Node):
                     "max_latency_s": self.max_latency_s,
                     "superseded_since_last_plan": superseded,
                     **self.counts,
+                    **self.scheduler.counts,
                 },
             )
         )
@@ -612,10 +396,7 @@ class PlannerNode(Node):
 
     def destroy_node(self) -> None:
         """Stop the worker (a DDP solve in progress finishes first, up to 10 s)."""
-        with self._wake:
-            self._closing = True
-            self._wake.notify_all()
-        self._worker.join(timeout=10.0)
+        self.scheduler.close()
         super().destroy_node()
 
 

@@ -8,9 +8,10 @@ estimates the full state, publishes ``/wip/com_state`` (stamped with the state; 
 state at or after each multiple of ``com_state_period_s``, and at high-level boundaries), picks
 the balance command (the one with that stamp; at a ``balance_period_s`` boundary it waits up to
 ``balance_wait_s`` wall seconds for it, otherwise the newest before the stamp, propagated to it
-with theta_ddot held; :mod:`wip_wbc.balance_input`), runs the controller and publishes ``/wbc/effort_command`` stamped with the state it answers (the
-first state, received again, gets the same answer again: the sim re-sends its initial state
-until its first command comes, and an answer sent before the sim's reader matched is lost), plus
+with theta_ddot held; :mod:`wip_wbc.balance_input`), runs the controller and publishes
+``/wbc/effort_command`` stamped with the state it answers (the first state, received again,
+gets the same answer again: the sim re-sends its initial state until its first command comes,
+and an answer sent before the sim's reader matched is lost), plus
 ``/wip/markers`` and ``/diagnostics`` (solve time, QP status, active torque limits, CLF margin
 V_dot + c V per task, slack used, rejected inputs).  The 1 kHz topics (``/joint_states``,
 ``/imu/data`` in, ``/wbc/effort_command`` out) are taken and published serialized, decoded and

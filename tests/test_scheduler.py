@@ -1,0 +1,108 @@
+"""The planner's worker without ROS (wip_planner.scheduler): requests in, plans and reports out."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+import pytest
+from wip_msgs_py.values import ComState
+from wip_planner.params import WipParameters
+from wip_planner.planner import DdpPlanner, PlannerSettings
+from wip_planner.scheduler import PlanScheduler, Request
+
+S = 1_000_000_000
+
+
+class Hooks:
+    """Records what the scheduler sends out."""
+
+    def __init__(self) -> None:
+        self.pending: list[int] = []
+        self.plans: list[tuple[Request, str, int]] = []
+        self.replaced: list[Request] = []
+        self.lines: list[str] = []
+        self.published = threading.Event()
+
+    def publish_pending(self, start_ns: int) -> None:
+        self.pending.append(start_ns)
+
+    def publish_plan(self, req, plan, how, late_ns) -> None:
+        self.plans.append((req, how, late_ns))
+        self.published.set()
+
+    def superseded(self, req) -> None:
+        self.replaced.append(req)
+
+    def failed(self, req, exc) -> None:
+        self.lines.append(f"failed: {exc}")
+
+    def warn(self, text: str) -> None:
+        self.lines.append(text)
+
+    def error(self, text: str) -> None:
+        self.lines.append(text)
+
+
+@pytest.fixture
+def planar():
+    planner = DdpPlanner(WipParameters(), PlannerSettings(final_time_s=4.0), planar=True)
+    hooks = Hooks()
+    scheduler = PlanScheduler(planner, hooks, lead_s=1.5, start_wait_s=0.0, history=10, nice=0)
+    yield scheduler, hooks
+    scheduler.close()
+
+
+def test_a_goal_before_any_com_state_is_planned_from_rest_at_now(planar):
+    scheduler, hooks = planar
+    scheduler.submit((1.0, 0.0, 0.0), "goal", None, now_ns=7 * S)
+    assert hooks.published.wait(60.0)
+    ((req, how, late_ns),) = hooks.plans
+    assert (req.start_ns, req.reference_ns, how, late_ns) == (7 * S, None, "initial", 0)
+    assert hooks.pending == [] and scheduler.goal == (1.0, 0.0, 0.0)
+    assert scheduler.counts["solves"] == 1
+
+
+def test_a_predicted_start_lies_plan_lead_s_after_the_reference_and_is_announced(planar):
+    scheduler, hooks = planar
+    scheduler.on_com_state(ComState(2 * S, np.zeros(4), planar=True))
+    scheduler.submit((0.5, 0.0, 0.0), "goal", 2 * S, now_ns=2 * S)
+    assert hooks.pending == [2 * S + 1_500_000_000]  # announced at once
+    assert hooks.published.wait(60.0)
+    ((req, how, _),) = hooks.plans
+    assert how == "predicted" and req.start_ns == hooks.pending[0]
+    assert not scheduler.goal_in_progress()
+
+
+def test_a_waiting_goal_is_superseded_by_a_newer_one_and_reported():
+    planner = DdpPlanner(WipParameters(), PlannerSettings(final_time_s=4.0), planar=True)
+    hooks = Hooks()
+    gate, entered = threading.Event(), threading.Event()
+    original_plan = planner.plan
+
+    def slow_plan(*args, **kwargs):
+        entered.set()
+        gate.wait(10.0)  # the first solve holds the worker while two more goals come
+        return original_plan(*args, **kwargs)
+
+    planner.plan = slow_plan  # type: ignore[method-assign]
+    scheduler = PlanScheduler(planner, hooks, 1.5, 0.0, 10, 0)
+    try:
+        scheduler.on_com_state(ComState(S, np.zeros(4), planar=True))
+        scheduler.submit((0.3, 0.0, 0.0), "goal", S, S)
+        assert entered.wait(10.0)  # the worker took it and is solving
+        scheduler.submit((0.4, 0.0, 0.0), "goal", S, S)  # waits behind the first solve
+        scheduler.submit((0.5, 0.0, 0.0), "goal", S, S)  # replaces it before it is taken
+        assert [r.goal for r in hooks.replaced] == [(0.4, 0.0, 0.0)]
+        gate.set()
+        deadline = time.monotonic() + 60.0
+        while scheduler.goal != (0.5, 0.0, 0.0) and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert scheduler.goal == (0.5, 0.0, 0.0)  # the latest goal wins
+        # the first solve was stopped by the newer request (or superseded when it finished)
+        published = [r.goal for r, _, _ in hooks.plans]
+        assert published[-1] == (0.5, 0.0, 0.0) and (0.4, 0.0, 0.0) not in published
+    finally:
+        gate.set()
+        scheduler.close()
