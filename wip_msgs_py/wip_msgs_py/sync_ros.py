@@ -31,6 +31,7 @@ from types import FrameType
 
 import rclpy
 from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.clock import Clock, ClockType
 from rclpy.context import Context
 from rclpy.exceptions import NameValidationException, ParameterException
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
@@ -38,6 +39,7 @@ from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from rclpy.signals import SignalHandlerOptions
+from rclpy.timer import Timer
 
 from wip_msgs_py.conversions import time_msg_to_ns
 from wip_msgs_py.node_cli import exit_fatal
@@ -282,3 +284,10 @@ def declare_stamp_rules(node: Node) -> StampRules:
     ).value
     use_sim_time = bool(node.get_parameter("use_sim_time").value)
     return StampRules.for_node(use_sim_time, float(tolerance_s))
+
+
+def wall_timer(node: Node, period_s: float, callback: Callable[[], None]) -> Timer:
+    """A timer of ``node`` on the steady clock: it fires every ``period_s`` wall seconds
+    whatever ``use_sim_time`` says (a node on sim time waits for inputs of a given stamp, and
+    reports that it waits, while sim time stands still)."""
+    return node.create_timer(period_s, callback, clock=Clock(clock_type=ClockType.STEADY_TIME))

@@ -64,7 +64,6 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Path
 from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
@@ -89,7 +88,7 @@ from wip_msgs_py.stamps import (
     StampGate,
     is_wall_clock,
 )
-from wip_msgs_py.sync_ros import FreshClock, declare_stamp_rules, run_node
+from wip_msgs_py.sync_ros import FreshClock, declare_stamp_rules, run_node, wall_timer
 from wip_msgs_py.validation import InvalidInputError
 
 from wip_msgs_py import conversions as cv
@@ -169,11 +168,7 @@ class PlannerNode(Node):
         self._input_reporter = InputStatusReporter(
             self.inputs, names.DIAG_PLANNER_INPUT, self._publish_diag
         )
-        self.create_timer(
-            INPUT_REPORT_PERIOD_S,
-            self._report_inputs,
-            clock=Clock(clock_type=ClockType.STEADY_TIME),
-        )
+        wall_timer(self, INPUT_REPORT_PERIOD_S, self._report_inputs)
         self.create_subscription(
             PoseStamped, names.GOAL_POSE, self._on_goal, qos_for(names.GOAL_POSE)
         )

@@ -11,7 +11,6 @@ from typing import Any
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.timer import Timer
 from sensor_msgs.msg import JointState
@@ -31,7 +30,7 @@ from wip_msgs_py.simtime import seconds_to_ns
 from wip_msgs_py.stamps import (
     StampGate,
 )
-from wip_msgs_py.sync_ros import FreshClock, declare_stamp_rules
+from wip_msgs_py.sync_ros import FreshClock, declare_stamp_rules, wall_timer
 from wip_msgs_py.validation import InvalidInputError
 from wip_msgs_py.values import BalanceCommand, ComState
 from wip_planner.model import WipModel
@@ -94,11 +93,7 @@ class BalanceCommandNode(Node):
         self._held: ComState | None = None  # the state held back for it
         self._hold_timer: Timer | None = None
         if self.plan_wait_s > 0.0:
-            self._hold_timer = self.create_timer(
-                self.plan_wait_s,
-                self._on_hold_timeout,
-                clock=Clock(clock_type=ClockType.STEADY_TIME),
-            )
+            self._hold_timer = wall_timer(self, self.plan_wait_s, self._on_hold_timeout)
             self._hold_timer.cancel()
         self._handover: Handover | None = None
         self._handovers = 0
@@ -140,11 +135,7 @@ class BalanceCommandNode(Node):
         self._input_reporter = InputStatusReporter(
             self.inputs, self.diag_input_name, self._publish_status
         )
-        self.create_timer(
-            INPUT_REPORT_PERIOD_S,
-            self._input_reporter.on_timer,
-            clock=Clock(clock_type=ClockType.STEADY_TIME),
-        )
+        wall_timer(self, INPUT_REPORT_PERIOD_S, self._input_reporter.on_timer)
         self.create_subscription(JointTrajectory, names.PLAN, self._on_plan, qos_for(names.PLAN))
         self.create_subscription(
             Header, names.PLAN_PENDING, self._on_plan_pending, qos_for(names.PLAN_PENDING)

@@ -64,8 +64,6 @@ from typing import Any
 
 import numpy as np
 from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.clock import Clock
-from rclpy.clock_type import ClockType
 from rclpy.node import Node
 from wip_msgs_py.cdr import header_stamp_ns
 from wip_msgs_py.diagnostics import (
@@ -85,7 +83,7 @@ from wip_msgs_py.stamps import (
     StampRules,
 )
 from wip_msgs_py.sync import PeriodGate, StampJoiner
-from wip_msgs_py.sync_ros import run_node
+from wip_msgs_py.sync_ros import run_node, wall_timer
 from wip_msgs_py.validation import InvalidInputError, WrongFrameError
 
 from wip_msgs_py import names
@@ -285,7 +283,7 @@ class WbcNode(Node):
             )
             sub(topic, lambda m, ee=ee: self._on_target(ee, m))
         # wall clock: in lockstep sim time stands still while the node waits at a boundary
-        self.create_timer(0.02, self._on_timer, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        wall_timer(self, 0.02, self._on_timer)
 
     # --- inputs ------------------------------------------------------------------------------
 

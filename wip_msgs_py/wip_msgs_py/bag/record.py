@@ -32,7 +32,6 @@ from pathlib import Path
 from typing import Any
 
 import rclpy
-from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import InvalidTopicNameException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
@@ -42,6 +41,7 @@ from rclpy.signals import SignalHandlerOptions
 from rclpy.validate_topic_name import validate_topic_name
 
 from wip_msgs_py import names
+from wip_msgs_py.sync_ros import wall_timer
 
 from .rosglue import message_class, qos_to_dict, type_hash_string
 from .writer import BagWriter, default_bag_name
@@ -86,9 +86,7 @@ class Recorder(Node):
         self._clock = self.get_clock()
         # Graph discovery runs on the steady clock: on sim time it would wait for a /clock
         # that it can only subscribe to once discovery has run.
-        self.create_timer(
-            discovery_period_s, self._tick, clock=Clock(clock_type=ClockType.STEADY_TIME)
-        )
+        wall_timer(self, discovery_period_s, self._tick)
         self._discover()
 
     # --- discovery --------------------------------------------------------------------------

@@ -36,8 +36,6 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
-from rclpy.clock import Clock as RosClock
-from rclpy.clock import ClockType
 from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
@@ -51,7 +49,7 @@ from wip_msgs_py.qos import qos_for, state_qos
 from wip_msgs_py.rejections import RejectionLog
 from wip_msgs_py.stamps import is_wall_clock
 from wip_msgs_py.sync import StampJoiner
-from wip_msgs_py.sync_ros import make_executor, spin_until
+from wip_msgs_py.sync_ros import make_executor, spin_until, wall_timer
 from wip_msgs_py.validation import InvalidInputError
 
 from wip_msgs_py import conversions as cv
@@ -210,11 +208,7 @@ class StackMonitor(Node):
                 (Imu, names.IMU, self._raw(Imu, names.IMU, self._on_imu)),
             )
         ]
-        self.create_timer(
-            STATE_SAMPLE_PERIOD_S,
-            self.sample_state,
-            clock=RosClock(clock_type=ClockType.STEADY_TIME),
-        )
+        wall_timer(self, STATE_SAMPLE_PERIOD_S, self.sample_state)
         self.goal_pub = self.create_publisher(
             PoseStamped, names.GOAL_POSE, qos_for(names.GOAL_POSE)
         )
