@@ -165,9 +165,9 @@ def test_paused_wbc_trips_the_sim_watchdog_and_answers_no_stale_state(tmp_path):
     """Full stack in realtime mode; the wbc process is paused (SIGSTOP/SIGCONT) until the sim
     has fallen back, and 0.15 s of sim time more.
 
-    (Failed 4 of 5 runs before the wbc took every queued state before judging staleness, against
-    the newest one received as well as its clock: after SIGCONT its events executor dispatched
-    the queued states one by one, before the /clock that followed them.)
+    The wbc takes every queued state before it judges staleness, against the newest one
+    received as well as its clock: after SIGCONT its executor dispatches the queued states one
+    by one, before the /clock that followed them.
 
     sim: the commands go stale -> hold (WARN) -> fallback (ERROR) -> OK again.
     wbc: its state subscriptions are best-effort in realtime (a paused reliable reader could
