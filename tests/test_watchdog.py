@@ -240,11 +240,12 @@ def test_paused_wbc_trips_the_sim_watchdog_and_answers_no_stale_state(tmp_path):
         paused_at = clock["t"]
         try:
             # paused until the sim has fallen back (ERROR, command_timeout + command_hold after
-            # the last answer it got) and 0.15 s of sim time on: the pause then spans at least
-            # 0.35 s after the wbc's last answer, whatever this peer's own lag
-            peer.spin(lambda: DiagLevel.ERROR in peer.levels()[n_sim:], 5.0)
-            fallback_seen_at = clock["t"]
-            peer.spin(lambda: clock["t"] >= fallback_seen_at + 150_000_000, 5.0)
+            # the last answer it got) and 0.15 s of sim time after the fallback's own stamp:
+            # this peer's clock only trails the sim's (by up to 0.2 s in CI), so the pause then
+            # spans at least 0.35 s after the wbc's last answer, whatever that lag
+            assert peer.spin(lambda: DiagLevel.ERROR in peer.levels()[n_sim:], 5.0), "no fallback"
+            fallback_ns = next(t for t, lvl, _ in peer.watchdog[n_sim:] if lvl == DiagLevel.ERROR)
+            assert peer.spin(lambda: clock["t"] >= fallback_ns + 150_000_000, 5.0)
         finally:
             os.kill(wbc_pid, signal.SIGCONT)
         resumed_at = clock["t"]
