@@ -106,3 +106,63 @@ def test_a_waiting_goal_is_superseded_by_a_newer_one_and_reported():
     finally:
         gate.set()
         scheduler.close()
+
+
+def _measured(plan_hook=None) -> tuple[PlanScheduler, Hooks]:
+    """A planar scheduler with measured starts (lockstep: ``start_wait_s`` > 0), lead 0.3 s."""
+    planner = DdpPlanner(WipParameters(), PlannerSettings(final_time_s=4.0), planar=True)
+    if plan_hook is not None:
+        original_plan = planner.plan
+
+        def plan(*args, **kwargs):
+            plan_hook()
+            return original_plan(*args, **kwargs)
+
+        planner.plan = plan  # type: ignore[method-assign]
+    hooks = Hooks()
+    return PlanScheduler(planner, hooks, 0.3, 10.0, 10, 0), hooks
+
+
+def _com(stamp_ns: int) -> ComState:
+    return ComState(stamp_ns, np.zeros(4), planar=True)
+
+
+def test_a_goal_stamped_before_the_newest_state_starts_the_lead_after_it():
+    """The announcement must reach the tracker before the loop reaches the start: an old
+    stamp's start (0.2 + 0.3 s) has passed, so the lead counts from the newest state (1.0 s)."""
+    scheduler, hooks = _measured()
+    try:
+        scheduler.on_com_state(_com(S))
+        scheduler.submit((0.3, 0.0, 0.0), "goal", S // 5, S)
+        assert hooks.pending == [1_300_000_000]
+    finally:
+        scheduler.close()
+
+
+def test_a_measured_plan_that_came_late_is_planned_again_the_lead_after_the_newest_state():
+    """The loop ran past the start while the plan was solved (the tracker got the announcement
+    too late to hold the start state): the next start is 0.3 s after the newest state, not the
+    newest state itself, which the loop has already passed by the time it is announced."""
+    solves: list[int] = []
+
+    def robot_runs_on() -> None:
+        solves.append(1)
+        if len(solves) == 1:
+            scheduler.on_com_state(_com(1_600_000_000))
+
+    scheduler, hooks = _measured(robot_runs_on)
+    try:
+        scheduler.on_com_state(_com(S))
+        scheduler.submit((0.3, 0.0, 0.0), "goal", S, S)
+        scheduler.on_com_state(_com(1_300_000_000))  # the start state: the first solve begins
+        deadline = time.monotonic() + 60.0
+        while len(hooks.pending) < 2 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert hooks.pending == [1_300_000_000, 1_900_000_000]
+        scheduler.on_com_state(_com(1_900_000_000))
+        assert hooks.published.wait(60.0)
+        ((req, how, late_ns),) = hooks.plans
+        assert (req.start_ns, how, late_ns) == (1_900_000_000, "measured", 0)
+        assert scheduler.counts["late_replans"] == 1
+    finally:
+        scheduler.close()

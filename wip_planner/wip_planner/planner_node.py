@@ -6,7 +6,9 @@ accepted at once and planned in a worker thread, so the node keeps taking messag
 and a burst keeps only its latest goal (a solve for a goal superseded meanwhile stops at its next
 DDP iteration).  The new plan starts at a **start stamp** T_s in the
 future: the first multiple of ``ddp.dt_s`` at or after the goal's reference time (its sim-time
-stamp, else the newest com state's stamp) plus ``plan_lead_s``; ``/wip/plan_pending``
+stamp, else the newest com state's stamp) plus ``plan_lead_s`` (counted from the newest com
+state when that start has passed: the announcement must reach the tracker before the loop gets
+there); ``/wip/plan_pending``
 (std_msgs/Header, latched) announces T_s the moment the goal is accepted.  The start state is
 
 * measured, with ``start_wait_s`` > 0 (lockstep): the worker waits for the com state stamped T_s

@@ -144,7 +144,8 @@ class PlanScheduler:
         """Hand a request to the worker (superseding a waiting one) and announce its start.
 
         The reference time is ``stamp_ns`` when given and not after the newest com state, else
-        the newest com state's stamp; the start is ``plan_lead_s`` (or the learned lead) later.
+        the newest com state's stamp; the start is ``plan_lead_s`` (or the learned lead) later,
+        counted from the newest com state if the start would not be after it.
         Before any com state the plan starts at ``now_ns`` (the node's clock).
         """
         with self._wake:
@@ -155,8 +156,8 @@ class PlanScheduler:
                 reference = com.stamp_ns if stamp_ns is None else min(stamp_ns, com.stamp_ns)
                 dt = self.planner.settings.dt_s
                 start = plan_start_ns(reference, self._lead(), dt)
-                if start <= com.stamp_ns:  # an old reference: start after the newest state
-                    start = plan_start_ns(com.stamp_ns, dt, dt)
+                if start <= com.stamp_ns:  # an old reference: the lead counts from the newest
+                    start = plan_start_ns(com.stamp_ns, self._lead(), dt)
             old = self._request
             self._request = Request(goal, reason, reference, start, time.monotonic())
             if reference is not None:
@@ -282,7 +283,7 @@ class PlanScheduler:
                     if late_ns is None or attempt == MAX_LATE_ATTEMPTS:
                         self._publish(req, plan, how, late_ns or 0)
                         return
-                    req = self._later(req, how)
+                    req = self._later(req)
             if superseded:
                 self._drop(req)
                 return
@@ -312,13 +313,14 @@ class PlanScheduler:
             late = com.stamp_ns + LATE_MARGIN_NS >= req.start_ns
         return com.stamp_ns - req.start_ns if late else None
 
-    def _later(self, req: Request, how: str) -> Request:
-        """``req`` planned again from the newest state (lock held): measured, from the state
-        the loop waits at; predicted, with the lead learned from this plan's latency."""
+    def _later(self, req: Request) -> Request:
+        """``req`` planned again for a start the lead after the newest state (lock held;
+        predicted: the lead learned from this plan's latency).  Measured: the plan came late
+        because the loop did not wait at its start (the announcement reached the tracker after
+        the start state), so the new announcement needs the same lead to get there in time."""
         assert self._com is not None and req.reference_ns is not None
         newest = self._com.stamp_ns
-        lead = self._lead() if how == "predicted" else 0.0
-        start = plan_start_ns(newest, lead, self.planner.settings.dt_s)
+        start = plan_start_ns(newest, self._lead(), self.planner.settings.dt_s)
         self._hooks.publish_pending(start)
         self.counts["late_replans"] += 1
         return Request(req.goal, req.reason, newest, start, req.received_s)
