@@ -63,9 +63,9 @@ the simulator's first state)."""
 
 class Peer:
     """A node of this process, spun in a thread while bringup runs: on every state the
-    simulator publishes it calls ``act(peer, joint_state)`` (its own messages, stamped off the
-    control grid or with other names, are not states), and it keeps every /diagnostics status
-    it sees."""
+    simulator publishes it calls ``act(peer, joint_state)`` once (its own messages, stamped off
+    the control grid or with other names, are not states; a state the sim sends again is
+    skipped), and it keeps every /diagnostics status it sees."""
 
     def __init__(self, act: Callable[[Peer, JointState], None]) -> None:
         self.ctx = rclpy.Context()
@@ -74,6 +74,7 @@ class Peer:
         self.act = act
         self.statuses: list[DiagnosticStatus] = []
         self.sent = 0
+        self._seen: set[int] = set()
         self._done = threading.Event()
         self.node.create_subscription(
             JointState, names.JOINT_STATES, self._on_state, state_qos(2000)
@@ -100,6 +101,9 @@ class Peer:
     def _on_state(self, msg: JointState) -> None:
         if _stamp(msg) % PERIOD_NS or (msg.name and msg.name[0].endswith("_other")):
             return  # our own
+        if _stamp(msg) in self._seen:
+            return  # the sim re-sends a state whose answer is late: act once per state
+        self._seen.add(_stamp(msg))
         self.act(self, msg)
 
     def _on_diag(self, msg: DiagnosticArray) -> None:
@@ -287,6 +291,31 @@ def test_second_publisher_a_little_ahead_locks_nothing_out(tmp_path):
     assert set(rejected) <= {"joint_states: backwards"}, inputs
     assert sum(rejected.values()) <= peer.sent, inputs
     assert peer.warned(names.DIAG_WBC_INPUT, "2 publishers on joint_states"), inputs
+    assert summary["ee_error_m"] < 0.02
+
+
+def test_a_burst_from_a_second_publisher_never_stalls_the_lockstep_loop(tmp_path):
+    """A second /joint_states publisher sends 300 messages (other joint names) at once: the
+    wbc's reader keeps the last 10 (keep-last depth), so a real state queued under the burst
+    can be pushed out before the wbc takes it.  The lockstep sim re-sends a state that waits
+    for its answer (every ``republish_period``, once the wait exceeds ``command_timeout``), so
+    the loop goes on to its end instead of waiting for good."""
+    bursts: list[int] = []
+
+    def act(peer: Peer, msg: JointState) -> None:
+        t = _stamp(msg)
+        if t >= FROM_NS and len(bursts) < 3 and t % 100_000_000 == 0:
+            bursts.append(t)
+            other = copy.deepcopy(msg)
+            other.name = [f"{n}_other" for n in msg.name]
+            other.header.stamp = cv.ns_to_time_msg(t + PERIOD_NS)
+            for _ in range(300):
+                peer.publish(names.JOINT_STATES, other)
+
+    summary, peer, _ = run_stack(tmp_path, act)
+    _report("burst of a second publisher", summary, peer)
+    assert peer.sent == 900
+    assert set(peer.rejected(names.DIAG_WBC_INPUT)) <= {"joint_states: unknown_joint"}
     assert summary["ee_error_m"] < 0.02
 
 

@@ -164,16 +164,18 @@ def test_clock_and_odom_throttled_to_their_periods(harness):
     assert sorted(set(odoms) - {0}) == expected
 
 
-def test_lockstep_republishes_initial_state_until_first_command(harness):
+def test_lockstep_republishes_the_initial_state_then_a_state_left_unanswered(harness):
     h = harness()
     assert h.spin(lambda: len(h.states) >= 3, 5.0)
     assert set(h.stamps()) == {0} and h.sim.step_count == 0
     h.send(0, [0.0, 0.0, 0.0])
     assert h.spin(lambda: h.sim.step_count == 1, 5.0)
-    n_states = len(h.states)
-    h.spin(lambda: False, 0.35)  # after the first command: no more re-publishing
-    assert h.stamps().count(PERIOD_NS) == 1  # published once, not re-published
-    assert len(h.states) <= n_states + 1
+    n_initial = h.stamps().count(0)
+    h.spin(lambda: False, 0.35)  # after the first command: the initial state no more
+    assert h.stamps().count(0) == n_initial
+    # the next state, unanswered for longer than command_timeout (0.05 s), goes out again
+    # every republish_period (0.1 s): a lost state or answer never stalls the loop
+    assert 2 <= h.stamps().count(PERIOD_NS) <= 5
     assert h.sim.step_count == 1
 
 

@@ -56,8 +56,13 @@ def test_lockstep_waits_for_the_command_of_the_published_state():
     report = st.report(7 * MS)
     assert (report.duplicate_commands, report.stale_commands) == (1, 3)
     # the silent low level: physics frozen, and after command_timeout of wall time the wait shows
+    # and the state waiting for its answer goes out again (it, or its answer, may be lost)
     assert st.republish(40 * MS) == []
-    (waiting,) = _reports(st.republish(60 * MS))
+    actions = st.republish(60 * MS)
+    (waiting,) = _reports(actions)
+    assert "no command for the state of t=0.030 s" in _logs(actions, "info")[0]
+    assert actions[1] == PublishState()
+    assert st.republish(560 * MS)[0] == PublishState()  # logged once per state
     assert waiting.waiting and waiting.sim_time_ns == 3 * PERIOD_NS and fake.step_calls[3:] == []
     st.command(3 * PERIOD_NS, EFFORT, 61 * MS)
     assert not st.report(62 * MS).waiting and st.step_count == 4

@@ -617,11 +617,12 @@ def test_states_queued_while_the_node_was_busy_are_judged_in_stamp_order(harness
 
 
 @pytest.mark.dds
-def test_the_first_state_sent_again_gets_the_same_answer_again(harness):
-    """The sim re-sends its initial state until its first command comes: if the answer was lost
-    (the sim's reader not yet matched to this publisher) it must come again, or the lockstep
-    loop waits for ever; the same bytes, the same stamp, no tick more.  A later state sent
-    again (the sim's final state, re-published after end_time) is not answered again."""
+def test_the_state_answered_last_sent_again_gets_the_same_answer_again(harness):
+    """The lockstep sim re-sends a state whose answer does not come (its initial state until the
+    first command; later, one that waits longer than command_timeout): if the answer was lost
+    (the sim's reader not yet matched to this publisher, or a queue overrun on the way) it must
+    come again, or the loop waits for ever; the same bytes, the same stamp, no tick more.  An
+    older state sent again is not answered (it goes backwards)."""
     h = harness
     t0 = 1_000_000_000
     h.clock(t0)
@@ -639,6 +640,10 @@ def test_the_first_state_sent_again_gets_the_same_answer_again(harness):
     h.publish_state(t1)
     assert h.spin(lambda: len(h.efforts) == 3)
     h.publish_state(t1)
+    assert h.spin(lambda: len(h.efforts) == 4, 5.0), "the answer was not sent again"
+    assert h.efforts[3] == h.efforts[2] and _stamp(h.efforts[3]) == t1
+    assert h.wbc.outputs == ticks + 1
+    h.publish_state(t0)
     h.spin(lambda: False, 0.3)
-    assert len(h.efforts) == 3
-    assert h.wbc.inputs.rejections.counts == {}
+    assert len(h.efforts) == 4
+    assert set(h.wbc.inputs.rejections.counts) == {"joint_states: backwards", "imu/data: backwards"}

@@ -9,9 +9,10 @@ state at or after each multiple of ``com_state_period_s``, and at high-level bou
 the balance command (the one with that stamp; at a ``balance_period_s`` boundary it waits up to
 ``balance_wait_s`` wall seconds for it, otherwise the newest before the stamp, propagated to it
 with theta_ddot held; :mod:`wip_wbc.balance_input`), runs the controller and publishes
-``/wbc/effort_command`` stamped with the state it answers (the first state, received again,
-gets the same answer again: the sim re-sends its initial state until its first command comes,
-and an answer sent before the sim's reader matched is lost), plus
+``/wbc/effort_command`` stamped with the state it answers (the state answered last, received
+again with the same values, gets the same answer again: the lockstep sim re-sends a state whose
+answer does not come -- its initial state until the first command, which an answer sent before
+the sim's reader matched misses, or a state or answer lost on the way), plus
 ``/wip/markers`` and ``/diagnostics`` (solve time, QP status, active torque limits, CLF margin
 V_dot + c V per task, slack used, rejected inputs).  The 1 kHz topics (``/joint_states``,
 ``/imu/data`` in, ``/wbc/effort_command`` out) are taken and published serialized, decoded and
@@ -245,9 +246,9 @@ class WbcNode(Node):
         self._last_estimate = None
         self._stale_reported = False
         self.outputs = 0
-        self._first_effort: tuple[int, bytes] = (-1, b"")
-        """The first effort command sent: (the stamp it answers, its bytes), sent again when the
-        sim re-sends its initial state (:meth:`_take_state`)."""
+        self._last_effort: tuple[int, bytes] = (-1, b"")
+        """The last effort command sent: (the stamp it answers, its bytes), sent again when the
+        sim re-sends that state (:meth:`_take_state`)."""
 
         specs = topic_specs()
 
@@ -339,11 +340,11 @@ class WbcNode(Node):
                     f"stamped {stamp_ns * 1e-9:.9f} s like a message already taken, other "
                     "values (a second publisher?): the first one is kept",
                 )
-            elif key == "joints" and self.outputs == 1 and self._first_effort[0] == stamp_ns:
-                # the first state again: the sim re-sends its initial state until its first
-                # command comes, so the answer was lost (sent before the sim's reader matched
-                # this writer): send the same answer again
-                self._effort_pub.publish(self._first_effort[1])
+            elif key == "joints" and self._last_effort[0] == stamp_ns:
+                # the state answered last, again: the lockstep sim re-sends a state whose
+                # answer does not come, so the answer was lost (sent before the sim's reader
+                # matched this writer, or dropped on the way): send the same answer again
+                self._effort_pub.publish(self._last_effort[1])
             return
         joined = self._joiner.push(key, stamp_ns, value)
         if joined is not None:
@@ -499,8 +500,7 @@ class WbcNode(Node):
         self._last_out = (out, cmd is None)
         effort = self._effort_encoder.encode(stamp_ns, out.tau)
         self._effort_pub.publish(effort)
-        if self.outputs == 0:
-            self._first_effort = (stamp_ns, effort)
+        self._last_effort = (stamp_ns, effort)
         self.outputs += 1
         if (
             out.theta is not None

@@ -12,7 +12,10 @@ Stepping modes (parameter ``mode``):
   published.  Until the first command arrives the initial state is re-published every
   ``republish_period`` wall seconds, so nodes may start in any order.
   A silent low level stops the sim: nothing moves, so the robot cannot fall; after
-  ``command_timeout`` wall seconds of waiting the stepping status turns WARN.
+  ``command_timeout`` wall seconds of waiting the stepping status turns WARN and the state
+  waiting for its answer is re-published every ``republish_period`` (same stamp, same values):
+  a state or an answer lost on the way (a reader's keep-last queue overrun by a second
+  publisher) is sent again instead of stalling the loop for good.
 - ``realtime``: like lockstep, the initial state is re-published until the first command
   arrives; from then on a wall-clock timer steps one control period every ``control_period``
   seconds and applies the newest valid command.  Watchdog (:mod:`wip_sim_bridge.sim.faults`): when
@@ -143,8 +146,9 @@ PARAMETERS: dict[str, tuple[object, str]] = {
     ),
     "republish_period": (
         0.5,
-        "wall period re-publishing the initial state (until the first command) and the final "
-        "state (after end_time) [s]",
+        "wall period re-publishing the initial state (until the first command), the final "
+        "state (after end_time) and, in lockstep, a state whose answer is command_timeout late "
+        "[s]",
     ),
     "diagnostics_period": (0.1, "sim-time period of /diagnostics [s]"),
     "clock_period": (

@@ -23,7 +23,9 @@ Entry points (the node calls them from its callbacks):
   effort), until a fresh command arrives;
 * :meth:`SimStepper.republish`: every ``republish_period`` of wall time: until the first
   command the initial state goes out again (late starters), after ``end_time`` the final state
-  (late readers); a lockstep wait longer than ``command_timeout`` shows on the diagnostics.
+  (late readers); in a lockstep wait longer than ``command_timeout`` the state waiting for its
+  answer goes out again (a lost state or answer never stalls the loop: the low level answers a
+  state it answered already with the same command) and the wait shows on the diagnostics.
 
 Every advance first checks ``end_time`` (reached: stepping stops for good, the final state is
 held), applies the scheduled pushes that are due, steps the physics (a
@@ -330,6 +332,7 @@ class SimStepper:
         self.stale_count = 0
         self.duplicate_count = 0
         self._answered_ns: int | None = None  # lockstep: the stamp of the command stepped last
+        self._resent_ns: int | None = None  # lockstep: the stamp of the state last sent again
         self.clamped_commands = 0
         self.clamped_now = 0
         self._latest: tuple[int, FloatArray] | None = None  # realtime: (stamp, effort)
@@ -397,7 +400,20 @@ class SimStepper:
             # same stamp: late starters get the initial state, late readers the final one
             return [PublishState(), self._diagnostics(wall_ns)]
         if self._waiting(wall_ns):
-            return [self._diagnostics(wall_ns)]
+            # the state again: it, or its answer, may have been lost (a reader's keep-last
+            # queue overrun by another publisher), and lockstep would wait for good
+            actions: Actions = []
+            if self._resent_ns != self.sim_time_ns:
+                self._resent_ns = self.sim_time_ns
+                waited_s = (wall_ns - self._last_advance_wall_ns) / NS_PER_S
+                actions.append(
+                    Log(
+                        "info",
+                        f"no command for the state of t={ns_to_seconds(self.sim_time_ns):.3f} s "
+                        f"after {waited_s:.2f} s: sending it again every republish_period",
+                    )
+                )
+            return [*actions, PublishState(), self._diagnostics(wall_ns)]
         return []
 
     def fail(self, reason: str) -> None:
