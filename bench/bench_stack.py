@@ -22,11 +22,13 @@ Keys (medians of ``REPEATS`` runs, of 5 for the in-process one):
   seconds per wall second; ``realtime_rtf_100hz``: the run's real-time factor;
 * the same with ``_1khz`` at 1 kHz control (``--control-period 0.001``, 3 s);
 * ``inprocess_rtf``: the reach scenario with the cores composed in one process
-  (``wip_sim_bridge.experiments.runner``).
+  (``wip_sim_bridge.experiments.runner``), 100 Hz control, 3 s; ``inprocess_rtf_1khz``: the
+  same at 1 kHz control, 2 s.
 
 ``goals``: per goal key ``{value, goal, met, factor_to_goal}`` (the factor by which the value
 must improve to meet the goal; <= 1 when met): ``dds_sim_responder_over_floor`` >= 0.5,
-``dds_lockstep_rtf_1khz`` >= 1, ``realtime_stack_cores_100hz`` <= 0.25.
+``dds_lockstep_rtf_1khz`` >= 1, ``realtime_stack_cores_100hz`` <= 0.25, ``inprocess_rtf_1khz``
+>= 10.
 
 ``WIP_BENCH_WBC_MODULE`` selects the wbc module the DDS runs use (default ``wip_wbc.wbc_node``).
 A run that fails (stalls, a child dies) gives NaN for its key and the reason on stderr.
@@ -54,6 +56,7 @@ GOALS = {
     "dds_sim_responder_over_floor": (">=", 0.5),
     "dds_lockstep_rtf_1khz": (">=", 1.0),
     "realtime_stack_cores_100hz": ("<=", 0.25),
+    "inprocess_rtf_1khz": (">=", 10.0),
 }
 
 
@@ -148,14 +151,17 @@ def goals(values: dict[str, float]) -> dict[str, dict[str, Any]]:
     return out
 
 
-def _inprocess_rtf(duration_s: float) -> float:
+def _inprocess_rtf(duration_s: float, control_period_s: float | None = None) -> float:
     from wip_sim_bridge.bringup.scenario import load_scenario
     from wip_sim_bridge.experiments.config import ExperimentSpec, RunSpec
     from wip_sim_bridge.experiments.runner import Runner
 
     sc = load_scenario("reach").with_overrides(duration_s=duration_s)
     exp = ExperimentSpec("reach", sc, plan_final_time_s=duration_s, duration_s=duration_s)
-    runner = Runner(RunSpec(exp, "tvlqr", "res_clf_qp", simplified_model="file"))
+    spec = RunSpec(
+        exp, "tvlqr", "res_clf_qp", simplified_model="file", control_period_s=control_period_s
+    )
+    runner = Runner(spec)
     t0 = time.perf_counter()
     runner.run()
     return duration_s / (time.perf_counter() - t0)
@@ -168,9 +174,11 @@ def run() -> dict[str, Any]:
     # first, while no stack's processes are still winding down
     try:
         out["inprocess_rtf"] = statistics.median(_inprocess_rtf(3.0) for _ in range(5))
+        out["inprocess_rtf_1khz"] = statistics.median(_inprocess_rtf(2.0, 0.001) for _ in range(3))
     except Exception as exc:  # the in-process runner is another package's; report, go on
         print(f"[bench_stack] in-process run failed: {exc!r}", file=sys.stderr)
-        out["inprocess_rtf"] = math.nan
+        out.setdefault("inprocess_rtf", math.nan)
+        out["inprocess_rtf_1khz"] = math.nan
     out["dds_lockstep_rtf"] = statistics.median(
         _rtf(_bringup(*full, "--duration", "3.0"), "100 Hz") for _ in range(REPEATS)
     )

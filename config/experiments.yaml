@@ -26,6 +26,18 @@ parameter_files:
 # paragraph); "file" takes planner.yaml's wip.* estimates.
 simplified_model: lumped
 snapshots: 6                   # instants drawn per snapshot figure (Figs. 3 and 5)
+# Every run is made at each of these control periods of the whole-body controller (and of the
+# simulator's lockstep period): the paper's 100 Hz and 1 kHz; the high levels keep their own
+# periods (tvlqr.yaml, mpc.yaml).  A run at another period than its scenario's is labelled
+# <high>-<low>@<rate>hz.
+control_periods_s: [0.01, 0.001]
+# The largest 0.2 s forward torso push the low level alone recovers (standing, hands held; no
+# fall and both hands back within 1 cm after `seconds`), by bisection between 0 and 2000 N, for
+# each robot x low level x control period above (push_recovery.json).
+push_recovery:
+  robots: [krang_planar, krang]
+  iterations: 7
+  seconds: 3.0
 
 experiments:
   planar_move:

@@ -67,6 +67,10 @@ class ExperimentsConfig:
     experiments: dict[str, ExperimentSpec]
     short: dict[str, dict[str, float]]
     weighted_qp_tuning: dict[str, Any] = field(default_factory=dict)
+    control_periods_s: tuple[float, ...] = ()
+    """The control periods every run is made at (empty: the scenario's own)."""
+    push_recovery: dict[str, Any] = field(default_factory=dict)
+    """The push-recovery bisections (``robots``, ``iterations``, ``seconds``)."""
 
     def shortened(self) -> ExperimentsConfig:
         """The short versions of the experiments (the ``short`` section)."""
@@ -108,7 +112,12 @@ def load_experiments_config(path: str | Path | None = None) -> ExperimentsConfig
         experiments=exps,
         short={k: dict(v) for k, v in (data.get("short") or {}).items()},
         weighted_qp_tuning=dict(data.get("weighted_qp_tuning") or {}),
+        control_periods_s=tuple(float(v) for v in data.get("control_periods_s") or ()),
+        push_recovery=dict(data.get("push_recovery") or {}),
     )
+    for period in cfg.control_periods_s:
+        if not period > 0.0:
+            raise ValueError(f"control_periods_s must be > 0, got {period}")
     if cfg.state_source not in ("estimator", "truth"):
         raise ValueError(f"state_source must be estimator | truth, got {cfg.state_source!r}")
     for h in cfg.high_levels:
@@ -176,11 +185,23 @@ class RunSpec:
     simplified_model: str = "lumped"
     parameter_files: dict[str, str] = field(default_factory=dict)
     wbc_weights: dict[str, float] = field(default_factory=dict)
+    control_period_s: float | None = None
+    """The whole-body controller's (and the simulator's) control period [s]; None: the
+    scenario's (the high levels keep their own periods)."""
 
     @property
     def label(self) -> str:
-        """``<high>-<low>``: the run's directory name."""
-        return f"{self.high}-{self.low}"
+        """``<high>-<low>``, with ``@<rate>hz`` at a control period other than the scenario's:
+        the run's directory name."""
+        base = f"{self.high}-{self.low}"
+        return (
+            base if self.control_period_s is None else f"{base}@{rate_hz(self.control_period_s)}hz"
+        )
+
+
+def rate_hz(period_s: float) -> int:
+    """The control rate [Hz] of ``period_s``, rounded."""
+    return round(1.0 / period_s)
 
 
 def wbc_parameter_set(config: Any) -> dict[str, Any]:

@@ -124,6 +124,7 @@ def compute_metrics(log: Any) -> dict[str, Any]:
         "experiment": meta.get("experiment"),
         "high": meta.get("high"),
         "low": meta.get("low"),
+        "control_period_s": meta.get("control_period_s"),
         "ticks": int(t.size),
         "planned_ticks": int(meta.get("planned_ticks", t.size)),
         "simulated_s": float(t[-1] + meta.get("control_period_s", 0.0)) if t.size else 0.0,

@@ -181,7 +181,7 @@ class Runner:
         attached = attach_payload(model, sim, payload, payload_frame(model))
         self.payload_kg = float(attached.mass)
         self.payload_bodies = payload
-        self.dt = sc.control_period_s
+        self.dt = spec.control_period_s or sc.control_period_s
         self.wbc_config = replace(
             p.wbc,
             controller=spec.low,

@@ -6,9 +6,12 @@ For every experiment of ``config/experiments.yaml`` and every combination of its
 (:mod:`wip_sim_bridge.experiments.runner`) writes
 ``<output>/<experiment>/<high>-<low>/metrics.json`` (plus the tick log), then
 :mod:`wip_sim_bridge.experiments.report` writes ``<output>/report.md`` and the figures.  The runs
-are independent and deterministic; ``--workers`` runs them in parallel processes.
+are independent and deterministic; ``--workers`` runs them in parallel processes.  Every run is
+made at each control period of ``control_periods_s`` (the paper's 100 Hz and 1 kHz), and the
+low levels' largest recovered push is found by bisection at each (``push_recovery``).
 
-Exit status: 0 when every run produced its metrics (whatever they say), 1 otherwise.
+Exit status: 0 when every run and bisection produced its figures (whatever they say), 1
+otherwise.
 """
 
 from __future__ import annotations
@@ -18,6 +21,7 @@ import json
 import multiprocessing
 import time
 import traceback
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -30,8 +34,15 @@ def run_specs(
     only: list[str] | None = None,
     wbc_weights: dict[str, float] | None = None,
 ) -> list[RunSpec]:
-    """The runs of ``cfg`` (optionally only the experiments in ``only``), longest first;
-    ``wbc_weights``: weighted-QP weight overrides for every run (one set for all)."""
+    """The runs of ``cfg`` (optionally only the experiments in ``only``), most ticks first: every
+    experiment x high level x low level x control period (``control_periods_s``; the
+    scenario's own period gives the plain label); ``wbc_weights``: weighted-QP weight overrides
+    for every run (one set for all)."""
+
+    def own_or(period: float | None, exp: Any) -> float | None:
+        own = exp.scenario.control_period_s
+        return None if period is None or abs(period - own) < 1e-12 else period
+
     specs = [
         RunSpec(
             experiment=exp,
@@ -43,13 +54,21 @@ def run_specs(
             simplified_model=cfg.simplified_model,
             parameter_files=cfg.parameter_files,
             wbc_weights=dict(wbc_weights or {}),
+            control_period_s=own_or(period, exp),
         )
         for name, exp in cfg.experiments.items()
         if not only or name in only
         for high in cfg.high_levels
         for low in cfg.low_levels
+        for period in (cfg.control_periods_s or (None,))
     ]
-    return sorted(specs, key=lambda s: -s.experiment.duration_s)
+    return sorted(specs, key=lambda s: -_ticks(s))
+
+
+def _ticks(spec: RunSpec) -> float:
+    """Control periods of a run (its cost, roughly)."""
+    period = spec.control_period_s or spec.experiment.scenario.control_period_s
+    return spec.experiment.duration_s / period
 
 
 def source_fingerprint() -> dict[str, str]:
@@ -167,6 +186,68 @@ def tune_weighted_qp(cfg: ExperimentsConfig, output: Path, workers: int) -> dict
     return out
 
 
+def push_recovery(cfg: ExperimentsConfig, output: Path, workers: int) -> dict[str, Any]:
+    """The largest 0.2 s forward torso push the low level alone recovers, standing with its
+    hands held (:func:`~wip_sim_bridge.experiments.wbc_scenarios.max_survivable_push`, by
+    bisection), for every robot of ``push_recovery.robots`` x low level x control period.
+    Writes ``<output>/push_recovery.json``."""
+    pcfg = cfg.push_recovery
+    if not pcfg:
+        return {}
+    jobs = [
+        (robot, low, period, int(pcfg.get("iterations", 7)), float(pcfg.get("seconds", 3.0)))
+        for robot in pcfg.get("robots", ())
+        for low in cfg.low_levels
+        for period in (cfg.control_periods_s or (0.01,))
+    ]
+    t0 = time.perf_counter()
+    if workers > 1 and len(jobs) > 1:
+        with multiprocessing.get_context("spawn").Pool(min(workers, len(jobs))) as pool:
+            rows = pool.map(_push_one, jobs)
+    else:
+        rows = [_push_one(j) for j in jobs]
+    out = {
+        "force_duration_s": 0.2,
+        "iterations": int(pcfg.get("iterations", 7)),
+        "seconds": float(pcfg.get("seconds", 3.0)),
+        "rows": rows,
+        "wall_s": time.perf_counter() - t0,
+    }
+    output.mkdir(parents=True, exist_ok=True)
+    (output / "push_recovery.json").write_text(json.dumps(out, indent=2) + "\n")
+    for r in rows:
+        print(
+            f"push recovery {r['robot']} {r['low']} at {r['rate_hz']} Hz: "
+            + (f"{r['max_push_n']:.0f} N" if not r["error"] else "CRASHED"),
+            flush=True,
+        )
+    return out
+
+
+def _push_one(job: tuple[str, str, float, int, float]) -> dict[str, Any]:
+    from wip_sim_bridge.experiments.config import rate_hz
+    from wip_sim_bridge.experiments.wbc_scenarios import max_survivable_push
+
+    robot, low, period, iterations, seconds = job
+    row: dict[str, Any] = {
+        "robot": robot,
+        "low": low,
+        "control_period_s": period,
+        "rate_hz": rate_hz(period),
+        "error": "",
+    }
+    t0 = time.perf_counter()
+    try:
+        row["max_push_n"] = max_survivable_push(
+            robot, low, iterations=iterations, seconds=seconds, control_period_s=period
+        )
+    except Exception:  # a crashed bisection is reported, never hidden
+        row["max_push_n"] = None
+        row["error"] = traceback.format_exc()[-2000:]
+    row["wall_s"] = time.perf_counter() - t0
+    return row
+
+
 def _run_one(args: tuple[RunSpec, str]) -> tuple[str, str, dict[str, Any] | None, str]:
     spec, output = args
     try:
@@ -187,8 +268,10 @@ def run_all(
     only: list[str] | None = None,
     render: bool = True,
     tune: bool = True,
+    push: bool = True,
 ) -> dict[str, Any]:
-    """Run every spec (``workers`` processes), write the report; returns the summary."""
+    """Run every spec (``workers`` processes) and (``push``) the push-recovery bisections,
+    write the report; returns the summary."""
     output.mkdir(parents=True, exist_ok=True)
     before = source_fingerprint()
     t0 = time.perf_counter()
@@ -208,6 +291,7 @@ def run_all(
             results.append(r)
             _print_result(r)
     runs_wall = time.perf_counter() - t0
+    pushes = push_recovery(cfg, output, workers) if push else {}
     from wip_sim_bridge.experiments.report import write_report
 
     after = source_fingerprint()
@@ -224,6 +308,12 @@ def run_all(
         "failed_to_run": [f"{e}/{label}" for e, label, m, _ in results if m is None],
         "succeeded": sorted(f"{e}/{label}" for e, label, m, _ in results if m and m["success"]),
         "runs_wall_s": runs_wall,
+        "push_bisections": len(pushes.get("rows", [])),
+        "push_failed_to_run": [
+            f"{r['robot']}/{r['low']}@{r['rate_hz']}hz"
+            for r in pushes.get("rows", [])
+            if r["error"]
+        ],
         "report_wall_s": time.perf_counter() - t1,
         "workers": workers,
     }
@@ -264,10 +354,19 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--no-tune", action="store_true", help="skip the weighted-QP tuning (wbc.yaml's weights)"
     )
+    parser.add_argument("--no-push", action="store_true", help="skip the push-recovery bisections")
+    parser.add_argument(
+        "--control-periods",
+        nargs="+",
+        type=float,
+        help="control periods of every run [s] (default: the config's control_periods_s)",
+    )
     args = parser.parse_args(argv)
     cfg = load_experiments_config(args.config)
     if args.short:
         cfg = cfg.shortened()
+    if args.control_periods:
+        cfg = replace(cfg, control_periods_s=tuple(args.control_periods))
     output = Path(args.output or cfg.output_dir)
     t0 = time.perf_counter()
     summary = run_all(
@@ -277,6 +376,7 @@ def main(argv: list[str] | None = None) -> int:
         args.only,
         render=not args.no_render,
         tune=not args.no_tune,
+        push=not args.no_push,
     )
     total = time.perf_counter() - t0
     summary["total_wall_s"] = total
@@ -287,4 +387,4 @@ def main(argv: list[str] | None = None) -> int:
         f"{output / 'report.md'}",
         flush=True,
     )
-    return 1 if summary["failed_to_run"] else 0
+    return 1 if summary["failed_to_run"] or summary["push_failed_to_run"] else 0

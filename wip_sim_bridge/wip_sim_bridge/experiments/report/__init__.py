@@ -11,8 +11,10 @@ Reads what ``wip_sim_bridge.experiments`` wrote under the output directory
 * ``snapshots_<experiment>_<high>-<low>.png``: the robot at several instants (Figs. 3 and 5),
   drawn from the kinematics of the logged configurations (Pinocchio forward kinematics of the
   same URDF), COM blue, tray red, cup brown;
-* ``report.md``: the summary table of every run, the one-parameter-set check, the comparison with
-  the paper, and the figures.
+* ``report.md``: the summary table of every run, each run beside the same run at the other
+  control rates (``<high>-<low>@<rate>hz``), the largest push recovered at each rate
+  (``push_recovery.json``), the one-parameter-set check, the comparison with the paper, and the
+  figures (of the runs at the paper's rate).
 
 Nothing here changes a number: every value shown comes from the run's own files.
 

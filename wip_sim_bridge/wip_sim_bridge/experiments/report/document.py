@@ -15,13 +15,15 @@ from wip_sim_bridge.experiments.report.figures import (
     figure_snapshots,
 )
 from wip_sim_bridge.experiments.report.renders import render_in_subprocess, render_mujoco_snapshots
-from wip_sim_bridge.experiments.report.runs import NAMES, load_runs, run_label
+from wip_sim_bridge.experiments.report.runs import NAMES, at_own_rate, load_runs, run_label
 from wip_sim_bridge.experiments.report.tables import (
     experiments_section,
     fmt_s,
     parameter_section,
     plan_arrival_s,
     provenance_line,
+    push_section,
+    rates_section,
     summary_table,
     tuning_section,
 )
@@ -34,7 +36,8 @@ def write_report(output: Path, cfg: Any = None, render: bool = True) -> Path:
     """Figures and ``report.md`` under ``output`` (``render``: also the MuJoCo offscreen
     snapshots); returns the report's path."""
     output = Path(output)
-    runs = load_runs(output)
+    all_runs = load_runs(output)
+    runs = at_own_rate(all_runs)  # the figures and the paper's sections: the paper's rate
     figs: list[tuple[str, str]] = []
     render_notes: list[str] = []
     snapshots_n = getattr(cfg, "snapshots", 6) if cfg is not None else 6
@@ -81,7 +84,7 @@ def write_report(output: Path, cfg: Any = None, render: bool = True) -> Path:
         "",
         "## Summary of all runs",
         "",
-        summary_table(runs),
+        summary_table(all_runs),
         "",
         "Columns: see `wip_sim_bridge/experiments/metrics.py`. *arrival*: driving tasks, time "
         "after which the axle stays within the goal tolerance with [8]'s exit speeds "
@@ -120,10 +123,14 @@ def write_report(output: Path, cfg: Any = None, render: bool = True) -> Path:
                 + (f", FELL at {m['fell_at_s']:.2f} s" if m["fell"] else "")
             )
         lines.append("")
+    lines += [rates_section(all_runs), ""]
+    lines += [push_section(output), ""]
     lines += [experiments_section(runs), ""]
     lines += [parameter_section(runs), ""]
     lines += [tuning_section(output), ""]
-    crashed = [(e, lab, r["error"]) for e in runs for lab, r in runs[e].items() if r["error"]]
+    crashed = [
+        (e, lab, r["error"]) for e in all_runs for lab, r in all_runs[e].items() if r["error"]
+    ]
     if crashed:
         lines += ["## Runs that crashed", ""]
         for e, lab, err in crashed:

@@ -35,10 +35,27 @@ def load_runs(output: Path) -> dict[str, dict[str, dict[str, Any]]]:
 
 
 def run_label(label: str) -> str:
-    high, low = label.split("-", 1)
-    return f"{NAMES.get(high, high)} + {NAMES.get(low, low)}"
+    high, low = split_label(label)
+    rate = label_rate_hz(label)
+    at = f" at {rate} Hz" if rate is not None else ""
+    return f"{NAMES.get(high, high)} + {NAMES.get(low, low)}{at}"
 
 
 def split_label(label: str) -> tuple[str, str]:
-    high, low = label.split("-", 1)
+    """(high, low) of a run label ``<high>-<low>[@<rate>hz]``."""
+    high, low = label.split("@", 1)[0].split("-", 1)
     return high, low
+
+
+def label_rate_hz(label: str) -> int | None:
+    """The control rate of a label's ``@<rate>hz`` suffix; None: the scenario's own rate."""
+    if "@" not in label:
+        return None
+    return int(label.split("@", 1)[1].removesuffix("hz"))
+
+
+def at_own_rate(runs: dict[str, dict[str, dict[str, Any]]]) -> dict[str, dict[str, dict[str, Any]]]:
+    """The runs at their scenario's own control rate (the figures and the paper's sections)."""
+    return {
+        exp: {lab: r for lab, r in labs.items() if "@" not in lab} for exp, labs in runs.items()
+    }

@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 
 from wip_sim_bridge.experiments.metrics import PSI_DOT_EXIT, THETA_DOT_EXIT, X_DOT_EXIT, settle_time
-from wip_sim_bridge.experiments.report.runs import NAMES, split_label
+from wip_sim_bridge.experiments.report.runs import NAMES, label_rate_hz, split_label
 
 
 def plan_arrival_s(meta: dict[str, Any], tolerance_m: float) -> float:
@@ -70,9 +70,17 @@ def _cell(m: dict[str, Any], col: tuple) -> str:
     return fmt.format(v)
 
 
+def _rate(m: dict[str, Any] | None, label: str) -> str:
+    period = (m or {}).get("control_period_s")
+    if period:
+        return f"{round(1.0 / period)} Hz"
+    rate = label_rate_hz(label)
+    return f"{rate} Hz" if rate is not None else "–"
+
+
 def summary_table(runs: dict[str, dict[str, dict[str, Any]]]) -> str:
     """Markdown table of every run."""
-    head = ["experiment", "high", "low"] + [str(c[1]) for c in COLUMNS] + ["failed checks"]
+    head = ["experiment", "high", "low", "rate"] + [str(c[1]) for c in COLUMNS] + ["failed checks"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for exp in sorted(runs):
         for lab in sorted(runs[exp]):
@@ -88,7 +96,101 @@ def summary_table(runs: dict[str, dict[str, dict[str, Any]]]) -> str:
                         f for f in failed if f != "no_fall"
                     ]
                 cells = [_cell(m, c) for c in COLUMNS] + [", ".join(failed) or "–"]
-            lines.append(f"| {exp} | {NAMES[high]} | {NAMES[low]} | " + " | ".join(cells) + " |")
+            rate = _rate(m, lab)
+            lines.append(
+                f"| {exp} | {NAMES[high]} | {NAMES[low]} | {rate} | " + " | ".join(cells) + " |"
+            )
+    return "\n".join(lines)
+
+
+RATE_COLUMNS = [
+    ("success", "pass", "{}"),
+    ("final_position_error_m", "goal err [cm]", "{:.2f}", 100.0),
+    ("reach_final_error_m", "reach err [cm]", "{:.2f}", 100.0),
+    ("ee_pos_max_dev_m", "EE pos dev [cm]", "{:.2f}", 100.0),
+    ("ee_rot_max_dev_rad", "EE rot dev [mrad]", "{:.1f}", 1000.0),
+    ("theta_rms_rad", "θ rms [mrad]", "{:.1f}", 1000.0),
+    ("clf_satisfied_ratio", "CLF ok", "{:.3f}"),
+    ("wbc_tick_us_median", "wbc tick [µs]", "{:.0f}"),
+]
+
+
+def rates_section(runs: dict[str, dict[str, dict[str, Any]]]) -> str:
+    """Each run beside the same run at the other control rates (``a / b`` cells, in the order
+    of the header's rates); empty when every run has one rate."""
+    pairs = []
+    for exp in sorted(runs):
+        for lab in sorted(runs[exp]):
+            if "@" in lab:
+                continue
+            others = sorted(
+                (o for o in runs[exp] if o.startswith(lab + "@")),
+                key=lambda o: label_rate_hz(o) or 0,
+            )
+            if others:
+                pairs.append((exp, lab, [lab, *others]))
+    if not pairs:
+        return ""
+    rates = [_rate(runs[pairs[0][0]][o]["metrics"], o) for o in pairs[0][2]]
+    head = ["experiment", "high", "low"] + [f"{c[1]} ({' / '.join(rates)})" for c in RATE_COLUMNS]
+    lines = [
+        "## The same runs at each control rate",
+        "",
+        "The whole-body controller (and the simulator's control period) at each rate, the high "
+        "levels at their own periods; each cell reads " + " / ".join(rates) + ".",
+        "",
+        "| " + " | ".join(head) + " |",
+        "|" + "---|" * len(head),
+    ]
+    for exp, lab, labels in pairs:
+        high, low = split_label(lab)
+        cells = []
+        for col in RATE_COLUMNS:
+            vals = []
+            for o in labels:
+                m = runs[exp][o]["metrics"]
+                vals.append("CRASHED" if m is None else _cell(m, col))
+            cells.append(" / ".join(vals))
+        lines.append(f"| {exp} | {NAMES[high]} | {NAMES[low]} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def push_section(output: Path) -> str:
+    """The push-recovery bisections (``push_recovery.json``), if they ran."""
+    path = output / "push_recovery.json"
+    if not path.is_file():
+        return ""
+    data = json.loads(path.read_text())
+    rows = data["rows"]
+    rates = sorted({r["rate_hz"] for r in rows})
+    lines = [
+        "## Largest push recovered",
+        "",
+        f"A {data['force_duration_s']:g} s forward push on the torso of the robot standing with "
+        "its hands held, the low level alone (no high level: balance reference θ = 0), "
+        f"{data['seconds']:g} s after it; recovered: no fall and both hands back within 1 cm. "
+        f"Largest force by bisection ({data['iterations']} steps between 0 and 2000 N), at each "
+        "control rate.",
+        "",
+        "| robot | low level | " + " | ".join(f"{r} Hz [N]" for r in rates) + " |",
+        "|" + "---|" * (2 + len(rates)),
+    ]
+    for robot, low in sorted({(r["robot"], r["low"]) for r in rows}):
+        cells = []
+        for rate in rates:
+            row = next(
+                (r for r in rows if (r["robot"], r["low"], r["rate_hz"]) == (robot, low, rate)),
+                None,
+            )
+            if row is None:
+                cells.append("–")
+            elif row["error"]:
+                cells.append("CRASHED")
+            elif row["max_push_n"] is None or math.isnan(row["max_push_n"]):
+                cells.append("none (falls unpushed)")
+            else:
+                cells.append(f"{row['max_push_n']:.0f}")
+        lines.append(f"| {robot} | {NAMES.get(low, low)} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 
