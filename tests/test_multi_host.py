@@ -173,19 +173,21 @@ def test_sim_and_wbc_on_two_hosts_close_the_loop_upright(tmp_path, discovery):
                     p.wait()
     assert [p.returncode for p in procs] == [0, 0, 0], [p.args for p in procs]
     odom = [msg for _, msg in BagReader(bag).decoded([names.resolve_topic(names.ODOM)])]
-    efforts = list(BagReader(bag).messages([effort]))
+    efforts = list(BagReader(bag).decoded([effort]))
     stamps = sorted({m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in odom})
     assert stamps[-1] == round(END_TIME_S * 1e9), stamps[-5:]
     pitch = [_pitch(m.pose.pose.orientation) for m in odom]
     final = odom[-1].pose.pose.position
-    effort_bytes = sum(len(m.data) for m in efforts)
+    effort_bytes = sum(len(m.data) for m, _ in efforts)
     print(
         f"{discovery}: {len(efforts)} effort commands ({effort_bytes} B of CDR) over the veth "
         f"(host a rx {rx_a} B, tx {tx_a} B); final x {final.x:.6f} m, y {final.y:.6f} m, "
         f"final pitch {pitch[-1]:.5f} rad, pitch range [{min(pitch):.5f}, {max(pitch):.5f}] rad"
     )
-    # every state 0 .. 2 s answered by the wbc on the other host, across the veth pair
-    assert len(efforts) == round(END_TIME_S / 0.01) + 1
+    # every state 0 .. 2 s answered by the wbc on the other host, across the veth pair (the
+    # final state, re-published after end_time, gets its answer again: counted once)
+    answered = {c.header.stamp.sec * 10**9 + c.header.stamp.nanosec for _, c in efforts}
+    assert len(answered) == round(END_TIME_S / 0.01) + 1
     assert rx_a > effort_bytes
     # upright: the base pitch stays at its balanced start (about -0.25 rad for Krang)
     assert max(pitch) - min(pitch) < 0.05 and max(abs(p) for p in pitch) < 0.5
