@@ -32,11 +32,11 @@ snapshots: 6                   # instants drawn per snapshot figure (Figs. 3 and
 # <high>-<low>@<rate>hz.
 control_periods_s: [0.01, 0.001]
 # The largest 0.2 s forward torso push the low level alone recovers (standing, hands held; no
-# fall and both hands back within 1 cm after `seconds`), by bisection between 0 and 2000 N, for
-# each robot x low level x control period above (push_recovery.json).
+# fall and both hands back within 1 cm after `seconds`), by bisection between 0 and 2000 N
+# (10 steps: 2 N), for each robot x low level x control period above (push_recovery.json).
 push_recovery:
   robots: [krang_planar, krang]
-  iterations: 7
+  iterations: 10
   seconds: 3.0
 
 experiments:

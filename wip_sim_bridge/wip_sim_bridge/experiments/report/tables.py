@@ -167,8 +167,9 @@ def push_section(output: Path) -> str:
         "## Largest push recovered",
         "",
         f"A {data['force_duration_s']:g} s forward push on the torso of the robot standing with "
-        "its hands held, the low level alone (no high level: balance reference θ = 0), "
-        f"{data['seconds']:g} s after it; recovered: no fall and both hands back within 1 cm. "
+        "its hands held, the low level alone (no high level: balance reference θ = 0); "
+        f"recovered: no fall and both hands back within 1 cm {data['seconds']:g} s after the "
+        "push starts. "
         f"Largest force by bisection ({data['iterations']} steps between 0 and 2000 N), at each "
         "control rate.",
         "",
