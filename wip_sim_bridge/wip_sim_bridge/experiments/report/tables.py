@@ -14,6 +14,11 @@ from wip_sim_bridge.experiments.metrics import PSI_DOT_EXIT, THETA_DOT_EXIT, X_D
 from wip_sim_bridge.experiments.report.runs import NAMES, label_rate_hz, split_label
 
 
+def _read_json(path: Path) -> Any:
+    """The JSON document in ``path``; None when the file is not there (the step did not run)."""
+    return json.loads(path.read_text()) if path.is_file() else None
+
+
 def plan_arrival_s(meta: dict[str, Any], tolerance_m: float) -> float:
     """Arrival time of the DDP plan itself ([8]'s exit thresholds), nan without a goal."""
     if not meta.get("goal_xy"):
@@ -157,10 +162,9 @@ def rates_section(runs: dict[str, dict[str, dict[str, Any]]]) -> str:
 
 def push_section(output: Path) -> str:
     """The push-recovery bisections (``push_recovery.json``), if they ran."""
-    path = output / "push_recovery.json"
-    if not path.is_file():
+    data = _read_json(output / "push_recovery.json")
+    if data is None:
         return ""
-    data = json.loads(path.read_text())
     rows = data["rows"]
     rates = sorted({r["rate_hz"] for r in rows})
     lines = [
@@ -225,10 +229,9 @@ def experiments_section(runs: dict[str, dict[str, dict[str, Any]]]) -> str:
 
 def tuning_section(output: Path) -> str:
     """The weighted-QP tuning on its experiment (``weighted_qp_tuning.json``), if it ran."""
-    path = output / "weighted_qp_tuning.json"
-    if not path.is_file():
+    tun = _read_json(output / "weighted_qp_tuning.json")
+    if tun is None:
         return "## Weighted-QP tuning\n\nNot run: the weighted QP used `wbc.yaml`'s weights."
-    tun = json.loads(path.read_text())
     lines = [
         "## Weighted-QP tuning",
         "",
@@ -309,10 +312,9 @@ def parameter_section(runs: dict[str, dict[str, dict[str, Any]]]) -> str:
 
 
 def provenance_line(output: Path) -> str:
-    path = output / "provenance.json"
-    if not path.is_file():
+    p = _read_json(output / "provenance.json")
+    if p is None:
         return "Provenance: not recorded."
-    p = json.loads(path.read_text())
     warn = (
         " **WARNING: sources changed while the runs ran; rerun.**"
         if p.get("sources_changed_during_runs")
