@@ -9,6 +9,13 @@ with no fall and no watchdog trip.  One line per run, then a JSON object with th
     .venv/bin/python bench/realtime_under_load.py --runs 10 --hogs 2 --duration 60
     .venv/bin/python bench/realtime_under_load.py --runs 1 --hogs 0 --control-period 0.001
     .venv/bin/python bench/realtime_under_load.py --runs 3 --hogs 0 --stacks 2
+    .venv/bin/python bench/realtime_under_load.py --runs 10 --hogs 2 --by-hand
+
+``--by-hand`` starts the README's by-hand realtime stack instead of bringup: the four nodes one
+by one with the README's arguments (best-effort stream subscriptions through
+``qos_overrides``), the sim with ``end_time`` set, and the README's ``goal_publisher_node``
+goal; each run is judged from the sim's log (end_time reached, no "robot fell", no watchdog
+hold or fallback line).
 
 Not a test (minutes of wall time with the machine saturated on purpose): the figures go to
 ``docs/benchmarks.md`` with the command that produced them.
@@ -19,9 +26,11 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import signal
 import subprocess
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 HOG = "while True:\n    pass\n"
@@ -70,6 +79,88 @@ def one_run(k: int, args: argparse.Namespace, tmp: Path) -> list[dict]:
     return out
 
 
+BEST_EFFORT = "subscription.reliability:=best_effort"
+BY_HAND = {  # the README's "Running nodes by hand", as python -m (what ros2 run runs)
+    "sim": ["wip_sim_bridge.sim.sim_node", "sim.yaml", "-p", "mode:=realtime"],
+    "wbc": [
+        *("wip_wbc.wbc_node", "wbc.yaml", "-p", "use_sim_time:=true"),
+        *("-p", f"qos_overrides./joint_states.{BEST_EFFORT}"),
+        *("-p", f"qos_overrides./imu/data.{BEST_EFFORT}"),
+    ],
+    "tvlqr": [
+        *("wip_tvlqr.tvlqr_node", "tvlqr.yaml", "-p", "use_sim_time:=true"),
+        *("-p", f"qos_overrides./wip/com_state.{BEST_EFFORT}"),
+    ],
+    "planner": [
+        *("wip_planner.planner_node", "planner.yaml", "-p", "use_sim_time:=true"),
+        *("-p", f"qos_overrides./wip/com_state.{BEST_EFFORT}"),
+    ],
+}
+GOAL = [
+    *("wip_sim_bridge.bringup.goal_publisher_node", "--x", "1.0", "--y", "0.5", "--yaw", "0.5"),
+    *("--ros-args", "-p", "use_sim_time:=true"),
+]
+
+
+def by_hand_run(k: int, args: argparse.Namespace, tmp: Path) -> dict:
+    """The README's by-hand stack beside ``args.hogs`` hogs, judged from the sim's log."""
+    from wip_msgs_py.paths import config_path
+
+    run_dir = tmp / f"run{k}_by_hand"
+    run_dir.mkdir(parents=True)
+    hogs = [subprocess.Popen([sys.executable, "-c", HOG]) for _ in range(args.hogs)]
+    procs: dict[str, subprocess.Popen] = {}
+    logs = {}
+    t0 = time.monotonic()
+    try:
+        for role, (module, params, *extra) in BY_HAND.items():
+            cmd = [sys.executable, "-m", module, "--ros-args"]
+            cmd += ["--params-file", str(config_path(params)), *extra]
+            if role == "sim":
+                cmd += ["-p", f"end_time:={args.duration}"]
+            logs[role] = (run_dir / f"{role}.log").open("w")
+            procs[role] = subprocess.Popen(
+                cmd, stdout=logs[role], stderr=subprocess.STDOUT, env=_env()
+            )
+        logs["goal"] = (run_dir / "goal.log").open("w")
+        procs["goal"] = subprocess.Popen(
+            [sys.executable, "-m", *GOAL], stdout=logs["goal"], stderr=subprocess.STDOUT, env=_env()
+        )
+        deadline = t0 + args.duration * 10 + 300
+        sim_log = run_dir / "sim.log"
+        while (
+            "s reached: stepping stopped" not in sim_log.read_text() and time.monotonic() < deadline
+        ):
+            if any(p.poll() is not None for r, p in procs.items() if r != "goal"):
+                break
+            time.sleep(1.0)
+    finally:
+        for p in procs.values():
+            if p.poll() is None:
+                p.send_signal(signal.SIGINT)
+        for p in procs.values():
+            try:
+                p.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
+        for f in logs.values():
+            f.close()
+        for h in hogs:
+            h.kill()
+            h.wait()
+    text = (run_dir / "sim.log").read_text()
+    return {
+        "sim_time_s": args.duration if "s reached: stepping stopped" in text else float("nan"),
+        "falls": text.count("robot fell"),
+        "watchdog_hold_trips": text.count("holding it for at most"),
+        "watchdog_fallback_trips": text.count("> command_timeout + command_hold"),
+        "real_time_factor": None,
+        "wall_time_s": time.monotonic() - t0,
+        "failed": [],
+    }
+
+
 def passed(s: dict, duration_s: float) -> bool:
     """Reached its duration, no fall, no watchdog trip."""
     return (
@@ -90,11 +181,17 @@ def main() -> int:
     parser.add_argument("--duration", type=float, default=60.0, help="sim seconds per run")
     parser.add_argument("--control-period", type=float, default=0.01, help="[s]: 0.01 = 100 Hz")
     parser.add_argument("--scenario", default="drive")
+    parser.add_argument(
+        "--by-hand", action="store_true", help="the README's by-hand stack instead of bringup"
+    )
     args = parser.parse_args()
     results = []
     with tempfile.TemporaryDirectory() as tmp:
         for k in range(args.runs):
-            for s, summary in enumerate(one_run(k, args, Path(tmp))):
+            summaries = (
+                [by_hand_run(k, args, Path(tmp))] if args.by_hand else one_run(k, args, Path(tmp))
+            )
+            for s, summary in enumerate(summaries):
                 ok = passed(summary, args.duration)
                 results.append(ok)
                 print(
@@ -102,7 +199,8 @@ def main() -> int:
                     f"{summary.get('sim_time_s')} s, falls {summary.get('falls')}, watchdog "
                     f"hold/fallback trips {summary.get('watchdog_hold_trips')}/"
                     f"{summary.get('watchdog_fallback_trips')}, rtf "
-                    f"{summary.get('real_time_factor')}, failed {summary.get('failed')}",
+                    f"{summary.get('real_time_factor')}, wall {summary.get('wall_time_s')} s, "
+                    f"failed {summary.get('failed')}",
                     flush=True,
                 )
     print(
@@ -113,7 +211,7 @@ def main() -> int:
                 "hogs": args.hogs,
                 "duration_s": args.duration,
                 "control_period_s": args.control_period,
-                "scenario": args.scenario,
+                "scenario": "README by hand" if args.by_hand else args.scenario,
                 "passed": sum(results),
                 "of": len(results),
                 "cpus": os.cpu_count(),
