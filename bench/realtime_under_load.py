@@ -14,8 +14,8 @@ with no fall and no watchdog trip.  One line per run, then a JSON object with th
 ``--by-hand`` starts the README's by-hand realtime stack instead of bringup: the four nodes one
 by one with the README's arguments (best-effort stream subscriptions through
 ``qos_overrides``), the sim with ``end_time`` set, and the README's ``goal_publisher_node``
-goal; each run is judged from the sim's log (end_time reached, no "robot fell", no watchdog
-hold or fallback line).
+goal; each run is judged from the sim's log (end_time reached, no "robot fell" or divergence,
+no watchdog hold or fallback line).
 
 Not a test (minutes of wall time with the machine saturated on purpose): the figures go to
 ``docs/benchmarks.md`` with the command that produced them.
@@ -128,9 +128,8 @@ def by_hand_run(k: int, args: argparse.Namespace, tmp: Path) -> dict:
         )
         deadline = t0 + args.duration * 10 + 300
         sim_log = run_dir / "sim.log"
-        while (
-            "s reached: stepping stopped" not in sim_log.read_text() and time.monotonic() < deadline
-        ):
+        # "stepping stopped": end_time reached, or the physics diverged
+        while "stepping stopped" not in sim_log.read_text() and time.monotonic() < deadline:
             if any(p.poll() is not None for r, p in procs.items() if r != "goal"):
                 break
             time.sleep(1.0)
@@ -152,12 +151,16 @@ def by_hand_run(k: int, args: argparse.Namespace, tmp: Path) -> dict:
     text = (run_dir / "sim.log").read_text()
     return {
         "sim_time_s": args.duration if "s reached: stepping stopped" in text else float("nan"),
-        "falls": text.count("robot fell"),
+        "falls": text.count("robot fell") + text.count("physics diverged"),
         "watchdog_hold_trips": text.count("holding it for at most"),
         "watchdog_fallback_trips": text.count("> command_timeout + command_hold"),
         "real_time_factor": None,
         "wall_time_s": time.monotonic() - t0,
-        "failed": [],
+        "failed": [
+            line.split("]: ", 1)[-1]
+            for line in text.splitlines()
+            if "robot fell" in line or "command_timeout" in line or "diverged" in line
+        ],
     }
 
 

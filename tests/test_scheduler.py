@@ -166,3 +166,41 @@ def test_a_measured_plan_that_came_late_is_planned_again_the_lead_after_the_newe
         assert scheduler.counts["late_replans"] == 1
     finally:
         scheduler.close()
+
+
+def test_an_initial_plan_overtaken_by_the_robots_state_is_planned_again_from_it():
+    """A goal before any com state is planned from rest at now (7 s); if com states come while
+    it is solved (the robot runs: 7.5 s), that plan is late and would be taken over with its
+    reference far ahead of the robot, so it is planned again from the robot's state, the lead
+    (1.5 s) after it."""
+    solves: list[int] = []
+
+    def state_comes() -> None:
+        solves.append(1)
+        if len(solves) == 1:
+            scheduler.on_com_state(ComState(7_500_000_000, np.zeros(4), planar=True))
+
+    planner = DdpPlanner(WipParameters(), PlannerSettings(final_time_s=4.0), planar=True)
+    original_plan = planner.plan
+
+    def plan(*args, **kwargs):
+        state_comes()
+        return original_plan(*args, **kwargs)
+
+    planner.plan = plan  # type: ignore[method-assign]
+    hooks = Hooks()
+    scheduler = PlanScheduler(planner, hooks, lead_s=1.5, start_wait_s=0.0, history=10, nice=0)
+    try:
+        scheduler.submit((1.0, 0.0, 0.0), "goal", None, now_ns=7 * S)
+        assert hooks.published.wait(60.0)
+        ((req, how, late_ns),) = hooks.plans
+        assert hooks.pending == [9 * S]
+        assert (req.start_ns, req.reference_ns, how, late_ns) == (
+            9 * S,
+            7_500_000_000,
+            "predicted",
+            0,
+        )
+        assert scheduler.counts["late_replans"] == 1 and len(solves) == 2
+    finally:
+        scheduler.close()

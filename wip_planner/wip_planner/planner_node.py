@@ -18,7 +18,8 @@ there); ``/wip/plan_pending``
   (``wip_planner.replanning.predict_start``) carried from the reference state to T_s.
 
 A plan is published only while its start is ahead of the newest com state (measured: not
-passed); otherwise it is planned again for a later start, at most ``MAX_LATE_ATTEMPTS`` times
+passed; a plan from rest, made before any com state, by the same rules once one came); otherwise
+it is planned again for a later start, at most ``MAX_LATE_ATTEMPTS`` times
 (:mod:`wip_planner.scheduler`, the worker).
 Predicted starts use a lead of at least 1.5 times the last plan's latency (sim time from its
 reference state to its publication), so on a slow machine plans start later but on time.  The

@@ -303,13 +303,16 @@ class PlanScheduler:
     def _late_ns(self, req: Request, how: str) -> int | None:
         """How far the newest com state is past the start (None: the plan is in time).  Measured
         start: the tracker holds the start state, so late means past it; predicted: the tracker
-        answers the start state as it comes, so coming within ``LATE_MARGIN_NS`` of it is late."""
+        answers the start state as it comes, so coming within ``LATE_MARGIN_NS`` of it is late.
+        An initial plan (from rest, made before any com state) is late by the same rules once
+        com states came during its solve: it is planned again from the robot's state, or the
+        tracker would take it over late, its reference far ahead of the robot."""
         com = self._com
-        if com is None or how == "initial":
-            return None
-        if how == "measured":
+        if com is None:
+            return None  # an initial plan made before the robot's state came: in time
+        if how == "measured" or (how == "initial" and self.start_wait_s > 0):
             late = com.stamp_ns > req.start_ns
-        else:
+        else:  # predicted, or an initial plan while the state came and moved on (realtime)
             late = com.stamp_ns + LATE_MARGIN_NS >= req.start_ns
         return com.stamp_ns - req.start_ns if late else None
 
@@ -318,7 +321,7 @@ class PlanScheduler:
         predicted: the lead learned from this plan's latency).  Measured: the plan came late
         because the loop did not wait at its start (the announcement reached the tracker after
         the start state), so the new announcement needs the same lead to get there in time."""
-        assert self._com is not None and req.reference_ns is not None
+        assert self._com is not None
         newest = self._com.stamp_ns
         start = plan_start_ns(newest, self._lead(), self.planner.settings.dt_s)
         self._hooks.publish_pending(start)
