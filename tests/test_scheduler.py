@@ -108,8 +108,9 @@ def test_a_waiting_goal_is_superseded_by_a_newer_one_and_reported():
         scheduler.close()
 
 
-def _measured(plan_hook=None) -> tuple[PlanScheduler, Hooks]:
-    """A planar scheduler with measured starts (lockstep: ``start_wait_s`` > 0), lead 0.3 s."""
+def _scheduler(plan_hook=None, lead_s=0.3, start_wait_s=10.0) -> tuple[PlanScheduler, Hooks]:
+    """A planar scheduler (default: measured starts, lockstep's ``start_wait_s`` > 0, lead
+    0.3 s) whose planner calls ``plan_hook()`` before each solve."""
     planner = DdpPlanner(WipParameters(), PlannerSettings(final_time_s=4.0), planar=True)
     if plan_hook is not None:
         original_plan = planner.plan
@@ -120,7 +121,7 @@ def _measured(plan_hook=None) -> tuple[PlanScheduler, Hooks]:
 
         planner.plan = plan  # type: ignore[method-assign]
     hooks = Hooks()
-    return PlanScheduler(planner, hooks, 0.3, 10.0, 10, 0), hooks
+    return PlanScheduler(planner, hooks, lead_s, start_wait_s, 10, 0), hooks
 
 
 def _com(stamp_ns: int) -> ComState:
@@ -130,7 +131,7 @@ def _com(stamp_ns: int) -> ComState:
 def test_a_goal_stamped_before_the_newest_state_starts_the_lead_after_it():
     """The announcement must reach the tracker before the loop reaches the start: an old
     stamp's start (0.2 + 0.3 s) has passed, so the lead counts from the newest state (1.0 s)."""
-    scheduler, hooks = _measured()
+    scheduler, hooks = _scheduler()
     try:
         scheduler.on_com_state(_com(S))
         scheduler.submit((0.3, 0.0, 0.0), "goal", S // 5, S)
@@ -150,7 +151,7 @@ def test_a_measured_plan_that_came_late_is_planned_again_the_lead_after_the_newe
         if len(solves) == 1:
             scheduler.on_com_state(_com(1_600_000_000))
 
-    scheduler, hooks = _measured(robot_runs_on)
+    scheduler, hooks = _scheduler(robot_runs_on)
     try:
         scheduler.on_com_state(_com(S))
         scheduler.submit((0.3, 0.0, 0.0), "goal", S, S)
@@ -178,18 +179,9 @@ def test_an_initial_plan_overtaken_by_the_robots_state_is_planned_again_from_it(
     def state_comes() -> None:
         solves.append(1)
         if len(solves) == 1:
-            scheduler.on_com_state(ComState(7_500_000_000, np.zeros(4), planar=True))
+            scheduler.on_com_state(_com(7_500_000_000))
 
-    planner = DdpPlanner(WipParameters(), PlannerSettings(final_time_s=4.0), planar=True)
-    original_plan = planner.plan
-
-    def plan(*args, **kwargs):
-        state_comes()
-        return original_plan(*args, **kwargs)
-
-    planner.plan = plan  # type: ignore[method-assign]
-    hooks = Hooks()
-    scheduler = PlanScheduler(planner, hooks, lead_s=1.5, start_wait_s=0.0, history=10, nice=0)
+    scheduler, hooks = _scheduler(state_comes, lead_s=1.5, start_wait_s=0.0)
     try:
         scheduler.submit((1.0, 0.0, 0.0), "goal", None, now_ns=7 * S)
         assert hooks.published.wait(60.0)
