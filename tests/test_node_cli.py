@@ -8,6 +8,7 @@ import math
 import os
 import random
 import re
+import shutil
 import signal
 import subprocess
 import sys
@@ -44,6 +45,21 @@ SIGINT_CHILD_ENV = {**CHILD_ENV, "PYTHONFAULTHANDLER": "1"}
 PROBLEM = re.compile(r"Traceback|\[FATAL\]|Exception in |context is invalid")
 """What a clean stop never prints: a Python traceback, a FATAL log line, an executor's
 "Exception in '...' callback", a publication on a context already shut down."""
+
+
+def _teardown_watchdog_in_middleware(text: str) -> bool:
+    """Whether ``text`` holds the dump of ``sync_ros.tear_down``'s watchdog (faulthandler's
+    "Timeout (...)!") with the main thread (the one in ``run_node``) stopped inside rclpy, or
+    in the C++ executor's shutdown called from ``tear_down``: the documented bounded exit
+    when Fast DDS's participant deletion spins (docs/faults.md), not a hang in this code."""
+    if "Timeout (" not in text:
+        return False
+    dump = text[text.index("Timeout (") :]
+    for block in re.split(r"\n(?=Thread 0x|Current thread)", dump):
+        if " in run_node" in block:
+            frames = [ln for ln in block.splitlines() if ln.startswith("  File ")]
+            return bool(frames) and ("/rclpy/" in frames[0] or frames[0].endswith(" in tear_down"))
+    return False
 
 
 def test_goal_publisher_short_form_sends_the_goal_and_exits():
@@ -163,6 +179,16 @@ def _stack(ns: str, bag: Path) -> dict[str, list[str]]:
     }
 
 
+def _append_native_stacks(pid: int, log: Path) -> None:
+    """Append every thread's native backtrace of process ``pid`` (gdb, where installed)."""
+    if shutil.which("gdb") is None:
+        return
+    cmd = ["gdb", "-p", str(pid), "-batch", "-ex", "thread apply all bt 30"]
+    out = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
+    with open(log, "a") as fh:
+        fh.write("\n--- native stacks (gdb) ---\n" + out.stdout + out.stderr)
+
+
 def _sigint_round(ex, observer, k: int, tmp_path: Path, delay_s: float) -> dict[str, tuple]:
     """Start the stack of round ``k`` and a bringup, wait until it runs, SIGINT every process
     ``delay_s`` later; ``{role: (exit code, everything it printed)}``."""
@@ -204,13 +230,15 @@ def _sigint_round(ex, observer, k: int, tmp_path: Path, delay_s: float) -> dict[
         for p in procs.values():
             p.send_signal(signal.SIGINT)
         deadline = time.monotonic() + 20.0
-        for p in procs.values():
+        for role, p in procs.items():
             try:
                 p.wait(timeout=max(0.1, deadline - time.monotonic()))
             except subprocess.TimeoutExpired:
-                # still running 20 s after SIGINT: SIGABRT makes its faulthandler
-                # (PYTHONFAULTHANDLER) print every thread's stack into its log, and the
-                # round reports it (exit code -6) with that log
+                # still running 20 s after SIGINT: the native stacks of its threads (where a
+                # lock is held: faulthandler shows Python frames only) go into its log, then
+                # SIGABRT makes its faulthandler (PYTHONFAULTHANDLER) print the Python stacks,
+                # and the round reports it (exit code -6) with that log
+                _append_native_stacks(p.pid, logs[role])
                 p.send_signal(signal.SIGABRT)
                 p.wait(timeout=10.0)
     finally:
@@ -232,9 +260,13 @@ def test_sigint_stops_every_node_mid_run_without_a_traceback(tmp_path):
     """20 rounds: the whole stack (and, every ``BRINGUP_EVERY``-th round, a bringup beside it)
     runs in lockstep past 0.5 s of sim time and past the goal's plan, then every process gets
     SIGINT at once, mid-traffic.  Each exits with code 0 (bringup: 130, interrupted) within
-    20 s, and nothing it (or a bringup child) printed holds a traceback or a FATAL line."""
+    20 s, and nothing it (or a bringup child) printed holds a traceback or a FATAL line; or,
+    counted apart and printed, a node ends by the teardown watchdog while Fast DDS's
+    participant deletion spins (exit 1, its dump showing the main thread in rclpy's teardown:
+    ``_teardown_watchdog_in_middleware``), the bounded stop docs/faults.md describes."""
     rng = random.Random(14)
     counts: dict[str, int] = {}
+    bounded: dict[str, int] = {}
     problems: list[str] = []
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
@@ -245,13 +277,100 @@ def test_sigint_stops_every_node_mid_run_without_a_traceback(tmp_path):
         for k in range(SIGINT_ROUNDS):
             results = _sigint_round(ex, observer, k, tmp_path, rng.uniform(0.0, 0.3))
             for role, (code, text) in results.items():
-                ok = code == (130 if role == "bringup" else 0) and not PROBLEM.search(text)
-                counts[role] = counts.get(role, 0) + ok
+                watchdog = _teardown_watchdog_in_middleware(text)
+                clean_code = 130 if role == "bringup" else 0  # bringup: a child's dump only
+                expected = clean_code if role == "bringup" or not watchdog else 1
+                ok = code == expected and not PROBLEM.search(text)
+                ok = ok and (watchdog or "Timeout (" not in text)
+                counts[role] = counts.get(role, 0) + (ok and not watchdog)
+                if ok and watchdog:
+                    bounded[role] = bounded.get(role, 0) + 1
                 if not ok:
-                    problems.append(f"round {k} {role} (exit {code}):\n{text[-3000:]}")
+                    problems.append(f"round {k} {role} (exit {code}):\n{text[-12000:]}")
     finally:
         ex.shutdown()
         observer.destroy_node()
         rclpy.try_shutdown(context=ctx)
-    print(f"clean SIGINT stops of {SIGINT_ROUNDS}: {counts}")
+    print(f"clean SIGINT stops of {SIGINT_ROUNDS}: {counts}; ended by the watchdog: {bounded}")
     assert not problems, f"{len(problems)} unclean stops, {counts}:\n" + "\n".join(problems[:3])
+
+
+# A node whose teardown does not end: ``sum`` over a huge range runs in C holding the GIL, as
+# Fast DDS's spinning participant deletion does (so no Python thread could end it either).
+STUCK_TEARDOWN = """
+import sys
+from rclpy.node import Node
+from wip_msgs_py import sync_ros
+sync_ros.TEARDOWN_TIMEOUT_S = 1.0
+class Stuck(Node):
+    def __init__(self):
+        super().__init__("stuck_teardown")
+        print("up", flush=True)
+    def destroy_node(self):
+        if sys.argv[1] == "stuck":
+            sum(range(10**13))
+        super().destroy_node()
+sync_ros.run_node(Stuck, [])
+print("returned", flush=True)
+import time
+time.sleep(1.5)  # past TEARDOWN_TIMEOUT_S: the watchdog was cancelled
+"""
+
+
+@pytest.mark.parametrize("teardown", ["stuck", "normal"])
+def test_a_teardown_that_does_not_end_ends_the_process_after_the_timeout(teardown):
+    """SIGINT, then a teardown stuck in C with the GIL held: the process exits with code 1
+    within the timeout (1 s here) plus start-up slack, its stack (``destroy_node``) on stderr;
+    a teardown that ends returns from ``run_node``, and the cancelled watchdog never fires."""
+    proc = subprocess.Popen(
+        [sys.executable, "-c", STUCK_TEARDOWN, teardown],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=CHILD_ENV,
+    )
+    assert proc.stdout is not None and proc.stdout.readline() == "up\n"
+    t0 = time.monotonic()
+    proc.send_signal(signal.SIGINT)
+    try:
+        out, err = proc.communicate(timeout=30)
+    finally:
+        proc.kill()
+    if teardown == "stuck":
+        assert proc.returncode == 1, err
+        assert time.monotonic() - t0 < 10.0
+        assert "Timeout (0:00:01)!" in err and "in destroy_node" in err, err
+        assert not _teardown_watchdog_in_middleware(err)  # stuck in this node's own code
+        assert "returned" not in out
+    else:
+        assert proc.returncode == 0, err
+        assert out == "returned\n" and "Timeout" not in err, err
+
+
+WATCHDOG_DUMP = """[INFO] [1.0] [wbc]: stopping
+Timeout (0:00:08)!
+Thread 0x00007fc0a5ffb6c0 (most recent call first):
+  File "/usr/lib/python3.12/threading.py", line 355 in wait
+  File "/usr/lib/python3.12/threading.py", line 1030 in _bootstrap
+Thread 0x00007fc0ae4c24c0 (most recent call first):
+  File "/venv/lib/python3.12/site-packages/rclpy/node.py", line 1965 in destroy_node
+  File "/repo/wip_msgs_py/wip_msgs_py/sync_ros.py", line 170 in tear_down
+  File "/repo/wip_msgs_py/wip_msgs_py/sync_ros.py", line 230 in run_node
+  File "/repo/wip_wbc/wip_wbc/wbc_node.py", line 676 in main
+"""
+
+
+def test_the_watchdog_dump_is_told_apart_from_a_hang_in_this_code():
+    """The SIGINT test's classifier: the main thread stopped in rclpy (or in the executor's
+    C++ shutdown, whose innermost Python frame is ``tear_down``) is the middleware's spin; in
+    a node's own code, or no dump at all, it is not."""
+    assert _teardown_watchdog_in_middleware(WATCHDOG_DUMP)
+    in_executor = WATCHDOG_DUMP.replace(
+        '  File "/venv/lib/python3.12/site-packages/rclpy/node.py", line 1965 in destroy_node\n', ""
+    )
+    assert _teardown_watchdog_in_middleware(in_executor)
+    ours = WATCHDOG_DUMP.replace("/venv/lib/python3.12/site-packages/rclpy/node.py", "/repo/x.py")
+    assert not _teardown_watchdog_in_middleware(ours)
+    assert not _teardown_watchdog_in_middleware(WATCHDOG_DUMP.split("Timeout")[0])
+    no_main = WATCHDOG_DUMP.replace(" in run_node", " in spin")
+    assert not _teardown_watchdog_in_middleware(no_main)

@@ -13,7 +13,16 @@ from pathlib import Path
 
 from wip_sim_bridge.bringup.supervisor import ChildFailedError, ChildSpec, Supervisor, process_cpu_s
 
-SLEEPER = ChildSpec("sleeper", "timeit", ("-n", "1", "-r", "1", "import time; time.sleep(30)"))
+# Sleepers here sleep in slices, as the stack's own loops do: a SIGINT that lands after the
+# interpreter's last check for signals but before a sleep's system call starts is taken by the C
+# handler only, and the sleep it then enters is not cut short. One 30 s sleep held the
+# KeyboardInterrupt back for its full length (CI, once: the supervisor process still asleep 15 s
+# after SIGINT, no signal pending, its children untouched).
+SLEEPER = ChildSpec(
+    "sleeper",
+    "timeit",
+    ("-n", "1", "-r", "1", "-s", "import time", "for _ in range(600): time.sleep(0.05)"),
+)
 
 
 def _alive(pid: int) -> bool:
@@ -124,12 +133,13 @@ PARENT = textwrap.dedent(
     import signal, sys, time
     signal.signal(signal.SIGINT, signal.default_int_handler)
     from wip_sim_bridge.bringup.supervisor import ChildSpec, Supervisor
-    spec = ChildSpec("s", "timeit", ("-n", "1", "-r", "1", "import time; time.sleep(30)"))
+    spec = ChildSpec("s", "timeit", ARGS)
     with Supervisor([spec, ChildSpec("t", spec.module, spec.args)]) as sup:
         print(" ".join(str(p.pid) for p in sup.processes.values()), flush=True)
-        time.sleep(30)
+        for _ in range(600):
+            time.sleep(0.05)
     """
-)
+).replace("ARGS", repr(SLEEPER.args))
 
 
 def _proc_report(pids: list[int]) -> str:

@@ -18,10 +18,20 @@ after that, in the main thread.  rclpy's own handlers are not installed: they sh
 down from a signal-handling thread at once, so a callback running at that moment publishes on
 an invalid context ("Failed to publish: publisher's context is invalid"), which the executor
 logs as a FATAL exception with a traceback.
+
+Teardown (:func:`tear_down`) is bounded in time: Fast DDS 2.14 (the Jazzy wheels) deletes a
+node's participant by waiting, in a loop that spins on the lock a discovery callback needs, for
+that callback to end (eProsima/Fast-DDS#6513).  When peers leave at the same moment (every node
+stopped at once) a callback can be in flight and the loop can spin for good (figures in
+``docs/faults.md``, from ``bench/teardown_race.py``).  The spin holds the GIL, so no Python
+thread can act on it:
+``faulthandler``'s watchdog (a C thread) ends the process after :data:`TEARDOWN_TIMEOUT_S` with
+exit code 1 and every thread's Python stack on stderr.
 """
 
 from __future__ import annotations
 
+import faulthandler
 import os
 import signal
 import sys
@@ -55,6 +65,10 @@ from wip_msgs_py.validation import InvalidInputError
 EXECUTOR_ENV = "WIP_ROS_EXECUTOR"
 """Environment variable choosing the executor of every node: ``events`` (default) or ``single``."""
 EXECUTORS = ("events", "single")
+TEARDOWN_TIMEOUT_S = 8.0
+"""Longest :func:`tear_down` may take [s, wall] before the process exits with code 1 (see the
+module docstring): a node's teardown takes well under 1 s here, and ``ros2 launch`` sends
+SIGKILL 10 s after its SIGINT."""
 CONFIGURATION_ERRORS = (ValueError, KeyError, OSError, ParameterException, NameValidationException)
 """What a node's constructor raises for a bad parameter, parameter file or model file:
 :func:`run_node` logs it as FATAL and exits with code 1, without a traceback."""
@@ -131,6 +145,30 @@ def spin_forever(executor: Executor, poll_s: float = 0.1) -> None:
         executor.spin_once(timeout_sec=poll_s)
 
 
+def tear_down(executor: Executor | None, node: Node | None, context: Context | None = None) -> None:
+    """Stop ``executor``, destroy ``node``, shut ``context`` (default: rclpy's) down, in that
+    order: the executor lets go of the node's entities first, so the node and its DDS
+    participant are destroyed here and not later by the garbage collector.
+
+    Bounded by :data:`TEARDOWN_TIMEOUT_S` (module docstring); a signal during it (the user's
+    second Ctrl-C) is taken as "stop waiting" and ends the teardown early.
+    """
+    stderr = sys.stderr if _stderr_has_fd() else None
+    if stderr is not None:
+        faulthandler.dump_traceback_later(TEARDOWN_TIMEOUT_S, exit=True, file=stderr)
+    try:
+        if executor is not None:
+            executor.shutdown()
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown(context=context)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        if stderr is not None:
+            faulthandler.cancel_dump_traceback_later()
+
+
 def run_node(
     factory: Callable[[], Node],
     args: list[str] | None = None,
@@ -152,6 +190,7 @@ def run_node(
     except RuntimeError as exc:  # rclpy's RCLInvalidROSArgsError is a RuntimeError
         exit_fatal(exc)
     node = None
+    executor = None
     try:
         try:
             node = factory()
@@ -166,12 +205,7 @@ def run_node(
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        try:
-            if node is not None:
-                node.destroy_node()
-            rclpy.try_shutdown()
-        except KeyboardInterrupt:  # a further signal while cleaning up
-            pass
+        tear_down(executor, node)
 
 
 def header_stamp_ns(msg: object) -> int:

@@ -20,6 +20,8 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
+from wip_msgs_py.sync_ros import tear_down
+
 from .metadata import playback_qos
 from .playback import Playback
 from .reader import BagMessage, BagReader
@@ -144,9 +146,7 @@ def run(ns: argparse.Namespace) -> int:
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+        tear_down(None, node)
     return 0
 
 

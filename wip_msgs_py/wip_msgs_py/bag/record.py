@@ -41,7 +41,7 @@ from rclpy.signals import SignalHandlerOptions
 from rclpy.validate_topic_name import validate_topic_name
 
 from wip_msgs_py import names
-from wip_msgs_py.sync_ros import wall_timer
+from wip_msgs_py.sync_ros import tear_down, wall_timer
 
 from .rosglue import message_class, qos_to_dict, type_hash_string
 from .writer import BagWriter, default_bag_name
@@ -221,6 +221,7 @@ def run(ns: argparse.Namespace) -> int:
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
     node = None
+    executor = None
     try:
         node = Recorder(
             writer,
@@ -251,8 +252,7 @@ def run(ns: argparse.Namespace) -> int:
         if node is not None:
             counts = {t: m.message_count for t, m in writer.topics.items()}
             print(f"wrote {writer.message_count} messages to {output}: {counts}", flush=True)
-            node.destroy_node()
-        rclpy.try_shutdown()
+        tear_down(executor, node)
     return 0
 
 

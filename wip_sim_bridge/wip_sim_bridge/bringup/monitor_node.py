@@ -49,7 +49,7 @@ from wip_msgs_py.qos import qos_for, state_qos
 from wip_msgs_py.rejections import RejectionLog
 from wip_msgs_py.stamps import is_wall_clock
 from wip_msgs_py.sync import StampJoiner
-from wip_msgs_py.sync_ros import make_executor, spin_until, wall_timer
+from wip_msgs_py.sync_ros import make_executor, spin_until, tear_down, wall_timer
 from wip_msgs_py.validation import InvalidInputError
 
 from wip_msgs_py import conversions as cv
@@ -636,7 +636,6 @@ def open_monitor(sc: Scenario, collector: MetricsCollector, ros_args: list[str])
 
 
 def close_monitor(monitor: StackMonitor) -> None:
-    """Destroy the node of :func:`open_monitor` and shut its context down."""
-    ctx = monitor.context
-    monitor.destroy_node()
-    rclpy.try_shutdown(context=ctx)
+    """Stop the monitor's executor, destroy the node of :func:`open_monitor` and shut its
+    context down (:func:`~wip_msgs_py.sync_ros.tear_down`)."""
+    tear_down(monitor.executor, monitor, monitor.context)
