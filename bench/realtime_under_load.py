@@ -118,6 +118,8 @@ def by_hand_run(k: int, args: argparse.Namespace, tmp: Path) -> dict:
             cmd += ["--params-file", str(config_path(params)), *extra]
             if role == "sim":
                 cmd += ["-p", f"end_time:={args.duration}"]
+            for param in args.wbc_param if role == "wbc" else []:
+                cmd += ["-p", param]
             logs[role] = (run_dir / f"{role}.log").open("w")
             procs[role] = subprocess.Popen(
                 cmd, stdout=logs[role], stderr=subprocess.STDOUT, env=_env()
@@ -187,6 +189,13 @@ def main() -> int:
     parser.add_argument(
         "--by-hand", action="store_true", help="the README's by-hand stack instead of bringup"
     )
+    parser.add_argument(
+        "--wbc-param",
+        action="append",
+        default=[],
+        metavar="NAME:=VALUE",
+        help="with --by-hand: one more parameter for the wbc (repeatable)",
+    )
     args = parser.parse_args()
     results = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -215,6 +224,7 @@ def main() -> int:
                 "duration_s": args.duration,
                 "control_period_s": args.control_period,
                 "scenario": "README by hand" if args.by_hand else args.scenario,
+                "wbc_params": args.wbc_param,
                 "passed": sum(results),
                 "of": len(results),
                 "cpus": os.cpu_count(),
