@@ -24,9 +24,8 @@ node's participant by waiting, in a loop that spins on the lock a discovery call
 that callback to end (eProsima/Fast-DDS#6513).  When peers leave at the same moment (every node
 stopped at once) a callback can be in flight and the loop can spin for good (figures in
 ``docs/faults.md``, from ``bench/teardown_race.py``).  The spin holds the GIL, so no Python
-thread can act on it:
-``faulthandler``'s watchdog (a C thread) ends the process after :data:`TEARDOWN_TIMEOUT_S` with
-exit code 1 and every thread's Python stack on stderr.
+thread can act on it: ``faulthandler``'s watchdog (a C thread) ends the process after
+:data:`TEARDOWN_TIMEOUT_S` with exit code 1 and every thread's Python stack on stderr.
 """
 
 from __future__ import annotations
@@ -150,8 +149,8 @@ def tear_down(executor: Executor | None, node: Node | None, context: Context | N
     order: the executor lets go of the node's entities first, so the node and its DDS
     participant are destroyed here and not later by the garbage collector.
 
-    Bounded by :data:`TEARDOWN_TIMEOUT_S` (module docstring); a signal during it (the user's
-    second Ctrl-C) is taken as "stop waiting" and ends the teardown early.
+    Bounded by :data:`TEARDOWN_TIMEOUT_S` (module docstring).  A further signal during it (the
+    user's second Ctrl-C, raising KeyboardInterrupt) skips what is left of it.
     """
     stderr = sys.stderr if _stderr_has_fd() else None
     if stderr is not None:
