@@ -18,7 +18,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import shutil
 import signal
 import subprocess
 import sys
@@ -28,6 +27,7 @@ from pathlib import Path
 from rclpy.node import Node
 from std_msgs.msg import Float64MultiArray
 from wip_msgs_py.sync_ros import run_node
+from wip_sim_bridge.bringup.supervisor import native_stacks
 
 HUNG_AFTER_S = 20.0
 
@@ -43,13 +43,6 @@ class Peer(Node):
         msg = Float64MultiArray(data=[0.0] * 20)
         self.create_timer(0.002, lambda: [p.publish(msg) for p in pubs])
         print("up", flush=True)
-
-
-def _native_stacks(pid: int) -> str:
-    if shutil.which("gdb") is None:
-        return "(gdb not installed)"
-    cmd = ["gdb", "-p", str(pid), "-batch", "-ex", "thread apply all bt 30"]
-    return subprocess.run(cmd, capture_output=True, text=True, timeout=60).stdout
 
 
 def _round(args: argparse.Namespace, k: int, counts: dict[str, int]) -> None:
@@ -79,7 +72,7 @@ def _round(args: argparse.Namespace, k: int, counts: dict[str, int]) -> None:
             counts["hung"] += 1
             if args.stacks is not None:
                 args.stacks.mkdir(parents=True, exist_ok=True)
-                (args.stacks / f"round{k}_pid{p.pid}.txt").write_text(_native_stacks(p.pid))
+                (args.stacks / f"round{k}_pid{p.pid}.txt").write_text(native_stacks(p.pid))
             p.kill()
             p.wait()
             continue

@@ -8,7 +8,6 @@ import math
 import os
 import random
 import re
-import shutil
 import signal
 import subprocess
 import sys
@@ -24,6 +23,7 @@ from trajectory_msgs.msg import JointTrajectory
 from wip_msgs_py.paths import config_path
 from wip_msgs_py.qos import clock_qos, qos_for
 from wip_msgs_py.sync_ros import spin_until
+from wip_sim_bridge.bringup.supervisor import native_stacks
 
 from wip_msgs_py import conversions as cv
 from wip_msgs_py import names
@@ -180,13 +180,9 @@ def _stack(ns: str, bag: Path) -> dict[str, list[str]]:
 
 
 def _append_native_stacks(pid: int, log: Path) -> None:
-    """Append every thread's native backtrace of process ``pid`` (gdb, where installed)."""
-    if shutil.which("gdb") is None:
-        return
-    cmd = ["gdb", "-p", str(pid), "-batch", "-ex", "thread apply all bt 30"]
-    out = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
+    """Append every thread's native backtrace of process ``pid`` to ``log``."""
     with open(log, "a") as fh:
-        fh.write("\n--- native stacks (gdb) ---\n" + out.stdout + out.stderr)
+        fh.write("\n--- native stacks (gdb) ---\n" + native_stacks(pid))
 
 
 def _sigint_round(ex, observer, k: int, tmp_path: Path, delay_s: float) -> dict[str, tuple]:

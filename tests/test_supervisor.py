@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -11,7 +12,13 @@ import textwrap
 import time
 from pathlib import Path
 
-from wip_sim_bridge.bringup.supervisor import ChildFailedError, ChildSpec, Supervisor, process_cpu_s
+from wip_sim_bridge.bringup.supervisor import (
+    ChildFailedError,
+    ChildSpec,
+    Supervisor,
+    native_stacks,
+    process_cpu_s,
+)
 
 # Sleepers here sleep in slices, as the stack's own loops do: a SIGINT that lands after the
 # interpreter's last check for signals but before a sleep's system call starts is taken by the C
@@ -193,3 +200,14 @@ def test_sigkill_of_parent_kills_children():
     parent.kill()
     parent.wait(timeout=5)
     assert _wait_dead(pids) == []
+
+
+def test_native_stacks_show_where_a_child_sleeps():
+    """gdb's backtrace of a sleeping child names its thread and the sleep (or says gdb is
+    missing)."""
+    with Supervisor([SLEEPER]) as sup:
+        text = native_stacks(sup.processes["sleeper"].pid)
+    if shutil.which("gdb") is None:
+        assert "gdb not installed" in text
+    else:
+        assert "Thread 1" in text and "sleep" in text, text

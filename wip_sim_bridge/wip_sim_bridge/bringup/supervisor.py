@@ -15,6 +15,7 @@ from __future__ import annotations
 import ctypes
 import math
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -42,6 +43,17 @@ def process_cpu_s(pid: int) -> float:
     # spaces and parentheses, so count from the last ")"
     fields = text[text.rindex(")") + 2 :].split()
     return (int(fields[11]) + int(fields[12])) / _CLOCK_TICKS_PER_S
+
+
+def native_stacks(pid: int) -> str:
+    """Every thread's native backtrace of process ``pid``, by gdb (for a process that hangs in
+    C, where Python's faulthandler shows the Python frames only); a line saying so where gdb
+    is not installed."""
+    if shutil.which("gdb") is None:
+        return "(gdb not installed: no native stacks)"
+    cmd = ["gdb", "-p", str(pid), "-batch", "-ex", "thread apply all bt 30"]
+    out = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
+    return out.stdout + out.stderr
 
 
 def _prepare_child() -> None:
