@@ -10,12 +10,13 @@ with no fall and no watchdog trip.  One line per run, then a JSON object with th
     .venv/bin/python bench/realtime_under_load.py --runs 1 --hogs 0 --control-period 0.001
     .venv/bin/python bench/realtime_under_load.py --runs 3 --hogs 0 --stacks 2
     .venv/bin/python bench/realtime_under_load.py --runs 10 --hogs 2 --by-hand
+    .venv/bin/python bench/realtime_under_load.py --runs 10 --hogs 2 --realtime-priority 0
 
 ``--by-hand`` starts the README's by-hand realtime stack instead of bringup: the four nodes one
-by one with the README's arguments (best-effort stream subscriptions through
-``qos_overrides``), the sim with ``end_time`` set, and the README's ``goal_publisher_node``
-goal; each run is judged from the sim's log (end_time reached, no "robot fell" or divergence,
-no watchdog hold or fallback line).
+by one with the README's arguments (each node's file, then ``config/realtime.yaml``:
+best-effort stream subscriptions, SCHED_FIFO for sim, wbc and tvlqr), the sim with
+``end_time`` set, and the README's ``goal_publisher_node`` goal; each run is judged from the
+sim's log (end_time reached, no "robot fell" or divergence, no watchdog hold or fallback line).
 
 Not a test (minutes of wall time with the machine saturated on purpose): the figures go to
 ``docs/benchmarks.md`` with the command that produced them.
@@ -49,6 +50,11 @@ def _bringup(run_dir: Path, ns: str, ns_args: argparse.Namespace) -> list[str]:
         *("--scenario", ns_args.scenario, "--duration", str(ns_args.duration)),
         *("--control-period", str(ns_args.control_period), "--progress", "off"),
         *("--namespace", ns, "--log-dir", str(run_dir)),
+        *(
+            ("--realtime-priority", str(ns_args.realtime_priority))
+            if ns_args.realtime_priority is not None
+            else ()
+        ),
     ]
 
 
@@ -79,23 +85,14 @@ def one_run(k: int, args: argparse.Namespace, tmp: Path) -> list[dict]:
     return out
 
 
-BEST_EFFORT = "subscription.reliability:=best_effort"
-BY_HAND = {  # the README's "Running nodes by hand", as python -m (what ros2 run runs)
-    "sim": ["wip_sim_bridge.sim.sim_node", "sim.yaml", "-p", "mode:=realtime"],
-    "wbc": [
-        *("wip_wbc.wbc_node", "wbc.yaml", "-p", "use_sim_time:=true"),
-        *("-p", f"qos_overrides./joint_states.{BEST_EFFORT}"),
-        *("-p", f"qos_overrides./imu/data.{BEST_EFFORT}"),
-    ],
-    "tvlqr": [
-        *("wip_tvlqr.tvlqr_node", "tvlqr.yaml", "-p", "use_sim_time:=true"),
-        *("-p", f"qos_overrides./wip/com_state.{BEST_EFFORT}"),
-    ],
-    "planner": [
-        *("wip_planner.planner_node", "planner.yaml", "-p", "use_sim_time:=true"),
-        *("-p", f"qos_overrides./wip/com_state.{BEST_EFFORT}"),
-    ],
+BY_HAND = {  # the README's "Running nodes by hand" (realtime), as python -m (what ros2 run runs)
+    "sim": ["wip_sim_bridge.sim.sim_node", "sim.yaml"],
+    "wbc": ["wip_wbc.wbc_node", "wbc.yaml", "-p", "use_sim_time:=true"],
+    "tvlqr": ["wip_tvlqr.tvlqr_node", "tvlqr.yaml", "-p", "use_sim_time:=true"],
+    "planner": ["wip_planner.planner_node", "planner.yaml", "-p", "use_sim_time:=true"],
 }
+REALTIME_ROLES = ("sim", "wbc", "tvlqr")
+"""The roles ``config/realtime.yaml`` puts on SCHED_FIFO (``--realtime-priority`` moves them)."""
 GOAL = [
     *("wip_sim_bridge.bringup.goal_publisher_node", "--x", "1.0", "--y", "0.5", "--yaw", "0.5"),
     *("--ros-args", "-p", "use_sim_time:=true"),
@@ -115,7 +112,10 @@ def by_hand_run(k: int, args: argparse.Namespace, tmp: Path) -> dict:
     try:
         for role, (module, params, *extra) in BY_HAND.items():
             cmd = [sys.executable, "-m", module, "--ros-args"]
-            cmd += ["--params-file", str(config_path(params)), *extra]
+            cmd += ["--params-file", str(config_path(params))]
+            cmd += ["--params-file", str(config_path("realtime.yaml")), *extra]
+            if args.realtime_priority is not None and role in REALTIME_ROLES:
+                cmd += ["-p", f"realtime_priority:={args.realtime_priority}"]
             if role == "sim":
                 cmd += ["-p", f"end_time:={args.duration}"]
             for param in args.wbc_param if role == "wbc" else []:
@@ -196,6 +196,13 @@ def main() -> int:
         metavar="NAME:=VALUE",
         help="with --by-hand: one more parameter for the wbc (repeatable)",
     )
+    parser.add_argument(
+        "--realtime-priority",
+        type=int,
+        metavar="N",
+        help="SCHED_FIFO priority of sim, wbc and tvlqr (default: config/realtime.yaml's 50; "
+        "0 = normal scheduling)",
+    )
     args = parser.parse_args()
     results = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -225,6 +232,7 @@ def main() -> int:
                 "control_period_s": args.control_period,
                 "scenario": "README by hand" if args.by_hand else args.scenario,
                 "wbc_params": args.wbc_param,
+                "realtime_priority": args.realtime_priority,
                 "passed": sum(results),
                 "of": len(results),
                 "cpus": os.cpu_count(),

@@ -4,6 +4,7 @@
     planar: false
     control_period_s: 0.01
     stamp_future_tolerance_s: 0.05  # an input stamped further ahead of this node's clock is rejected [s]
+    realtime_priority: 0          # SCHED_FIFO priority of the node's threads (1-99); 0 = normal (realtime.yaml: 50)
     plan_max_lead_s: 10.0          # a plan (stamped with its start) may start this far ahead [s]
     model_file: wip_model.yaml     # the simplified model's parameters (one file for all nodes)
     plan_wait_s: 0.0               # lockstep (bringup sets 20): wall s to hold the state at an

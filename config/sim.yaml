@@ -17,6 +17,7 @@
     diagnostics_period: 0.1   # /diagnostics period [sim s]
     clock_period: 0.01        # /clock with the first state of each such period [sim s]; 0 = every state
     odom_period: 0.01         # /odom (ground truth) likewise [sim s]; 0 = every state
+    realtime_priority: 0     # SCHED_FIFO priority of the node's threads (1-99); 0 = normal (realtime.yaml: 50)
     log_quiet_period: 1.0     # one log line per burst; a burst ends after this quiet time [wall s]
     tray: false
     cup: false

@@ -12,6 +12,7 @@
                                 # time) -> theta_ref = 0 (COM above the axle) + WARN; waiting
                                 # at a balance_period_s boundary longer (wall time) -> WARN [s]
     stamp_future_tolerance_s: 0.05  # an input stamped further ahead of this node's clock is rejected [s]
+    realtime_priority: 0          # SCHED_FIFO priority of the node's threads (1-99); 0 = normal (realtime.yaml: 50)
     com_state_period_s: 0.01    # /wip/com_state for the first state of each such period (and
                                 # at every high-level boundary); 0 = every state [s]
     # a rigid payload (tool, tray) in the controller's model (eqs. 1-5); '' = none

@@ -25,7 +25,10 @@ setup(
         (f"share/{PACKAGE}", ["package.xml"]),
         (f"share/{PACKAGE}/launch", [f"launch/{p.name}" for p in sorted(LAUNCH.glob("*.py"))]),
         # this package's parameter files and scenarios (wip_msgs_py.paths finds them there)
-        (f"share/{PACKAGE}/config", ["../config/sim.yaml", "../config/experiments.yaml"]),
+        (
+            f"share/{PACKAGE}/config",
+            ["../config/sim.yaml", "../config/realtime.yaml", "../config/experiments.yaml"],
+        ),
         (f"share/{PACKAGE}/config/scenarios", SCENARIOS),
     ],
     install_requires=["setuptools"],

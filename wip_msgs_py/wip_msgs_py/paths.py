@@ -4,8 +4,8 @@ In the source tree they all live in ``config/``; installed, each package carries
 ``<prefix>/share/<package>/config`` (its ``setup.py`` installs them): ``wip_msgs_py`` the robot
 descriptions (``robots/``, shared by the Pinocchio and the MuJoCo models), ``wip_planner``
 ``planner.yaml`` and ``wip_model.yaml``, ``wip_tvlqr`` ``tvlqr.yaml`` and ``mpc.yaml``,
-``wip_wbc`` ``wbc.yaml``, ``wip_sim_bridge`` ``sim.yaml``, ``experiments.yaml`` and
-``scenarios/``.
+``wip_wbc`` ``wbc.yaml``, ``wip_sim_bridge`` ``sim.yaml``, ``realtime.yaml``,
+``experiments.yaml`` and ``scenarios/``.
 
 Resolution order (:func:`config_dirs`):
 

@@ -52,6 +52,13 @@ from rclpy.timer import Timer
 
 from wip_msgs_py.conversions import time_msg_to_ns
 from wip_msgs_py.node_cli import exit_fatal
+from wip_msgs_py.realtime import (
+    DEFAULT_REALTIME_PRIORITY,
+    REALTIME_PRIORITY_DESCRIPTION,
+    REALTIME_PRIORITY_PARAMETER,
+    check_priority,
+    set_fifo_priority,
+)
 from wip_msgs_py.stamps import (
     DEFAULT_FUTURE_TOLERANCE_NS,
     TOLERANCE_DESCRIPTION,
@@ -317,6 +324,40 @@ def declare_stamp_rules(node: Node) -> StampRules:
     ).value
     use_sim_time = bool(node.get_parameter("use_sim_time").value)
     return StampRules.for_node(use_sim_time, float(tolerance_s))
+
+
+def declare_realtime_priority(node: Node) -> int:
+    """Declare ``realtime_priority`` on ``node`` (:mod:`wip_msgs_py.realtime`) and apply it:
+    see :func:`apply_realtime_priority`."""
+    priority = node.declare_parameter(
+        REALTIME_PRIORITY_PARAMETER,
+        DEFAULT_REALTIME_PRIORITY,
+        ParameterDescriptor(description=REALTIME_PRIORITY_DESCRIPTION),
+    ).value
+    return apply_realtime_priority(node, priority)
+
+
+def apply_realtime_priority(node: Node, priority: object) -> int:
+    """Put ``node``'s process on ``SCHED_FIFO`` at ``priority`` (0: leave it as it is).
+
+    Returns the priority in force: ``priority``, or 0 when the system refuses it (no
+    ``CAP_SYS_NICE``, no rtprio limit), which is logged as one WARN and the node runs on at
+    normal priority.  A priority out of range raises ``ValueError`` (a configuration error:
+    :func:`run_node` logs it as FATAL).
+    """
+    value = check_priority(priority)  # type: ignore[arg-type]
+    if value == 0:
+        return 0
+    try:
+        threads = set_fifo_priority(value)
+    except OSError as exc:
+        node.get_logger().warning(
+            f"{REALTIME_PRIORITY_PARAMETER} {value}: SCHED_FIFO refused ({exc}); running at "
+            "normal priority (grant CAP_SYS_NICE or an rtprio limit: docs/running.md)"
+        )
+        return 0
+    node.get_logger().info(f"SCHED_FIFO priority {value} on this process's {threads} threads")
+    return value
 
 
 def wall_timer(node: Node, period_s: float, callback: Callable[[], None]) -> Timer:

@@ -29,6 +29,7 @@ ARGUMENTS = {
     "duration": ("", "override the scenario's duration [sim s]"),
     "record": ("", "bag directory; empty: no recording"),
     "namespace": ("", "namespace of the whole stack, e.g. /robot1; empty: the root"),
+    "realtime_priority": ("", "realtime: SCHED_FIFO priority of the control path; empty: 50"),
 }
 
 
@@ -55,6 +56,7 @@ def _nodes(context: object) -> list:
         low_level=arg("low_level"),
         duration_s=float(arg("duration")) if arg("duration") else None,
         namespace=parse_namespace(arg("namespace")),
+        realtime_priority=int(arg("realtime_priority")) if arg("realtime_priority") else None,
     )
     sc = resolve(opts)
     params = node_parameters(opts, sc)

@@ -30,7 +30,12 @@ from wip_msgs_py.simtime import seconds_to_ns
 from wip_msgs_py.stamps import (
     StampGate,
 )
-from wip_msgs_py.sync_ros import FreshClock, declare_stamp_rules, wall_timer
+from wip_msgs_py.sync_ros import (
+    FreshClock,
+    declare_realtime_priority,
+    declare_stamp_rules,
+    wall_timer,
+)
 from wip_msgs_py.validation import InvalidInputError
 from wip_msgs_py.values import BalanceCommand, ComState
 from wip_planner.model import WipModel
@@ -63,6 +68,7 @@ class BalanceCommandNode(Node):
 
     def __init__(self, node_name: str, default_period_s: float, **node_kwargs: Any) -> None:
         super().__init__(node_name, **node_kwargs)
+        declare_realtime_priority(self)
         self.planar = bool(self.declare_parameter("planar", False).value)
         period = float(self.declare_parameter("control_period_s", default_period_s).value)
         self.diag_period_s = float(self.declare_parameter("diagnostics_period_s", 1.0).value)

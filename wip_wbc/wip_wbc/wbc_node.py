@@ -76,6 +76,11 @@ from wip_msgs_py.diagnostics import (
 )
 from wip_msgs_py.node_cli import node_arg_parser, parameters_epilog, user_args
 from wip_msgs_py.qos import stream_overriding_options, topic_specs
+from wip_msgs_py.realtime import (
+    DEFAULT_REALTIME_PRIORITY,
+    REALTIME_PRIORITY_DESCRIPTION,
+    REALTIME_PRIORITY_PARAMETER,
+)
 from wip_msgs_py.rejections import InputGuard
 from wip_msgs_py.stamps import (
     DEFAULT_FUTURE_TOLERANCE_NS,
@@ -84,7 +89,7 @@ from wip_msgs_py.stamps import (
     StampRules,
 )
 from wip_msgs_py.sync import PeriodGate, StampJoiner
-from wip_msgs_py.sync_ros import run_node, wall_timer
+from wip_msgs_py.sync_ros import apply_realtime_priority, run_node, wall_timer
 from wip_msgs_py.validation import InvalidInputError, WrongFrameError
 
 from wip_msgs_py import names
@@ -121,6 +126,7 @@ NODE_PARAMETERS: dict[str, tuple[Any, str]] = {
     ),
     "log_quiet_period_s": (1.0, "one log line per burst of each cause of rejected inputs [wall s]"),
     TOLERANCE_PARAMETER: (DEFAULT_FUTURE_TOLERANCE_NS * 1e-9, TOLERANCE_DESCRIPTION),
+    REALTIME_PRIORITY_PARAMETER: (DEFAULT_REALTIME_PRIORITY, REALTIME_PRIORITY_DESCRIPTION),
 }
 
 
@@ -186,6 +192,7 @@ class WbcNode(Node):
         for pname, (default, text) in table.items():
             self.declare_parameter(pname, default, ParameterDescriptor(description=text))
         p = {k: self.get_parameter(k).value for k in table}
+        apply_realtime_priority(self, p[REALTIME_PRIORITY_PARAMETER])
         wbc_params = {k: v for k, v in p.items() if k not in NODE_PARAMETERS}
         self.config = WbcConfig.from_parameters(wbc_params)
         self.model = FullBodyModel.load(str(p["robot"]))

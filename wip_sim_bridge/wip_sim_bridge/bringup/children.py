@@ -98,31 +98,38 @@ LOCKSTEP_PLAN_LEAD_S = 0.3
 the lead only has to cover the goal's way to the planner and its announcement)."""
 
 
-REALTIME_BEST_EFFORT_INPUTS: dict[str, tuple[str, ...]] = {
-    "wbc": (names.JOINT_STATES, names.IMU, names.BALANCE_COMMAND),
-    "responder": (names.JOINT_STATES,),
-    "planner": (names.COM_STATE,),
-    "tvlqr": (names.COM_STATE,),
-    "mpc": (names.COM_STATE,),
+ROLE_NODES = {
+    "sim": names.SIM_NODE,
+    "planner": names.PLANNER_NODE,
+    "tvlqr": names.TVLQR_NODE,
+    "mpc": names.MPC_NODE,
+    "wbc": names.WBC_NODE,
+    "responder": names.RESPONDER_NODE,
 }
-"""realtime: per role, the stream subscriptions made best-effort (standard ROS 2 QoS overrides,
-``wip_msgs_py.qos.stream_overriding_options``): a paused consumer with a reliable subscription
-stalls its producer's ``publish()`` (Fast DDS, ``docs/faults.md``), and a controller wants the
-newest sample, not every one.  The sim's effort-command input stays reliable (a paused sim
-stops nothing that matters), and so do the monitor and the recorder."""
+"""The node name of each role (its section key in ``config/*.yaml``)."""
+REALTIME_FILE = "realtime.yaml"
+"""realtime: the parameters every role gets on top of its own file, by hand and in bringup
+(``config/realtime.yaml``: best-effort stream subscriptions, ``SCHED_FIFO`` on the control
+path; the file's comments say why)."""
 
 
-def best_effort_overrides(topics: Sequence[str], namespace: str) -> dict[str, Any]:
-    """``qos_overrides`` parameters making the subscriptions of ``topics`` (as resolved in
-    ``namespace``) best-effort."""
-    return {
-        "qos_overrides": {
-            names.resolve_topic(t, namespace or "/"): {
-                "subscription": {"reliability": "best_effort"}
-            }
-            for t in topics
+def realtime_parameters(role: str, namespace: str, priority: int | None = None) -> dict[str, Any]:
+    """``role``'s section of ``config/realtime.yaml`` for a stack in ``namespace``: its
+    ``qos_overrides`` topic keys (written for the root namespace) resolved there, and its
+    ``realtime_priority`` replaced by ``priority`` unless that is None."""
+    from wip_msgs_py.paths import config_path
+
+    data = yaml.safe_load(config_path(REALTIME_FILE).read_text())
+    section = data.get(names.params_file_key(ROLE_NODES[role]))
+    out = dict(section["ros__parameters"]) if section else {}
+    if "qos_overrides" in out:
+        out["qos_overrides"] = {
+            names.resolve_topic(topic.lstrip("/"), namespace or "/"): qos
+            for topic, qos in out["qos_overrides"].items()
         }
-    }
+    if priority is not None and "realtime_priority" in out:
+        out["realtime_priority"] = priority
+    return out
 
 
 def high_level_period_s(high_level: str) -> float:
@@ -186,10 +193,10 @@ def node_parameters(opts: Options, sc: Scenario) -> dict[str, dict[str, Any]]:
             **payload,
             **opts.wbc_params,
         }
-    if opts.mode == "realtime":
-        for role, topics in REALTIME_BEST_EFFORT_INPUTS.items():
-            if role in out:
-                out[role].update(best_effort_overrides(topics, opts.namespace))
+    if opts.mode == "realtime":  # bringup's own settings win over the file's
+        for role, params in out.items():
+            rt = realtime_parameters(role, opts.namespace, opts.realtime_priority)
+            out[role] = {**rt, **params}
     return out
 
 

@@ -44,6 +44,7 @@ class Options:
     wbc_params: dict[str, Any] = field(default_factory=dict)
     node_modules: dict[str, str] = field(default_factory=dict)
     namespace: str = ""  # "" = the root namespace
+    realtime_priority: int | None = None  # None: config/realtime.yaml's
 
 
 def resolve(opts: Options) -> Scenario:
@@ -67,6 +68,15 @@ def _kv(text: str) -> tuple[str, Any]:
 def _namespace(text: str) -> str:
     try:
         return parse_namespace(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def _priority(text: str) -> int:
+    from wip_msgs_py.realtime import check_priority
+
+    try:
+        return check_priority(int(text))
     except ValueError as exc:
         raise argparse.ArgumentTypeError(str(exc)) from None
 
@@ -120,6 +130,13 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="NS",
         help="run the stack (its topics, nodes and the sim's clock) under NS, e.g. /robot1",
     )
+    parser.add_argument(
+        "--realtime-priority",
+        type=_priority,
+        metavar="N",
+        help="realtime: SCHED_FIFO priority of sim, wbc and high level (default: "
+        "config/realtime.yaml's 50; 0 = normal scheduling)",
+    )
     parser.add_argument("--sim-param", type=_kv, action="append", default=[], metavar="NAME:=VALUE")
     parser.add_argument("--wbc-param", type=_kv, action="append", default=[], metavar="NAME:=VALUE")
     parser.add_argument(
@@ -155,4 +172,5 @@ def parse_options(argv: Sequence[str]) -> Options:
         wbc_params=dict(ns.wbc_param),
         node_modules=dict(ns.node_module),
         namespace=ns.namespace,
+        realtime_priority=ns.realtime_priority,
     )

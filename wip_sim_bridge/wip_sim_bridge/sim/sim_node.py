@@ -87,11 +87,16 @@ from wip_msgs_py.cdr import ImuEncoder, JointStateEncoder, OdometryEncoder, deco
 from wip_msgs_py.diagnostics import DiagLevel, input_status, make_array, make_status
 from wip_msgs_py.node_cli import node_arg_parser, parameter_value, parameters_epilog, user_args
 from wip_msgs_py.qos import stream_overriding_options, topic_specs
+from wip_msgs_py.realtime import (
+    DEFAULT_REALTIME_PRIORITY,
+    REALTIME_PRIORITY_DESCRIPTION,
+    REALTIME_PRIORITY_PARAMETER,
+)
 from wip_msgs_py.rejections import InputGuard
 from wip_msgs_py.simtime import NS_PER_S, ns_to_seconds, seconds_to_ns
 from wip_msgs_py.stamps import StampRules
 from wip_msgs_py.sync import PeriodGate
-from wip_msgs_py.sync_ros import run_node
+from wip_msgs_py.sync_ros import apply_realtime_priority, run_node
 from wip_msgs_py.validation import InvalidInputError, validate_command
 from wip_msgs_py.values import OdometryState
 
@@ -193,6 +198,7 @@ PARAMETERS: dict[str, tuple[object, str]] = {
         Parameter.Type.DOUBLE_ARRAY,
         "initial positions of initial_joint_names, same order [rad or m]",
     ),
+    REALTIME_PRIORITY_PARAMETER: (DEFAULT_REALTIME_PRIORITY, REALTIME_PRIORITY_DESCRIPTION),
 }
 
 
@@ -234,6 +240,7 @@ class SimNode(Node):
         for pname, (default, description) in PARAMETERS.items():
             self.declare_parameter(pname, default, ParameterDescriptor(description=description))
         p = {pname: parameter_value(self, pname) for pname in PARAMETERS}
+        apply_realtime_priority(self, p[REALTIME_PRIORITY_PARAMETER])
         settings = SteppingSettings(
             mode=p["mode"],
             control_period_s=float(p["control_period"]),
