@@ -196,3 +196,43 @@ def test_an_initial_plan_overtaken_by_the_robots_state_is_planned_again_from_it(
         assert scheduler.counts["late_replans"] == 1 and len(solves) == 2
     finally:
         scheduler.close()
+
+
+class _CountingCondition(threading.Condition):
+    """A Condition that counts its ``notify_all`` calls."""
+
+    def __init__(self, lock=None) -> None:
+        super().__init__(lock)
+        self.notified = 0
+
+    def notify_all(self) -> None:
+        self.notified += 1
+        super().notify_all()
+
+
+def test_a_com_state_wakes_the_worker_only_while_it_waits_for_one(monkeypatch):
+    """Idle, the worker waits for a request: 50 com states wake it 0 times.  Waiting for a
+    plan's start state, it is woken by that state, and plans from it."""
+    monkeypatch.setattr(threading, "Condition", _CountingCondition)
+    scheduler, hooks = _scheduler()  # measured starts: the worker waits for the start state
+    monkeypatch.undo()
+    wake = scheduler._wake
+    assert isinstance(wake, _CountingCondition)
+    try:
+        for k in range(50):
+            scheduler.on_com_state(_com(k * S // 100))
+        assert wake.notified == 0
+        scheduler.submit((0.3, 0.0, 0.0), "goal", None, S)
+        (start_ns,) = hooks.pending
+        deadline = time.monotonic() + 30.0
+        while not scheduler._com_waiters and time.monotonic() < deadline:
+            time.sleep(0.001)
+        assert scheduler._com_waiters == 1
+        before = wake.notified
+        scheduler.on_com_state(_com(start_ns))
+        assert wake.notified == before + 1
+        assert hooks.published.wait(60.0)
+        ((req, how, _),) = hooks.plans
+        assert (req.start_ns, how) == (start_ns, "measured")
+    finally:
+        scheduler.close()

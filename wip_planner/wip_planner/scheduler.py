@@ -116,6 +116,7 @@ class PlanScheduler:
         self._request: Request | None = None  # accepted, not yet taken by the worker
         self._busy: Request | None = None  # being planned
         self._closing = False
+        self._com_waiters = 0  # worker calls in _wait_for_com: only they need a com state's wake-up
         self._worker = threading.Thread(target=self._work, name="ddp-planner", daemon=True)
         self._worker.start()
 
@@ -126,11 +127,14 @@ class PlanScheduler:
         return self._com
 
     def on_com_state(self, com: ComState) -> None:
-        """An admitted com state."""
+        """An admitted com state; it wakes the worker only while the worker waits for one (an
+        idle worker waits for a request: waking it at every state cost the idle planner about a
+        quarter of its CPU)."""
         with self._wake:
             self._com = com
             self._recent.append(com)
-            self._wake.notify_all()
+            if self._com_waiters:
+                self._wake.notify_all()
 
     def goal_in_progress(self) -> bool:
         """A goal (not a replan) is waiting or being planned."""
@@ -250,7 +254,11 @@ class PlanScheduler:
                 left = deadline - time.monotonic()
                 if left <= 0.0:
                     return self._com
-                self._wake.wait(min(left, 0.1))
+                self._com_waiters += 1
+                try:
+                    self._wake.wait(min(left, 0.1))
+                finally:
+                    self._com_waiters -= 1
 
     def _serve(self, req: Request) -> None:
         """Plan ``req`` (again, for a later start, while too late for its start), publish."""
