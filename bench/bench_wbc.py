@@ -12,6 +12,12 @@
   accelerations; ``wbc_tick_over_floor`` = median tick / median floor (goals <= 2, moonshot 1;
   p99 <= 3x the median, ``wbc_tick_p99_over_median``); ``wbc_tick_floor_us_p99`` shows how much
   of a p99 is the machine (the floor's calls change nothing between ticks);
+* ``wbc_tick_us_median_fifo`` / ``..._p99_fifo``, ``wbc_tick_floor_us_p99_fifo`` and
+  ``wbc_tick_p99_over_median_fifo``: the same interleaved timing with the timing thread on
+  SCHED_FIFO at ``config/realtime.yaml``'s priority (50), as the realtime ``wbc_node`` runs
+  (:mod:`wip_msgs_py.realtime`): no other process's thread preempts it, so what remains of the
+  tail is the tick's own and the interrupts'; absent where the system refuses SCHED_FIFO
+  (``python bench/bench_wbc.py --no-push --hogs 2``: both beside two CPU hogs);
 * ``wbc_tick_us_median_reference``: the Python reference tick, interleaved the same way;
 * ``wbc_tick_us_median_weighted_qp`` (``..._reference``): the weighted QP of [8], likewise;
 * ``wbc_loop_tick_us_median``: the closed loop's own tick time, estimator (Python) included;
@@ -26,7 +32,10 @@
 
 from __future__ import annotations
 
+import os
 import time
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 import pinocchio as pin
@@ -132,6 +141,24 @@ def interleaved_us(observations, config, robot: str = "krang", passes: int = 3):
     return {k: np.array(v[2:]) * 1e6 for k, v in times.items()}
 
 
+FIFO_PRIORITY = 50
+"""config/realtime.yaml's ``realtime_priority`` of the wbc."""
+
+
+def on_fifo(timed: Callable[[], Any], priority: int = FIFO_PRIORITY) -> Any:
+    """``timed()`` with this thread on SCHED_FIFO at ``priority``, then back on its policy;
+    None where the system refuses SCHED_FIFO."""
+    policy, param = os.sched_getscheduler(0), os.sched_getparam(0)
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except PermissionError:
+        return None
+    try:
+        return timed()
+    finally:
+        os.sched_setscheduler(0, policy, param)
+
+
 def run(max_push: bool = True) -> dict[str, float]:
     """Run the benchmark; see the module docstring for the keys."""
     out: dict[str, float] = {}
@@ -143,6 +170,14 @@ def run(max_push: bool = True) -> dict[str, float]:
     out["wbc_tick_floor_us_p99"] = float(np.percentile(t["floor"], 99))
     out["wbc_tick_over_floor"] = out["wbc_tick_us_median"] / out["wbc_tick_floor_us"]
     out["wbc_tick_p99_over_median"] = out["wbc_tick_us_p99"] / out["wbc_tick_us_median"]
+    t_fifo = on_fifo(lambda: interleaved_us(observations, config))
+    if t_fifo is not None:
+        out["wbc_tick_us_median_fifo"] = float(np.median(t_fifo["compiled"]))
+        out["wbc_tick_us_p99_fifo"] = float(np.percentile(t_fifo["compiled"], 99))
+        out["wbc_tick_floor_us_p99_fifo"] = float(np.percentile(t_fifo["floor"], 99))
+        out["wbc_tick_p99_over_median_fifo"] = (
+            out["wbc_tick_us_p99_fifo"] / out["wbc_tick_us_median_fifo"]
+        )
     out["wbc_tick_us_median_reference"] = float(np.median(t["reference"]))
     out["wbc_loop_tick_us_median"] = float(np.median(loop_ticks))
     out["wbc_qp_us_median"] = float(np.median(qp))
@@ -166,7 +201,14 @@ def run(max_push: bool = True) -> dict[str, float]:
 
 
 if __name__ == "__main__":
-    import sys
+    import argparse
 
-    for k, v in run(max_push="--no-push" not in sys.argv).items():
-        print(f"{k}: {v:.4g}")
+    from hogs import cpu_hogs
+
+    parser = argparse.ArgumentParser(description="the whole-body benchmark, one run (see above)")
+    parser.add_argument("--no-push", action="store_true", help="skip the push bisections")
+    parser.add_argument("--hogs", type=int, default=0, help="busy-loop processes beside it")
+    cli = parser.parse_args()
+    with cpu_hogs(cli.hogs):
+        for k, v in run(max_push=not cli.no_push).items():
+            print(f"{k}: {v:.4g}")

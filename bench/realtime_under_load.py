@@ -34,7 +34,7 @@ import tempfile
 import time
 from pathlib import Path
 
-HOG = "while True:\n    pass\n"
+from hogs import cpu_hogs
 
 
 def _env() -> dict[str, str]:
@@ -60,9 +60,8 @@ def _bringup(run_dir: Path, ns: str, ns_args: argparse.Namespace) -> list[str]:
 
 def one_run(k: int, args: argparse.Namespace, tmp: Path) -> list[dict]:
     """Run ``args.stacks`` bringups beside ``args.hogs`` hogs; their summaries."""
-    hogs = [subprocess.Popen([sys.executable, "-c", HOG]) for _ in range(args.hogs)]
     dirs = [tmp / f"run{k}_stack{s}" for s in range(args.stacks)]
-    try:
+    with cpu_hogs(args.hogs):
         procs = [
             subprocess.Popen(
                 _bringup(d, f"/load{s}", args),
@@ -74,10 +73,6 @@ def one_run(k: int, args: argparse.Namespace, tmp: Path) -> list[dict]:
         ]
         for p in procs:
             p.wait(timeout=args.duration * 10 + 300)
-    finally:
-        for h in hogs:
-            h.kill()
-            h.wait()
     out = []
     for d in dirs:
         f = d / "summary.json"
@@ -105,51 +100,51 @@ def by_hand_run(k: int, args: argparse.Namespace, tmp: Path) -> dict:
 
     run_dir = tmp / f"run{k}_by_hand"
     run_dir.mkdir(parents=True)
-    hogs = [subprocess.Popen([sys.executable, "-c", HOG]) for _ in range(args.hogs)]
     procs: dict[str, subprocess.Popen] = {}
     logs = {}
     t0 = time.monotonic()
-    try:
-        for role, (module, params, *extra) in BY_HAND.items():
-            cmd = [sys.executable, "-m", module, "--ros-args"]
-            cmd += ["--params-file", str(config_path(params))]
-            cmd += ["--params-file", str(config_path("realtime.yaml")), *extra]
-            if args.realtime_priority is not None and role in REALTIME_ROLES:
-                cmd += ["-p", f"realtime_priority:={args.realtime_priority}"]
-            if role == "sim":
-                cmd += ["-p", f"end_time:={args.duration}"]
-            for param in args.wbc_param if role == "wbc" else []:
-                cmd += ["-p", param]
-            logs[role] = (run_dir / f"{role}.log").open("w")
-            procs[role] = subprocess.Popen(
-                cmd, stdout=logs[role], stderr=subprocess.STDOUT, env=_env()
+    with cpu_hogs(args.hogs):
+        try:
+            for role, (module, params, *extra) in BY_HAND.items():
+                cmd = [sys.executable, "-m", module, "--ros-args"]
+                cmd += ["--params-file", str(config_path(params))]
+                cmd += ["--params-file", str(config_path("realtime.yaml")), *extra]
+                if args.realtime_priority is not None and role in REALTIME_ROLES:
+                    cmd += ["-p", f"realtime_priority:={args.realtime_priority}"]
+                if role == "sim":
+                    cmd += ["-p", f"end_time:={args.duration}"]
+                for param in args.wbc_param if role == "wbc" else []:
+                    cmd += ["-p", param]
+                logs[role] = (run_dir / f"{role}.log").open("w")
+                procs[role] = subprocess.Popen(
+                    cmd, stdout=logs[role], stderr=subprocess.STDOUT, env=_env()
+                )
+            logs["goal"] = (run_dir / "goal.log").open("w")
+            procs["goal"] = subprocess.Popen(
+                [sys.executable, "-m", *GOAL],
+                stdout=logs["goal"],
+                stderr=subprocess.STDOUT,
+                env=_env(),
             )
-        logs["goal"] = (run_dir / "goal.log").open("w")
-        procs["goal"] = subprocess.Popen(
-            [sys.executable, "-m", *GOAL], stdout=logs["goal"], stderr=subprocess.STDOUT, env=_env()
-        )
-        deadline = t0 + args.duration * 10 + 300
-        sim_log = run_dir / "sim.log"
-        # "stepping stopped": end_time reached, or the physics diverged
-        while "stepping stopped" not in sim_log.read_text() and time.monotonic() < deadline:
-            if any(p.poll() is not None for r, p in procs.items() if r != "goal"):
-                break
-            time.sleep(1.0)
-    finally:
-        for p in procs.values():
-            if p.poll() is None:
-                p.send_signal(signal.SIGINT)
-        for p in procs.values():
-            try:
-                p.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait()
-        for f in logs.values():
-            f.close()
-        for h in hogs:
-            h.kill()
-            h.wait()
+            deadline = t0 + args.duration * 10 + 300
+            sim_log = run_dir / "sim.log"
+            # "stepping stopped": end_time reached, or the physics diverged
+            while "stepping stopped" not in sim_log.read_text() and time.monotonic() < deadline:
+                if any(p.poll() is not None for r, p in procs.items() if r != "goal"):
+                    break
+                time.sleep(1.0)
+        finally:
+            for p in procs.values():
+                if p.poll() is None:
+                    p.send_signal(signal.SIGINT)
+            for p in procs.values():
+                try:
+                    p.wait(timeout=20)
+                except subprocess.TimeoutExpired:
+                    p.kill()
+                    p.wait()
+            for f in logs.values():
+                f.close()
     text = (run_dir / "sim.log").read_text()
     return {
         "sim_time_s": args.duration if "s reached: stepping stopped" in text else float("nan"),
