@@ -30,3 +30,10 @@ python3-mujoco-pip:
   ubuntu:
     pip:
       packages: [mujoco]
+python3-threadpoolctl-pip:
+  debian:
+    pip:
+      packages: [threadpoolctl]
+  ubuntu:
+    pip:
+      packages: [threadpoolctl]

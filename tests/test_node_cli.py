@@ -104,18 +104,10 @@ def test_goal_publisher_short_form_sends_the_goal_and_exits():
     assert cv.time_msg_to_ns(goal.header.stamp) == 0
 
 
-@pytest.mark.parametrize("executable", sorted(EXECUTABLES))
-def test_a_missing_params_file_is_one_fatal_line_and_exit_code_1(executable, tmp_path):
-    missing = tmp_path / "no_such.yaml"
+def _fatal_line(executable: str, *ros_args: str) -> str:
+    """The one line a node started with ``ros_args`` prints before it exits with code 1."""
     out = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            EXECUTABLES[executable],
-            "--ros-args",
-            "--params-file",
-            str(missing),
-        ],
+        [sys.executable, "-m", EXECUTABLES[executable], "--ros-args", *ros_args],
         capture_output=True,
         text=True,
         timeout=120,
@@ -123,8 +115,21 @@ def test_a_missing_params_file_is_one_fatal_line_and_exit_code_1(executable, tmp
     )
     assert out.returncode == 1, out.stdout + out.stderr
     lines = [line for line in out.stderr.splitlines() if line.strip()]
-    assert len(lines) == 1 and "[FATAL]" in lines[0] and str(missing) in lines[0], out.stderr
+    assert len(lines) == 1 and "[FATAL]" in lines[0], out.stderr
     assert "Traceback" not in out.stderr and not out.stdout.strip(), out.stdout + out.stderr
+    return lines[0]
+
+
+@pytest.mark.parametrize("executable", sorted(EXECUTABLES))
+def test_a_missing_params_file_is_one_fatal_line_and_exit_code_1(executable, tmp_path):
+    missing = tmp_path / "no_such.yaml"
+    assert str(missing) in _fatal_line(executable, "--params-file", str(missing))
+
+
+@pytest.mark.parametrize("executable", ["sim_node", "wbc_node", "tvlqr_node", "mpc_node"])
+def test_a_realtime_priority_out_of_range_is_one_fatal_line_and_exit_code_1(executable):
+    line = _fatal_line(executable, "-p", "realtime_priority:=100")
+    assert "realtime_priority must be an integer in [0, 99], got 100" in line
 
 
 SIGINT_ROUNDS = 20

@@ -50,6 +50,7 @@ PIP_ONLY_KEYS = {
     "mcap": "python3-mcap-pip",
     "mcap_ros2": "python3-mcap-ros2-support-pip",
     "clarabel": "python3-clarabel-pip",
+    "threadpoolctl": "python3-threadpoolctl-pip",
 }
 """Import name -> rosdep key of the PyPI-only dependencies: ros/rosdistro's ``rosdep/python.yaml``
 has no rule for them; the repository's ``rosdep.yaml`` defines these keys."""

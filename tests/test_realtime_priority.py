@@ -60,6 +60,46 @@ def _run_child(prepare: str = "") -> dict:
     return json.loads(out.stdout)
 
 
+BLAS_CHILD = textwrap.dedent(
+    """
+    import json, os
+    import numpy, scipy.linalg
+    from threadpoolctl import threadpool_info
+    from wip_msgs_py import realtime
+
+    def counts():
+        return sorted({p["num_threads"] for p in threadpool_info()})
+
+    before = counts()
+    try:
+        realtime.set_fifo_priority(7)
+        error = None
+    except PermissionError as exc:
+        error = str(exc)
+    env = [os.environ.get(v) for v in realtime.BLAS_THREAD_VARIABLES]
+    print(json.dumps({"error": error, "before": before, "after": counts(), "env": env}))
+    """
+)
+
+
+def test_on_sched_fifo_blas_runs_one_thread():
+    """numpy's and scipy's OpenBLAS (2 threads each by default on 2 cores) run one thread once
+    the process is on SCHED_FIFO, and a library loaded later reads 1 from the environment: a
+    caller spinning for its worker on SCHED_FIFO is never preempted by it."""
+    import json
+
+    env = {k: v for k, v in os.environ.items() if k not in realtime.BLAS_THREAD_VARIABLES}
+    out = subprocess.run(
+        [sys.executable, "-c", BLAS_CHILD], capture_output=True, text=True, timeout=60, env=env
+    )
+    assert out.returncode == 0, out.stderr
+    got = json.loads(out.stdout)
+    if got["error"] is not None:
+        pytest.skip(f"this process may not use SCHED_FIFO here: {got['error']}")
+    assert max(got["before"]) == os.cpu_count() > 1, got  # the default: one thread per core
+    assert got["after"] == [1] and got["env"] == ["1", "1", "1"], got
+
+
 @pytest.mark.parametrize("priority", [0, 1, 50, 99])
 def test_priorities_0_to_99_are_accepted(priority):
     assert realtime.check_priority(priority) == priority
@@ -242,18 +282,3 @@ def test_a_node_started_with_realtime_yaml_runs_its_threads_as_the_file_says(rol
         assert policies == {(os.SCHED_OTHER, 0)}, text
     else:
         assert ready in text and policies == {(os.SCHED_FIFO, 50)}, (policies, text)
-
-
-@pytest.mark.dds
-def test_a_priority_out_of_range_is_one_fatal_line_and_exit_code_1():
-    out = subprocess.run(
-        _by_hand("wbc", "-p", "realtime_priority:=100"),
-        capture_output=True,
-        text=True,
-        timeout=120,
-        env=CHILD_ENV,
-    )
-    assert out.returncode == 1, out.stdout + out.stderr
-    lines = [line for line in out.stderr.splitlines() if line.strip()]
-    assert len(lines) == 1 and "[FATAL]" in lines[0], out.stderr
-    assert "realtime_priority must be an integer in [0, 99], got 100" in lines[0]

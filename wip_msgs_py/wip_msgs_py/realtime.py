@@ -12,6 +12,13 @@ input reaches its callback through the middleware's receive threads, which starv
 main thread does.  Threads created afterwards inherit the policy of the thread that creates
 them.
 
+Before it does, it limits BLAS and OpenMP to one thread (:func:`single_thread_blas`).
+OpenBLAS's caller spins until its worker threads finish their share; on SCHED_FIFO a spinning
+thread is never preempted by a thread of the same priority, so two nodes that each spin for a
+worker on a 2-core machine wait for good.  Measured with the README's by-hand stack (no
+``OPENBLAS_NUM_THREADS`` set) beside two CPU hogs: in one run of 20 the wbc and the tvlqr each
+took 94 % of a core, both main threads in OpenBLAS's ``exec_blas``, and the sim stopped.
+
 It needs ``CAP_SYS_NICE`` or an ``RLIMIT_RTPRIO`` of at least the priority (``ulimit -r``;
 ``/etc/security/limits.conf``: ``@realtime - rtprio 98``); without either it raises
 ``PermissionError`` and changes nothing.  The kernel's realtime throttling
@@ -23,6 +30,10 @@ from __future__ import annotations
 
 import os
 
+from threadpoolctl import threadpool_limits
+
+BLAS_THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+"""The environment variables a BLAS or OpenMP library reads for its thread count when it loads."""
 REALTIME_PRIORITY_PARAMETER = "realtime_priority"
 REALTIME_PRIORITY_DESCRIPTION = (
     "SCHED_FIFO priority of every thread of this node's process (1-99, Linux; needs "
@@ -48,8 +59,17 @@ def thread_ids() -> list[int]:
     return sorted(int(tid) for tid in os.listdir("/proc/self/task"))
 
 
+def single_thread_blas() -> None:
+    """One thread for every BLAS and OpenMP library of this process: those loaded already
+    (threadpoolctl), and those loaded later (the environment variables they read at load)."""
+    for name in BLAS_THREAD_VARIABLES:
+        os.environ[name] = "1"
+    threadpool_limits(limits=1)
+
+
 def set_fifo_priority(priority: int) -> int:
-    """Put every thread of this process on ``SCHED_FIFO`` at ``priority`` (1-99).
+    """Put every thread of this process on ``SCHED_FIFO`` at ``priority`` (1-99), BLAS
+    limited to one thread first (module docstring).
 
     Returns the number of threads moved.  ``PermissionError`` without the privilege (module
     docstring; nothing is changed then: the first thread is refused); ``ValueError`` for a
@@ -60,6 +80,8 @@ def set_fifo_priority(priority: int) -> int:
     if not hasattr(os, "sched_setscheduler"):
         raise OSError("SCHED_FIFO needs Linux (os.sched_setscheduler)")
     param = os.sched_param(priority)
+    os.sched_setscheduler(0, os.SCHED_FIFO, param)  # the caller first: refused, nothing changes
+    single_thread_blas()
     moved = 0
     for tid in thread_ids():
         try:
