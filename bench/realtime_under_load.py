@@ -86,8 +86,7 @@ BY_HAND = {  # the README's "Running nodes by hand" (realtime), as python -m (wh
     "tvlqr": ["wip_tvlqr.tvlqr_node", "tvlqr.yaml", "-p", "use_sim_time:=true"],
     "planner": ["wip_planner.planner_node", "planner.yaml", "-p", "use_sim_time:=true"],
 }
-REALTIME_ROLES = ("sim", "wbc", "tvlqr")
-"""The roles ``config/realtime.yaml`` puts on SCHED_FIFO (``--realtime-priority`` moves them)."""
+
 GOAL = [
     *("wip_sim_bridge.bringup.goal_publisher_node", "--x", "1.0", "--y", "0.5", "--yaw", "0.5"),
     *("--ros-args", "-p", "use_sim_time:=true"),
@@ -97,6 +96,7 @@ GOAL = [
 def by_hand_run(k: int, args: argparse.Namespace, tmp: Path) -> dict:
     """The README's by-hand stack beside ``args.hogs`` hogs, judged from the sim's log."""
     from wip_msgs_py.paths import config_path
+    from wip_sim_bridge.bringup.children import realtime_parameters
 
     run_dir = tmp / f"run{k}_by_hand"
     run_dir.mkdir(parents=True)
@@ -109,7 +109,8 @@ def by_hand_run(k: int, args: argparse.Namespace, tmp: Path) -> dict:
                 cmd = [sys.executable, "-m", module, "--ros-args"]
                 cmd += ["--params-file", str(config_path(params))]
                 cmd += ["--params-file", str(config_path("realtime.yaml")), *extra]
-                if args.realtime_priority is not None and role in REALTIME_ROLES:
+                on_fifo = "realtime_priority" in realtime_parameters(role, "")
+                if args.realtime_priority is not None and on_fifo:
                     cmd += ["-p", f"realtime_priority:={args.realtime_priority}"]
                 if role == "sim":
                     cmd += ["-p", f"end_time:={args.duration}"]

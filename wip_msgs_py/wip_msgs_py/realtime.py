@@ -43,9 +43,9 @@ DEFAULT_REALTIME_PRIORITY = 0
 """The nodes' default: normal scheduling (``config/realtime.yaml`` sets 50)."""
 
 
-def check_priority(priority: int) -> int:
-    """``priority`` if it is 0 (normal scheduling) or a ``SCHED_FIFO`` priority; else
-    ``ValueError``."""
+def check_priority(priority: object) -> int:
+    """``priority`` if it is an int, 0 (normal scheduling) or a ``SCHED_FIFO`` priority; else
+    ``ValueError`` (a parameter's value may be of any type)."""
     top = os.sched_get_priority_max(os.SCHED_FIFO) if hasattr(os, "SCHED_FIFO") else 99
     if isinstance(priority, bool) or not isinstance(priority, int) or not 0 <= priority <= top:
         raise ValueError(

@@ -345,7 +345,7 @@ def apply_realtime_priority(node: Node, priority: object) -> int:
     normal priority.  A priority out of range raises ``ValueError`` (a configuration error:
     :func:`run_node` logs it as FATAL).
     """
-    value = check_priority(priority)  # type: ignore[arg-type]
+    value = check_priority(priority)
     if value == 0:
         return 0
     try:
